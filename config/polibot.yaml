@@ -1,0 +1,116 @@
+# POLIBOT digital twin: the one robot config.
+#
+# Every number carries its source: a section/table/equation of the seed paper
+# (Grazioso et al., Robotica 41 (2023) 3211-3232, "paper" below), a value
+# derived from the paper's numbers, or "assumed" with the reason. Frames:
+# base_link = midpoint of the two sprocket centres (paper Table II), x forward,
+# y left, z up (REP-103). Side-view points are [x, z] in base_link, metres;
+# the left/right copies sit at y = +/- track_gauge/2.
+#
+# Units are SI throughout (N, m, s, kg, rad); the paper's N/mm are converted.
+
+inertia:
+  mass: {value: 97.0, unit: kg, source: "paper 3.1: weighed, 'the overall robot weight is 97 kg'"}
+  cog: {value: [-0.056, 0.0, -0.099], unit: m, source: "paper Table II, simulated column (x -56, y 0, z -99 mm)"}
+  moments: {value: [8.1, 6.3, 10.1], unit: kg m^2, source: "paper Table III (Ixx, Iyy, Izz about the CoG); products assumed 0 (symmetric model)"}
+  part_masses:
+    sprocket: {value: 1.5, unit: kg, source: "assumed: aluminium sprocket with hub and shaft"}
+    road_wheel: {value: 0.8, unit: kg, source: "assumed: 120 mm polymer road wheel with bearings"}
+    front_arm: {value: 1.4, unit: kg, source: "assumed: first (hinged) part of the front swing arm"}
+    front_slider: {value: 1.2, unit: kg, source: "assumed: second (sliding) part of the front swing arm with tensioner"}
+    middle_arm: {value: 0.9, unit: kg, source: "assumed: one middle swing arm"}
+    rear_arm: {value: 1.0, unit: kg, source: "assumed: rear swing arm"}
+  # The hull takes the rest of the mass; its CoG and inertia are solved so the
+  # assembled robot has exactly the mass, CoG and inertia above (the paper's
+  # hull property file is 'consistent with the real prototype', 2.1).
+
+geometry:
+  track_gauge: {value: 0.615, unit: m, source: "derived: the paper's 8 mm is 1.3 % of the track distance t (3.1)"}
+  footprint: {value: [1.5, 1.0], unit: m, source: "paper 1 (footprint 1.5 x 1.0 m); used for the hull visual only"}
+  ground_depth: {value: 0.30, unit: m, source: "assumed: h_O of Eq. (8), sprocket centre to the bottom of the track"}
+  sprocket_pitch_radius: {value: 0.0838, unit: m, source: "derived: 0.55 m/s at 376 deg/s (paper 4.1)"}
+  road_wheel_radius: {value: 0.060, unit: m, source: "assumed: the ditch depth equals it and the step height is twice it (paper 4.2, 4.3)"}
+  road_wheel_width: {value: 0.10, unit: m, source: "assumed: a little narrower than the 120 mm belt"}
+  hull_belly: {value: [-0.45, 0.45, -0.12, 0.30], unit: m, source: "assumed: hull underside x range, z of the underside, half width in y"}
+
+suspension:
+  shock_stiffness: {value: 12000.0, unit: N/m, source: "paper 3.2: 12 N/mm"}
+  shock_damping: {value: 800.0, unit: N s/m, source: "paper 3.2: 0.8 N s/mm"}
+  front:
+    pivot: {value: [0.30, -0.14], unit: m, source: "assumed: hinge of the first arm part on the hull"}
+    wheels_x: {value: [0.58, 0.40], unit: m, source: "assumed: first and second road wheel on the sliding part"}
+    shock_hull: {value: [0.38, -0.02], unit: m, source: "assumed: upper shock mount on the hull"}
+    shock_arm: {value: [0.373, -0.19], unit: m, source: "assumed: lower shock mount on the first arm part"}
+    preload: {value: 180.0, unit: N, source: "paper 3.2: front shock preload 180 N"}
+    static_compression: {value: 0.004, unit: m, source: "assumed: shock stroke from top-out to the design pose; tuned with the mounts so the settled hull is level (the belt tension holds this unit near top-out at rest)"}
+  middle:
+    pivots_x: {value: [0.05, -0.05], unit: m, source: "assumed: hinges of the two middle arms on the hull"}
+    pivot_z: {value: -0.15, unit: m, source: "assumed"}
+    wheels_x: {value: [0.17, -0.17], unit: m, source: "assumed: one road wheel per arm"}
+    lever: {value: 0.048, unit: m, source: "assumed: upward lever of each arm carrying the shared spring-damper"}
+    preload: {value: 130.0, unit: N, source: "paper 3.2: middle shock preload 130 N"}
+    static_compression: {value: 0.030, unit: m, source: "assumed (see front): the middle pair carries about half the weight at rest"}
+  rear:
+    pivot: {value: [-0.30, -0.14], unit: m, source: "assumed"}
+    wheel_x: {value: -0.52, unit: m, source: "assumed: last road wheel"}
+    shock_hull: {value: [-0.45, -0.02], unit: m, source: "assumed"}
+    shock_arm: {value: [-0.447, -0.20], unit: m, source: "assumed"}
+    preload: {value: 0.0, unit: N, source: "paper 3.2: rear shock preload 0 N"}
+    static_compression: {value: 0.016, unit: m, source: "assumed (see front)"}
+  arm_range: {value: [-0.35, 0.35], unit: rad, source: "assumed: bump-stop travel of every swing arm about its design angle"}
+  joint_damping: {value: 0.5, unit: N m s/rad, source: "assumed: pivot bushing friction, small beside the shocks"}
+
+track:
+  belt_width: {value: 0.120, unit: m, source: "paper 2.1: 120 mm wide"}
+  belt_thickness: {value: 0.009, unit: m, source: "paper 2.1: 9 mm thick"}
+  rubber_E: {value: 5.5e+6, unit: Pa, source: "paper 2.1: E = 5.5 MPa"}
+  longitudinal_multiplier: {value: 100.0, unit: "-", source: "paper 2.1: steel cables, multiplier 100"}
+  damping_ratio: {value: 0.01, unit: "-", source: "paper 2.1: damping = 0.01 of stiffness"}
+  belt_mass: {value: 4.0, unit: kg, source: "assumed: 56 segments of rubber with steel cords per side (lumped in the hull mass; its rotation in the sprocket armature)"}
+  initial_tension: {value: 150.0, unit: N, source: "paper 4: initial track tension 150 N, set by a static analysis of the tensioner length"}
+  tensioner_stiffness: {value: 5000.0, unit: N/m, source: "assumed: screw-nut tensioner and belt sag compliance in series with the belt"}
+
+contact:
+  stiffness_K: {value: 2.0e+11, unit: N/m^2, source: "paper Eq. (9): K = 2.0e+5 N/mm^e with e = 2 -> 2.0e+11 N/m^2"}
+  exponent_e: {value: 2.0, unit: "-", source: "paper Eq. (9)"}
+  c_max: {value: 2.0e+6, unit: N s/m, source: "paper Eq. (10): 2.0e+3 N s/mm"}
+  delta_max: {value: 0.001, unit: m, source: "paper Eq. (10): 1 mm"}
+  mu_static: {value: 0.9, unit: "-", source: "paper 3.2.1"}
+  mu_dynamic: {value: 0.7, unit: "-", source: "paper 3.2.1"}
+  v_stiction: {value: 0.1, unit: m/s, source: "paper 3.2.1: stiction transition velocity"}
+  v_friction: {value: 0.5, unit: m/s, source: "paper 3.2.1: friction transition velocity"}
+
+drive:
+  motor_torque_constant: {value: 0.0605, unit: N m/A, source: "assumed: 24 V brushed DC motor class of 250-350 W"}
+  motor_back_emf: {value: 0.0605, unit: V s/rad, source: "assumed: equal to the torque constant in SI"}
+  motor_resistance: {value: 0.18, unit: ohm, source: "assumed"}
+  motor_no_load_current: {value: 1.2, unit: A, source: "assumed: friction and iron losses"}
+  motor_rotor_inertia: {value: 1.2e-4, unit: kg m^2, source: "assumed"}
+  gear_ratio: {value: 30.0, unit: "-", source: "assumed: 3000 rpm motor to about 1 m/s at the 83.8 mm sprocket"}
+  efficiency: {value: 0.85, unit: "-", source: "assumed: eta of Eq. (11), manufacturer's average motor+gear efficiency"}
+  battery_voltage: {value: 25.2, unit: V, source: "assumed: 24 V lithium pack, nominal 25.2 V"}
+  battery_resistance: {value: 0.05, unit: ohm, source: "assumed: pack internal resistance"}
+  electronics_current: {value: 1.5, unit: A, source: "assumed: computer, GNSS, IMU drain"}
+  max_speed: {value: 1.0, unit: m/s, source: "assumed: speed limit of the robot's velocity interface"}
+  max_accel: {value: 1.0, unit: m/s^2, source: "assumed: acceleration limit of the velocity interface"}
+  speed_servo_gain: {value: 400.0, unit: N m s/rad, source: "assumed: stiff ideal servo for prescribed sprocket speed (paper 2.1 'prescribed angular velocity')"}
+  speed_loop_kp: {value: 6.0, unit: V s/rad, source: "assumed: robot speed loop, duty per sprocket speed error"}
+  speed_loop_ki: {value: 30.0, unit: V/rad, source: "assumed"}
+
+sensors:
+  imu_position: {value: [0.0, 0.0, 0.05], unit: m, source: "assumed: IMU on the top plate above base_link"}
+  gps_position: {value: [0.25, 0.0, 0.45], unit: m, source: "assumed: primary antenna on the sensor frame (paper Fig. 1)"}
+  gps_aux_position: {value: [-0.25, 0.0, 0.45], unit: m, source: "assumed: secondary antenna, 0.5 m baseline"}
+  geodetic_origin: {value: [44.956833, 7.557210, 240.0], unit: "deg, deg, m", source: "paper Fig. 13 caption: 44 57' 24.5988\" N, 7 33' 25.956\" E; altitude assumed"}
+  encoder_counts_per_rev: {value: 4096.0, unit: counts/rev, source: "assumed: 1024-line quadrature encoder on the motor shaft -> x gear ratio at the sprocket"}
+  imu_accel_noise: {value: 0.02, unit: m/s^2, source: "assumed: consumer MEMS IMU white noise per sample"}
+  imu_gyro_noise: {value: 0.002, unit: rad/s, source: "assumed"}
+  imu_orientation_noise: {value: 0.005, unit: rad, source: "assumed: attitude filter noise"}
+  gps_horizontal_noise: {value: 0.015, unit: m, source: "assumed: RTK-class, 'cm accuracy' (paper 1)"}
+  gps_vertical_noise: {value: 0.03, unit: m, source: "assumed"}
+  current_noise: {value: 0.1, unit: A, source: "assumed"}
+
+simulation:
+  timestep: {value: 0.0025, unit: s, source: "assumed: chosen with bench/rtf.py (stable, >20x real time on flat ground, 4 steps per control period)"}
+  control_period: {value: 0.01, unit: s, source: "assumed: 100 Hz, the IMU rate of the robot interface"}
+  solver_iterations: {value: 30, unit: "-", source: "assumed"}

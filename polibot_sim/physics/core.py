@@ -1,0 +1,250 @@
+"""The physics core: one POLIBOT on one terrain, stepped at a fixed step.  No ROS here.
+
+:class:`Twin` owns the MuJoCo model and data.  Each *control period*
+(config ``simulation.control_period``) it
+
+1. sets every belt geom's surface velocity from its sprocket's speed
+   (belt speed = omega * pitch radius),
+2. sets each belt geom's friction coefficient from its slip speed with the
+   modified Coulomb law (:func:`polibot_sim.model.contact.coulomb_mu`),
+3. feeds the belt's traction back to the sprocket as a load torque
+   (-F_traction * r): with a belt of no degrees of freedom the ground's pull
+   on the belt must reach the sprocket this way, so torque, current and
+   Eq. (11) come out of the physics,
+4. steps MuJoCo ``n_sub`` times in C.
+
+Drive inputs: ``set_sprocket_speed`` (prescribed speed, as the paper drives
+its model with the measured encoder speeds; an ideal stiff servo) or
+``set_voltage`` / ``set_duty`` (torque through the DC motor model).
+"""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from ..config import RobotConfig, load_config
+from ..model.builder import BELT_GEOMS, build_model
+from ..terrain import Terrain, make_terrain
+from .motor import Battery, MotorConstants
+
+SIDES = ("left", "right")
+
+
+class Twin:
+    """POLIBOT on a terrain.  ``Twin(terrain='bump', suspension='locked')``."""
+
+    def __init__(self, cfg: RobotConfig | None = None, terrain: Terrain | str = "flat", suspension: str = "unlocked",
+                 start: tuple | None = None, terrain_params: dict | None = None):
+        self.cfg = cfg if cfg is not None else load_config()
+        if isinstance(terrain, str):
+            terrain = make_terrain(terrain, mu=self.cfg["contact.mu_static"], **(terrain_params or {}))
+        self.terrain = terrain
+        self.model, self.info = build_model(self.cfg, terrain, suspension, start=start)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        m.flg_surfacevel = True
+        self.dt = float(m.opt.timestep)
+        self.n_sub = max(1, int(round(self.cfg["simulation.control_period"] / self.dt)))
+        self.control_period = self.n_sub * self.dt
+        self.r_s = self.cfg["geometry.sprocket_pitch_radius"]
+        self.motor = MotorConstants.from_config(self.cfg)
+        self.battery = Battery.from_config(self.cfg)
+        self._mu = (self.cfg["contact.mu_static"], self.cfg["contact.mu_dynamic"],
+                    self.cfg["contact.v_stiction"], self.cfg["contact.v_friction"])
+        # belt geoms: ids, side index, sign of surfacevel z for forward belt motion
+        ids, side_idx, sign = [], [], []
+        for k, s in enumerate(SIDES):
+            for g in self.info.belt_geoms[s]:
+                ids.append(g)
+                side_idx.append(k)
+                sign.append(self.info.belt_axes_sign[g])
+        self._belt_ids = np.array(ids)
+        self._belt_side = np.array(side_idx)
+        self._belt_sign = np.array(sign)
+        self._geom_to_belt = -np.ones(m.ngeom, dtype=int)
+        self._geom_to_belt[self._belt_ids] = np.arange(len(ids))
+        self._robot_geom = np.zeros(m.ngeom, dtype=bool)
+        self._robot_geom[list(self.info.robot_geoms)] = True
+        self._dof = np.array([self.info.sprocket_dofs[s] for s in SIDES])
+        self._qadr = np.array([m.jnt_qposadr[self.info.sprocket_joints[s]] for s in SIDES])
+        self._motor_act = np.array([self.info.motor_actuators[s] for s in SIDES])
+        self._servo_act = np.array([self.info.servo_actuators[s] for s in SIDES])
+        self._servo_kv = m.actuator_gainprm[self._servo_act, 0].copy()
+        self._mode = None
+        self._cf_adr = self.info.sensors[f"{SIDES[0]}_{BELT_GEOMS[0]}_force"][0]
+        self._linvel_adr = self.info.sensors["base_linvel"][0]
+        self._angvel_adr = self.info.sensors["base_angvel"][0]
+        self._pos_adr = self.info.sensors["base_pos"][0]
+        self.traction = np.zeros(2)
+        self.voltage = np.zeros(2)
+        self.current = np.zeros(2)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self.info.initial_qpos
+        self.data.qvel[:] = 0.0
+        self.model.geom_surfacevel[:] = 0.0
+        self._set_mode("speed")
+        self._speed_target = np.zeros(2)
+        self.data.ctrl[:] = 0.0
+        self.traction[:] = 0.0
+        self.battery = Battery.from_config(self.cfg)
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    def _set_mode(self, mode: str) -> None:
+        if mode == self._mode:
+            return
+        m = self.model
+        if mode == "speed":
+            m.actuator_gainprm[self._servo_act, 0] = self._servo_kv
+            m.actuator_biasprm[self._servo_act, 2] = -self._servo_kv
+        else:
+            m.actuator_gainprm[self._servo_act, 0] = 0.0
+            m.actuator_biasprm[self._servo_act, 2] = 0.0
+            self.data.ctrl[self._servo_act] = 0.0
+        if mode != "voltage":
+            self.data.ctrl[self._motor_act] = 0.0
+        self._mode = mode
+
+    # ------------------------------------------------------------------ inputs
+    def set_sprocket_speed(self, left: float, right: float) -> None:
+        """Prescribed sprocket speeds (rad/s; positive drives forward)."""
+        self._set_mode("speed")
+        self._speed_target = np.array([left, right], dtype=float)
+        self.data.ctrl[self._servo_act] = self._speed_target
+
+    def set_voltage(self, left: float, right: float) -> None:
+        """Motor terminal voltages (V), clipped to the battery's terminal voltage."""
+        self._set_mode("voltage")
+        v = np.clip(np.array([left, right], dtype=float), -self.battery.V_term, self.battery.V_term)
+        self.data.ctrl[self._motor_act] = v
+
+    def set_duty(self, left: float, right: float) -> None:
+        """PWM duty in [-1, 1] of each drive motor (the robot's native interface)."""
+        d = np.clip(np.array([left, right], dtype=float), -1.0, 1.0)
+        self.set_voltage(*(d * self.battery.V_term))
+
+    # ------------------------------------------------------------------ stepping
+    def sprocket_speed(self) -> np.ndarray:
+        return self.data.qvel[self._dof].copy()
+
+    def sprocket_angle(self) -> np.ndarray:
+        return self.data.qpos[self._qadr].copy()
+
+    def sprocket_torque(self) -> np.ndarray:
+        """Drive torque at each sprocket (N m): servo or motor actuator force."""
+        return self.data.actuator_force[self._servo_act] + self.data.actuator_force[self._motor_act]
+
+    def _belt_update(self) -> None:
+        m, d = self.model, self.data
+        ids = self._belt_ids
+        omega = d.qvel[self._dof]
+        sv = self._belt_sign * (omega[self._belt_side] * self.r_s)  # surfacevel z of each belt geom
+        m.geom_surfacevel[ids, 2] = sv
+        zax = d.geom_xmat[ids][:, 2::3]  # geom z axes (third column of each 3x3)
+        # slip speed of each belt geom's surface at its centre, from the hull's motion
+        sd = d.sensordata
+        v0 = sd[self._linvel_adr:self._linvel_adr + 3]
+        w = sd[self._angvel_adr:self._angvel_adr + 3]
+        r = d.geom_xpos[ids] - sd[self._pos_adr:self._pos_adr + 3]
+        vx = v0[0] + w[1] * r[:, 2] - w[2] * r[:, 1] + zax[:, 0] * sv
+        vy = v0[1] + w[2] * r[:, 0] - w[0] * r[:, 2] + zax[:, 1] * sv
+        m.geom_friction[ids, 0] = self._friction_law(np.sqrt(vx * vx + vy * vy))
+        # traction along the belt, per side, from this step's contact forces
+        self.traction[:] = self._traction(zax)
+        d.qfrc_applied[self._dof] = -self.traction * self.r_s
+
+    def _friction_law(self, v: np.ndarray) -> np.ndarray:
+        """coulomb_mu, inlined for the hot path (same law; checked against it in the tests)."""
+        mu_s, mu_d, v_s, v_d = self._mu
+        u = np.minimum(np.maximum((v - v_s) / (v_d - v_s), 0.0), 1.0)
+        return mu_s + (mu_d - mu_s) * u * u * (3.0 - 2.0 * u)
+
+    def _traction(self, zax: np.ndarray) -> np.ndarray:
+        """Ground force along the belt on each side (N, positive pushes the robot forward).
+
+        From the ``contact`` net-force sensors of the belt geoms (world frame; the sensor gives the
+        force the geom exerts, so the force on the belt is its negative).
+        """
+        f = -self.data.sensordata[self._cf_adr:self._cf_adr + 3 * len(self._belt_ids)].reshape(-1, 3)
+        push = -self._belt_sign * (f * zax).sum(axis=1)
+        return np.bincount(self._belt_side, weights=push, minlength=2)
+
+    def traction_from_contacts(self) -> np.ndarray:
+        """The same traction summed over MuJoCo's contact list (slow; the reference for tests)."""
+        m, d = self.model, self.data
+        zax = d.geom_xmat[self._belt_ids][:, 2::3]
+        out = np.zeros(2)
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom[0]), int(c.geom[1])
+            k = self._geom_to_belt[g2] if self._geom_to_belt[g2] >= 0 else self._geom_to_belt[g1]
+            if k < 0 or c.efc_address < 0:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            fw = c.frame.reshape(3, 3).T @ f6[:3]  # force on geom2, world frame
+            if self._geom_to_belt[g2] < 0:
+                fw = -fw
+            out[self._belt_side[k]] += -self._belt_sign[k] * float(fw @ zax[k])
+        return out
+
+    def _electrical(self) -> None:
+        om = self.data.qvel[self._dof]
+        if self._mode == "voltage":
+            self.voltage = self.data.ctrl[self._motor_act].copy()
+            self.current = self.motor.current_from_voltage(self.voltage, om)
+        else:
+            tq = self.data.actuator_force[self._servo_act]
+            self.current = self.motor.current_from_torque(tq, om)
+            self.voltage = self.motor.voltage_for(tq, om)
+        self.battery.update(self.voltage, self.current)
+
+    def step(self) -> None:
+        """Advance one control period."""
+        self._belt_update()
+        mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
+        self._electrical()
+
+    def advance(self, duration: float) -> None:
+        for _ in range(max(0, int(round(duration / self.control_period)))):
+            self.step()
+
+    # ------------------------------------------------------------------ readouts
+    def sensor(self, name: str) -> np.ndarray:
+        adr, dim = self.info.sensors[name]
+        return self.data.sensordata[adr:adr + dim].copy()
+
+    def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """base_link position (world, m) and orientation quaternion (w, x, y, z)."""
+        return self.sensor("base_pos"), self.sensor("base_quat")
+
+    def yaw(self) -> float:
+        w, x, y, z = self.sensor("base_quat")
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+    def pitch(self) -> float:
+        w, x, y, z = self.sensor("base_quat")
+        return math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+
+    def max_penetration(self) -> float:
+        """Deepest robot-ground penetration among the current contacts (m, >= 0)."""
+        n = self.data.ncon
+        if n == 0:
+            return 0.0
+        return float(max(0.0, -self.data.contact.dist[:n].min()))
+
+    def is_finite(self) -> bool:
+        return bool(np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all())

@@ -1,0 +1,68 @@
+"""ISO 8608 random road profiles (harmonic superposition).
+
+Displacement PSD G_d(n) = G_d(n0) (n / n0)^-w, n0 = 0.1 cycles/m, waviness
+w = 2.  Class centres G_d(n0), 1e-6 m^3: A 16, B 64, C 256, D 1024, E 4096,
+F 16384, G 65536, H 262144 (each class x4).  Synthesis over the band
+[n1, n2] with N equally spaced spatial frequencies:
+
+    h(x) = sum_i sqrt(2 G_d(n_i) dn) cos(2 pi n_i x + phi_i),  phi_i ~ U(0, 2 pi)
+
+Its theoretical variance is the PSD integrated over the band,
+sigma^2 = G_d(n0) n0^2 (1/n1 - 1/n2) for w = 2.  The paper's class F profile
+(RMS 0.0383 m) fits the band n1 = 0.1 cycles/m (a 10 m profile) up to
+n2 = 10 cycles/m (0.1 m wavelength), for which sigma = 0.0403 m.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import TerrainError
+
+N0 = 0.1  # cycles/m, ISO 8608 reference spatial frequency
+ISO_CLASSES = {c: 16e-6 * 4 ** i for i, c in enumerate("ABCDEFGH")}
+
+
+@dataclass
+class IsoProfile:
+    x: np.ndarray
+    h: np.ndarray
+    iso_class: str
+    gd_n0: float
+    band: tuple[float, float]
+    seed: int
+    rms_theory: float
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean((self.h - self.h.mean()) ** 2)))
+
+
+def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, seed: int = 0,
+                band: tuple[float, float] | None = None, waviness: float = 2.0) -> IsoProfile:
+    """A seeded ISO 8608 profile of *length* metres sampled every *dx* metres."""
+    cls = str(iso_class).upper()
+    if cls not in ISO_CLASSES:
+        raise TerrainError(f"ISO 8608 class '{iso_class}' is unknown; expected one of A..H")
+    if not (0.5 <= length <= 1000.0):
+        raise TerrainError(f"ISO profile length {length!r} m is out of range; allowed 0.5 .. 1000 m")
+    if not (0.001 <= dx <= 0.1):
+        raise TerrainError(f"ISO profile step dx {dx!r} m is out of range; allowed 0.001 .. 0.1 m")
+    n1, n2 = band if band is not None else (1.0 / length, 10.0)
+    if not (0 < n1 < n2 <= 0.5 / dx):
+        raise TerrainError(f"ISO band [{n1}, {n2}] cycles/m is invalid; need 0 < n1 < n2 <= {0.5 / dx:g} (Nyquist)")
+    gd0 = ISO_CLASSES[cls]
+    rng = np.random.default_rng(seed)
+    n_freq = max(16, int(round((n2 - n1) / n1)) + 1)
+    n = np.linspace(n1, n2, n_freq)
+    dn = n[1] - n[0]
+    amp = np.sqrt(2.0 * gd0 * (n / N0) ** (-waviness) * dn)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n_freq)
+    x = np.arange(0.0, length + 0.5 * dx, dx)
+    h = (amp[None, :] * np.cos(2.0 * np.pi * n[None, :] * x[:, None] + phi[None, :])).sum(axis=1)
+    if abs(waviness - 2.0) < 1e-12:
+        var = gd0 * N0 ** 2 * (1.0 / n1 - 1.0 / n2)
+    else:
+        var = float(np.sum(amp ** 2) / 2.0)
+    return IsoProfile(x, h, cls, gd0, (float(n1), float(n2)), int(seed), float(np.sqrt(var)))

@@ -1,0 +1,203 @@
+"""Terrain builders.  All dimensions in metres; x is the direction of travel."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import TerrainError
+from .iso8608 import iso_profile
+
+GROUND = 'contype="1" conaffinity="2" condim="3" friction="{mu} 0.005 0.0001" rgba="{rgba}"'
+TRACK_START = -0.7  # world x of base_link at the start (front road wheel ~ -0.05)
+FRONT_REACH = 0.65  # base_link to the front of the belt, for placing obstacles (run-up)
+
+
+@dataclass
+class Terrain:
+    name: str
+    description: str
+    assets: str = ""
+    geoms: str = ""
+    profile_x: np.ndarray | None = None  # sampled height profile (for metrics and checks)
+    profile_h: np.ndarray | None = None
+    start_x: float = TRACK_START
+    start_z: float = 0.0
+    slope: float = 0.0  # rad, ground grade (positive uphill in +x)
+    facts: dict = field(default_factory=dict)
+    feature_x: float | None = None  # where the obstacle is, for plots
+
+    def height(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if self.profile_x is None:
+            return np.tan(self.slope) * x
+        return np.interp(x, self.profile_x, self.profile_h)
+
+
+def _ground(mu: float, rgba: str = "0.45 0.42 0.38 1") -> str:
+    return GROUND.format(mu=mu, rgba=rgba)
+
+
+def _plane(mu: float, z: float = 0.0, name: str = "ground") -> str:
+    return f'<geom name="{name}" type="plane" size="60 20 0.1" pos="0 0 {z:.6f}" {_ground(mu)}/>'
+
+
+def _hfield_terrain(name: str, desc: str, x: np.ndarray, h: np.ndarray, mu: float, width: float = 2.0,
+                    **kw) -> Terrain:
+    """A height field along x (2 rows along y: extruded), on top of a plane at min(h)."""
+    if len(x) < 4:
+        raise TerrainError(f"terrain '{name}' needs at least 4 profile samples, got {len(x)}")
+    dx = np.diff(x)
+    if np.any(dx <= 0) or np.ptp(dx) > 1e-9 * max(1.0, float(np.max(dx))) + 1e-12:
+        raise TerrainError(f"terrain '{name}': profile samples must be equally spaced and increasing")
+    hmin, hmax = float(h.min()), float(h.max())
+    span = max(hmax - hmin, 1e-6)
+    elev = (h - hmin) / span
+    ncol = len(x)
+    rows = " ".join(f"{v:.6f}" for v in np.concatenate([elev, elev]))
+    rx = (x[-1] - x[0]) / 2.0
+    cx = (x[-1] + x[0]) / 2.0
+    assets = (f'<hfield name="{name}_hf" nrow="2" ncol="{ncol}" size="{rx:.6f} {width / 2:.6f} {span:.6f} 0.05" '
+              f'elevation="{rows}"/>')
+    geoms = (f'<geom name="{name}_hfield" type="hfield" hfield="{name}_hf" pos="{cx:.6f} 0 {hmin:.6f}" {_ground(mu)}/>'
+             + _plane(mu, z=min(hmin, 0.0) - 1e-4, name="ground"))
+    return Terrain(name, desc, assets, geoms, profile_x=x, profile_h=h, **kw)
+
+
+def flat(mu: float = 0.9, **_) -> Terrain:
+    return Terrain("flat", "flat hard ground", geoms=_plane(mu),
+                   profile_x=np.array([-100.0, 100.0]), profile_h=np.zeros(2))
+
+
+def strips(mu: float = 0.9, n: int = 24, width: float = 0.06, gap: float = 0.10,
+           heights: list[float] | None = None, **_) -> Terrain:
+    """Track of rigid strips (paper 3.2.1, Fig. 6): 60 mm wide, 100 mm apart, 65-125 mm high."""
+    if heights is None:
+        # Assumed order (Fig. 6 is not in the text): heights rise and fall between 65 and 125 mm.
+        cycle = [0.065, 0.080, 0.095, 0.110, 0.125, 0.110, 0.095, 0.080]
+        heights = [cycle[i % len(cycle)] for i in range(n)]
+    if width <= 0 or gap <= 0 or any(hh <= 0 for hh in heights):
+        raise TerrainError(f"strips: width {width}, gap {gap} and heights must be positive")
+    x0 = TRACK_START + FRONT_REACH + 0.35
+    geoms = [_plane(mu)]
+    px, ph = [-100.0], [0.0]
+    for i, hh in enumerate(heights):
+        xa = x0 + i * (width + gap)
+        geoms.append(f'<geom name="strip{i}" type="box" size="{width / 2:.4f} 1.0 {hh / 2:.4f}" '
+                     f'pos="{xa + width / 2:.4f} 0 {hh / 2:.4f}" {_ground(mu, "0.6 0.6 0.65 1")}/>')
+        px += [xa - 1e-6, xa, xa + width, xa + width + 1e-6]
+        ph += [0.0, hh, hh, 0.0]
+    px.append(100.0)
+    ph.append(0.0)
+    length = len(heights) * (width + gap) - gap
+    return Terrain("strips", f"{len(heights)} rigid strips {width * 1e3:.0f} mm wide, {gap * 1e3:.0f} mm apart, "
+                   f"{min(heights) * 1e3:.0f}-{max(heights) * 1e3:.0f} mm high", geoms="".join(geoms),
+                   profile_x=np.array(px), profile_h=np.array(ph), feature_x=x0,
+                   facts={"strip_width_m": width, "gap_m": gap, "heights_m": list(heights), "length_m": length})
+
+
+def bump(mu: float = 0.9, H: float = 0.035, W: float = 0.070, run_up: float = 0.9, dx: float = 0.004, **_) -> Terrain:
+    """Sinusoidal bump, Eq. (15): z = H/2 (1 + cos(2 pi (x - x0)/W)) for |x - x0| <= W/2."""
+    if not (0 < H <= 0.3) or not (0 < W <= 2.0):
+        raise TerrainError(f"bump: H = {H} m and W = {W} m must lie in (0, 0.3] and (0, 2] m")
+    x0 = TRACK_START + FRONT_REACH + run_up + W / 2
+    x = np.arange(x0 - W / 2 - 0.2, x0 + W / 2 + 0.2 + dx / 2, dx)
+    u = (x - x0) / W
+    h = np.where(np.abs(u) <= 0.5, H / 2 * (1 + np.cos(2 * np.pi * u)), 0.0)
+    t = _hfield_terrain("bump", f"sinusoidal bump H {H * 1e3:.0f} mm, W {W * 1e3:.0f} mm, {run_up * 1e3:.0f} mm run-up",
+                        x, h, mu, feature_x=x0, facts={"H_m": H, "W_m": W, "x0_m": x0, "run_up_m": run_up})
+    return t
+
+
+def ditch(mu: float = 0.9, depth: float = 0.060, length: float = 0.60, run_up: float = 0.3, **_) -> Terrain:
+    """Ditch (paper 4.2): as deep as the first road wheel's radius, shorter than the wheelbase."""
+    if not (0 < depth <= 0.5) or not (0 < length <= 5.0):
+        raise TerrainError(f"ditch: depth {depth} m and length {length} m must lie in (0, 0.5] and (0, 5] m")
+    xa = TRACK_START + FRONT_REACH + run_up
+    xb = xa + length
+    c = _ground(mu)
+    geoms = (_plane(mu, z=-depth, name="ground")
+             + f'<geom name="ditch_near" type="box" size="{(xa + 50) / 2:.4f} 2 {depth / 2:.4f}" '
+               f'pos="{(xa - 50) / 2:.4f} 0 {-depth / 2:.4f}" {c}/>'
+             + f'<geom name="ditch_far" type="box" size="25 2 {depth / 2:.4f}" pos="{xb + 25:.4f} 0 {-depth / 2:.4f}" {c}/>')
+    px = np.array([-100, xa, xa + 1e-6, xb - 1e-6, xb, 100.0])
+    ph = np.array([0, 0, -depth, -depth, 0, 0.0])
+    return Terrain("ditch", f"ditch {depth * 1e3:.0f} mm deep, {length * 1e3:.0f} mm long", geoms=geoms,
+                   profile_x=px, profile_h=ph, feature_x=xa,
+                   facts={"depth_m": depth, "length_m": length, "x_start_m": xa})
+
+
+def step(mu: float = 0.9, height: float = 0.120, run_up: float = 0.3, **_) -> Terrain:
+    """Fall from a step (paper 4.3) as high as the first road wheel's diameter; the robot starts on top."""
+    if not (0 < height <= 0.6):
+        raise TerrainError(f"step: height {height} m must lie in (0, 0.6] m")
+    xe = TRACK_START + FRONT_REACH + run_up
+    geoms = (_plane(mu, z=0.0) + f'<geom name="step_top" type="box" size="{(xe + 50) / 2:.4f} 2 {height / 2:.4f}" '
+             f'pos="{(xe - 50) / 2:.4f} 0 {height / 2:.4f}" {_ground(mu)}/>')
+    px = np.array([-100, xe, xe + 1e-6, 100.0])
+    ph = np.array([height, height, 0, 0.0])
+    return Terrain("step", f"step {height * 1e3:.0f} mm high (robot drives off it)", geoms=geoms, profile_x=px,
+                   profile_h=ph, start_z=height, feature_x=xe, facts={"height_m": height, "edge_x_m": xe})
+
+
+ISO_DX = 0.04  # m: height-field step (hfield collision cost grows with samples under a pad)
+ISO_N2 = 4.0  # cycles/m: shortest wavelength 0.25 m = 6 samples; shorter ones are filtered by the belt anyway
+
+
+def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int = 0, dx: float = ISO_DX,
+        band: tuple[float, float] | None = None, **_) -> Terrain:
+    """ISO 8608 random profile (paper 4.4), same under both tracks (the paper's half-vehicle mode)."""
+    p = iso_profile(iso_class, length=length, dx=dx, seed=seed, band=band or (1.0 / length, ISO_N2))
+    x_start = TRACK_START + FRONT_REACH + 0.2
+    x = p.x + x_start
+    h = p.h - p.h[0]
+    # Fade the first and last 0.5 m in and out so the robot starts and ends on level ground.
+    ramp = np.clip(np.minimum(p.x, p.x[-1] - p.x) / 0.5, 0.0, 1.0)
+    h = h * ramp
+    n_lead = int(round((x[0] - (TRACK_START - 1.5)) / dx))
+    n_tail = int(round(2.0 / dx))
+    hs = np.concatenate([np.zeros(n_lead), h, np.zeros(n_tail)])
+    xs = (x[0] - n_lead * dx) + dx * np.arange(len(hs))
+    t = _hfield_terrain("iso", f"ISO 8608 class {p.iso_class} profile, {length:g} m, band "
+                        f"{p.band[0]:.3g}-{p.band[1]:.3g} cycles/m, seed {seed}", xs, hs, mu,
+                        feature_x=float(x[0]),
+                        facts={"class": p.iso_class, "Gd_n0_m3": p.gd_n0, "band_cycles_per_m": list(p.band),
+                               "length_m": length, "seed": seed, "rms_m": p.rms, "rms_theory_m": p.rms_theory,
+                               "paper_rms_m": 0.0383})
+    return t
+
+
+def slope(mu: float = 0.9, grade_deg: float = 10.0, **_) -> Terrain:
+    """A constant slope rising along +x by *grade_deg* degrees."""
+    if not (-35.0 <= grade_deg <= 35.0):
+        raise TerrainError(f"slope: grade {grade_deg} deg is out of range; allowed -35 .. 35 deg")
+    a = math.radians(grade_deg)
+    q = (math.cos(-a / 2), 0.0, math.sin(-a / 2), 0.0)
+    geoms = f'<geom name="ground" type="plane" size="60 20 0.1" quat="{q[0]:.8f} {q[1]} {q[2]:.8f} {q[3]}" {_ground(mu)}/>'
+    return Terrain("slope", f"constant slope {grade_deg:g} deg", geoms=geoms, slope=a,
+                   facts={"grade_deg": grade_deg})
+
+
+TERRAINS: dict[str, Callable[..., Terrain]] = {
+    "flat": flat, "strips": strips, "bump": bump, "ditch": ditch, "step": step, "iso": iso, "slope": slope,
+}
+
+
+def terrain_names() -> list[str]:
+    return list(TERRAINS)
+
+
+def make_terrain(name: str, **params) -> Terrain:
+    """Build a terrain by name; ``iso_f`` style names pick the ISO class."""
+    key = name.lower()
+    if key.startswith("iso_") and len(key) == 5:
+        params.setdefault("iso_class", key[-1].upper())
+        key = "iso"
+    if key not in TERRAINS:
+        raise TerrainError(f"unknown terrain '{name}'; expected one of {', '.join(TERRAINS)} (or iso_a .. iso_h)")
+    try:
+        return TERRAINS[key](**params)
+    except TypeError as exc:
+        raise TerrainError(f"terrain '{name}': bad parameters {params}: {exc}") from None
