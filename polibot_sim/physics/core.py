@@ -212,10 +212,15 @@ class Twin:
             self.voltage = self.motor.voltage_for(tq, om)
         self.battery.update(self.voltage, self.current)
 
-    def step(self) -> None:
-        """Advance one control period."""
+    def step(self, record=None) -> None:
+        """Advance one control period; *record(data)*, if given, is called after every physics step."""
         self._belt_update()
-        mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
+        if record is None:
+            mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
+        else:
+            for _ in range(self.n_sub):
+                mujoco.mj_step(self.model, self.data)
+                record(self.data)
         self._electrical()
 
     def advance(self, duration: float) -> None:

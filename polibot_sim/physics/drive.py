@@ -1,0 +1,191 @@
+"""POLIBOT's drive logic, as the robot's controller does it: no ROS here.
+
+* :func:`track_speeds`: skid-steer kinematics, body twist (v, w) to left/right
+  track speeds ``v_l = v - w B/2``, ``v_r = v + w B/2`` (B = ``geometry.track_gauge``),
+  scaled together so neither exceeds ``drive.max_speed`` (the curvature is kept).
+* :class:`RateLimiter`: per-track acceleration limit ``drive.max_accel``.
+* :class:`PISpeedLoop`: one PI loop per side, sprocket speed error (rad/s) to a
+  motor voltage (gains ``drive.speed_loop_kp`` V s/rad, ``drive.speed_loop_ki`` V/rad),
+  divided by the battery voltage into a PWM duty clamped to [-1, 1]; the integrator
+  stops integrating while the output saturates in the error's direction (anti-windup).
+* :class:`Watchdog`: no command for ``cmd_timeout`` -> stop.
+* :class:`DriveController`: the three above plus the command sources (velocity
+  command or raw PWM; the newest wins); ``update()`` gives the duty for one control
+  period.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def track_speeds(v: float, w: float, track_gauge: float, max_speed: float | None = None) -> np.ndarray:
+    """Left/right track speeds (m/s) of the body twist (v m/s, w rad/s).
+
+    With *max_speed*, both are scaled by the same factor so that the faster one
+    is at most *max_speed*: the ratio, hence the path curvature, is kept.
+    """
+    half = 0.5 * track_gauge
+    vt = np.array([v - w * half, v + w * half], dtype=float)
+    if max_speed is not None:
+        peak = float(np.max(np.abs(vt)))
+        if peak > max_speed:
+            vt *= max_speed / peak
+    return vt
+
+
+def body_twist(v_left: float, v_right: float, track_gauge: float) -> tuple[float, float]:
+    """Inverse kinematics (no slip): track speeds to (v, w)."""
+    return 0.5 * (v_left + v_right), (v_right - v_left) / track_gauge
+
+
+class RateLimiter:
+    """Moves a vector toward its target at no more than *rate* units per second, element-wise."""
+
+    def __init__(self, rate: float, n: int = 2):
+        self.rate = float(rate)
+        self.value = np.zeros(n)
+
+    def reset(self, value=0.0) -> None:
+        self.value = np.broadcast_to(np.asarray(value, dtype=float), self.value.shape).copy()
+
+    def update(self, target, dt: float) -> np.ndarray:
+        step = self.rate * dt
+        self.value = self.value + np.clip(np.asarray(target, dtype=float) - self.value, -step, step)
+        return self.value.copy()
+
+
+class PISpeedLoop:
+    """Per-side PI loop: sprocket speed error to PWM duty (V / V_battery), |duty| <= 1, with anti-windup."""
+
+    def __init__(self, kp: float, ki: float, n: int = 2):
+        self.kp, self.ki = float(kp), float(ki)
+        self.integral = np.zeros(n)  # V (ki times the integrated error)
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def update(self, target, measured, battery_voltage: float, dt: float) -> np.ndarray:
+        e = np.asarray(target, dtype=float) - np.asarray(measured, dtype=float)
+        vb = max(float(battery_voltage), 1e-6)
+        trial = self.integral + self.ki * e * dt
+        u = (self.kp * e + trial) / vb
+        # conditional integration: keep the integral where the output saturates and the error pushes further out
+        winding = (np.abs(u) > 1.0) & (np.sign(u) == np.sign(e))
+        self.integral = np.where(winding, self.integral, trial)
+        # and never let the integral alone exceed the full voltage
+        self.integral = np.clip(self.integral, -vb, vb)
+        u = (self.kp * e + self.integral) / vb
+        return np.clip(u, -1.0, 1.0)
+
+
+class Watchdog:
+    """Expired when no command was fed for longer than *timeout* seconds (any clock; the simulator's)."""
+
+    def __init__(self, timeout: float):
+        self.timeout = float(timeout)
+        self.last: float | None = None
+
+    def feed(self, now: float) -> None:
+        self.last = float(now)
+
+    def reset(self) -> None:
+        self.last = None
+
+    def expired(self, now: float) -> bool:
+        return self.last is None or (now - self.last) > self.timeout + 1e-9
+
+
+@dataclass(frozen=True)
+class DriveParams:
+    track_gauge: float
+    sprocket_radius: float
+    max_speed: float
+    max_accel: float
+    kp: float
+    ki: float
+
+    @classmethod
+    def from_config(cls, cfg) -> "DriveParams":
+        return cls(cfg["geometry.track_gauge"], cfg["geometry.sprocket_pitch_radius"], cfg["drive.max_speed"],
+                   cfg["drive.max_accel"], cfg["drive.speed_loop_kp"], cfg["drive.speed_loop_ki"])
+
+
+@dataclass
+class DriveOutput:
+    duty: np.ndarray  # [left, right] in [-1, 1]
+    source: str  # 'cmd_vel', 'pwm' or 'none'
+    stopped: bool  # the watchdog has stopped the motors
+    target_speed: np.ndarray  # sprocket speed targets, rad/s (after the limits); zeros in PWM mode
+
+
+class DriveController:
+    """Command sources, limits, PI speed loop and watchdog of the drive, stepped once per control period.
+
+    ``set_velocity(v, w, now)`` or ``set_pwm(left, right, now)`` set the command (the newest wins);
+    ``update(now, sprocket_speed, battery_voltage, dt)`` returns the duty to apply.  When the watchdog
+    expires the speed targets go to zero at once (not ramped: the hardware stops) and, in PWM mode, the
+    duty goes to zero.
+    """
+
+    def __init__(self, params: DriveParams, cmd_timeout: float = 0.5):
+        self.p = params
+        self.limiter = RateLimiter(params.max_accel)
+        self.pi = PISpeedLoop(params.kp, params.ki)
+        self.watchdog = Watchdog(cmd_timeout)
+        self.reset()
+
+    @classmethod
+    def from_config(cls, cfg, cmd_timeout: float = 0.5) -> "DriveController":
+        return cls(DriveParams.from_config(cfg), cmd_timeout)
+
+    def reset(self) -> None:
+        self.source = "none"
+        self._track_cmd = np.zeros(2)
+        self._pwm = np.zeros(2)
+        self._enter_velocity = False
+        self.limiter.reset(0.0)
+        self.pi.reset()
+        self.watchdog.reset()
+
+    def set_velocity(self, v: float, w: float, now: float) -> None:
+        if not (math.isfinite(v) and math.isfinite(w)):
+            raise ValueError(f"velocity command must be finite, got linear {v}, angular {w}")
+        if self.source != "cmd_vel":
+            self._enter_velocity = True
+        self.source = "cmd_vel"
+        self._track_cmd = track_speeds(v, w, self.p.track_gauge, self.p.max_speed)
+        self.watchdog.feed(now)
+
+    def set_pwm(self, left: float, right: float, now: float) -> None:
+        d = np.array([left, right], dtype=float)
+        if not np.isfinite(d).all():
+            raise ValueError(f"PWM duty must be finite, got {d.tolist()}")
+        self.source = "pwm"
+        self._pwm = np.clip(d, -1.0, 1.0)
+        self.watchdog.feed(now)
+
+    def update(self, now: float, sprocket_speed, battery_voltage: float, dt: float) -> DriveOutput:
+        omega = np.asarray(sprocket_speed, dtype=float)
+        r = self.p.sprocket_radius
+        stopped = self.watchdog.expired(now)
+        if self.source == "pwm":
+            return DriveOutput(np.zeros(2) if stopped else self._pwm.copy(), "pwm", stopped, np.zeros(2))
+        if self.source == "none":
+            # never commanded: hold still with the speed loop (a robot at power-up brakes its tracks)
+            pass
+        if self._enter_velocity:
+            # bumpless start of the velocity mode: ramp from the tracks' present speed, fresh integrator
+            self.limiter.reset(omega * r)
+            self.pi.reset()
+            self._enter_velocity = False
+        if stopped:
+            self.limiter.reset(0.0)
+            track = np.zeros(2)
+        else:
+            track = self.limiter.update(self._track_cmd, dt)
+        target = track / r
+        duty = self.pi.update(target, omega, battery_voltage, dt)
+        return DriveOutput(duty, self.source, stopped, target)

@@ -1,0 +1,236 @@
+"""Scenario runner: the paper's Section 3-4 runs on the twin, their metrics beside Tables V-VIII.
+
+A scenario drives both sprockets at the prescribed speed (the paper imposes
+the sprocket's angular velocity, Section 4) over a terrain, records the hull
+response at every physics step and computes peak-to-peak and RMS values over
+the *event window*: from the moment the front of the belt is 0.1 m before the
+obstacle until the rear of the belt is 0.1 m past it (the whole run for the
+ISO profile and the strips).  Signals (world frame, at the robot's CoG):
+
+* bounce velocity / acceleration (BV, BA) and vertical acceleration (VA):
+  vertical velocity and acceleration of the CoG point (gravity removed);
+* pitch velocity / acceleration (AV, AA): about the hull's lateral axis, deg/s and deg/s^2;
+* longitudinal acceleration (LA): along the hull's x axis projected on the ground.
+
+RMS values are of the signal minus its mean over the window (accelerations
+have zero mean; for BV the mean is the climb rate).
+
+Accelerations are read through a measurement bandwidth: a zero-phase
+4th-order Butterworth low-pass at ``ACC_CUTOFF_HZ`` (assumed 30 Hz, an
+IMU-class bandwidth; the paper does not state its output step).  The
+physics runs at 400 Hz and rigid-ground impacts are near-impulsive, so
+peak-to-peak values depend on this choice; ``--cutoff 0`` reports the raw
+400 Hz signals.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import RobotConfig, load_config
+from ..errors import ScenarioError
+from ..physics.core import Twin
+from ..terrain import make_terrain
+from ..terrain.terrains import FRONT_REACH
+from .paper import PAPER, QUANTITY_NAMES
+
+REAR_REACH = 0.60  # base_link to the rear of the belt (m), for the event window
+SETTLE = 0.3  # s at zero speed before driving
+ACC_CUTOFF_HZ = 30.0
+
+
+def lowpass(x: np.ndarray, fs: float, fc: float) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth low-pass (scipy); fc <= 0 returns x."""
+    if fc <= 0 or fc >= fs / 2 or len(x) < 30:
+        return x
+    from scipy.signal import butter, sosfiltfilt
+    sos = butter(4, fc, fs=fs, output="sos")
+    return sosfiltfilt(sos, x)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    terrain: str
+    speed: float  # m/s
+    distance: float  # m travelled after the start
+    quantities: tuple[str, ...]
+    paper_key: str
+    terrain_params: dict = field(default_factory=dict)
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "bump": Scenario("bump", "bump", 0.55, 3.0, ("BV", "BA", "AV", "AA"), "bump"),
+    "bump_0.25": Scenario("bump_0.25", "bump", 0.25, 3.0, ("BV", "BA", "AV", "AA"), "bump_0.25"),
+    "ditch": Scenario("ditch", "ditch", 0.10, 2.6, ("VA", "LA"), "ditch"),
+    "step": Scenario("step", "step", 0.50, 2.2, ("VA",), "step"),
+    "iso": Scenario("iso", "iso", 0.50, 11.5, ("VA",), "iso"),
+    "strips_0.1": Scenario("strips_0.1", "strips", 0.10, 4.6, ("VA",), "strips_0.1"),
+    "strips_0.2": Scenario("strips_0.2", "strips", 0.20, 4.6, ("VA",), "strips_0.2"),
+    "flat": Scenario("flat", "flat", 0.55, 3.0, ("VA",), "flat"),
+}
+CHALLENGING = ("bump", "ditch", "step", "iso")
+
+
+def scenario_names() -> list[str]:
+    return list(SCENARIOS)
+
+
+def get_scenario(name: str) -> Scenario:
+    if name not in SCENARIOS:
+        raise ScenarioError(f"unknown scenario '{name}'; expected one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]
+
+
+@dataclass
+class ScenarioResult:
+    scenario: Scenario
+    suspension: str
+    t: np.ndarray
+    signals: dict[str, np.ndarray]  # BV, BA, AV, AA, VA, LA, z, pitch, x
+    window: tuple[float, float]
+    p2p: dict[str, float]
+    rms: dict[str, float]
+    max_penetration: float
+    finite: bool
+    achieved_speed: float
+    terrain_facts: dict
+    wall_time: float = 0.0
+
+    def as_json(self) -> dict:
+        paper = PAPER.get(self.scenario.paper_key, {})
+        col = 0 if self.suspension == "locked" else 1
+        out = {"scenario": self.scenario.name, "suspension": self.suspension, "speed_m_s": self.scenario.speed,
+               "achieved_speed_m_s": self.achieved_speed, "window_s": list(self.window),
+               "max_penetration_m": self.max_penetration, "stable": self.finite,
+               "p2p": {QUANTITY_NAMES[q]: v for q, v in self.p2p.items()},
+               "rms": {QUANTITY_NAMES[q]: v for q, v in self.rms.items()},
+               "terrain": self.terrain_facts}
+        if "rms" in paper:
+            out["paper"] = {"table": paper["table"],
+                            "p2p": {QUANTITY_NAMES[q]: v[col] for q, v in paper["p2p"].items()},
+                            "rms": {QUANTITY_NAMES[q]: v[col] for q, v in paper["rms"].items()}}
+        elif "sim_rms_VA" in paper:
+            out["paper"] = {"table": paper["table"], "rms": {"vertical_acceleration": paper["sim_rms_VA"]},
+                            "field_rms": {"vertical_acceleration": paper["field_rms_VA"]}}
+        return out
+
+
+def _event_window(terrain, x_base: np.ndarray, t: np.ndarray) -> tuple[float, float]:
+    facts = terrain.facts
+    if terrain.name in ("iso", "strips"):
+        a = terrain.feature_x
+        b = a + facts.get("length_m", 0.0)
+    elif terrain.name == "bump":
+        a = facts["x0_m"] - facts["W_m"] / 2
+        b = facts["x0_m"] + facts["W_m"] / 2
+    elif terrain.name == "ditch":
+        a = facts["x_start_m"]
+        b = a + facts["length_m"]
+    elif terrain.name == "step":
+        a = b = facts["edge_x_m"]
+    else:
+        return float(t[0]), float(t[-1])
+    front = x_base + FRONT_REACH
+    rear = x_base - REAR_REACH
+    inside = (front >= a - 0.1) & (rear <= b + 0.1)
+    if not inside.any():
+        return float(t[0]), float(t[-1])
+    idx = np.flatnonzero(inside)
+    return float(t[idx[0]]), float(t[idx[-1]])
+
+
+def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | None = None,
+                 speed: float | None = None, progress=None, terrain_params: dict | None = None,
+                 cutoff: float = ACC_CUTOFF_HZ) -> ScenarioResult:
+    """Run one scenario; *progress(fraction)* is called as it goes."""
+    import time as _time
+
+    sc = get_scenario(name)
+    cfg = cfg if cfg is not None else load_config()
+    v = sc.speed if speed is None else float(speed)
+    if not (0.01 <= v <= cfg["drive.max_speed"] * 1.5):
+        raise ScenarioError(f"speed {v} m/s is out of range; allowed 0.01 .. {cfg['drive.max_speed'] * 1.5:g} m/s")
+    params = dict(sc.terrain_params)
+    params.update(terrain_params or {})
+    terrain = make_terrain(sc.terrain, mu=cfg["contact.mu_static"], **params)
+    wall0 = _time.perf_counter()
+    tw = Twin(cfg, terrain, suspension)
+    sens = tw.info.sensors
+    names = ["cog_pos", "cog_linvel", "cog_linacc", "cog_angacc", "base_angvel", "base_quat", "base_pos"]
+    idx = np.concatenate([np.arange(sens[n][0], sens[n][0] + sens[n][1]) for n in names])
+    rows: list[np.ndarray] = []
+    times: list[float] = []
+
+    def rec(d):
+        rows.append(d.sensordata[idx])
+        times.append(d.time)
+
+    pen = 0.0
+    finite = True
+    tw.set_sprocket_speed(0.0, 0.0)
+    tw.advance(SETTLE)
+    omega = v / tw.r_s
+    duration = sc.distance / v
+    n_steps = int(math.ceil(duration / tw.control_period))
+    ramp = 0.2  # s: speed ramp, as the robot's own speed limits do
+    t0 = tw.time
+    for k in range(n_steps):
+        tt = tw.time - t0
+        w = omega * min(1.0, tt / ramp)
+        tw.set_sprocket_speed(w, w)
+        tw.step(rec)
+        pen = max(pen, tw.max_penetration())
+        if not tw.is_finite():
+            finite = False
+            break
+        if progress is not None and k % 50 == 0:
+            progress(k / n_steps)
+    if progress is not None:
+        progress(1.0)
+    data = np.array(rows)
+    t = np.array(times)
+    o = 0
+    cols = {}
+    for n in names:
+        dim = sens[n][1]
+        cols[n] = data[:, o:o + dim]
+        o += dim
+    quat = cols["base_quat"]
+    w_, x_, y_, z_ = quat.T
+    pitch = np.arcsin(np.clip(2 * (w_ * y_ - z_ * x_), -1, 1))
+    yaw = np.arctan2(2 * (w_ * z_ + x_ * y_), 1 - 2 * (y_ * y_ + z_ * z_))
+    # hull lateral axis (y) and forward axis (x) in world
+    yax = np.stack([2 * (x_ * y_ - w_ * z_), 1 - 2 * (x_ * x_ + z_ * z_), 2 * (y_ * z_ + w_ * x_)], axis=1)
+    xax = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
+    acc = cols["cog_linacc"] - np.array([0.0, 0.0, 9.81])
+    signals = {
+        "BV": cols["cog_linvel"][:, 2], "BA": acc[:, 2], "VA": acc[:, 2],
+        "AV": np.degrees((cols["base_angvel"] * yax).sum(axis=1)),
+        "AA": np.degrees((cols["cog_angacc"] * yax).sum(axis=1)),
+        "LA": (acc * xax).sum(axis=1),
+        "z": cols["cog_pos"][:, 2], "pitch": np.degrees(pitch), "x": cols["base_pos"][:, 0],
+    }
+    fs = 1.0 / tw.dt
+    for q in ("BA", "VA", "AA", "LA"):
+        signals[q] = lowpass(signals[q], fs, cutoff)
+    drive = t >= t0 + ramp
+    win = _event_window(terrain, signals["x"], t)
+    lo, hi = max(win[0], t0 + ramp), win[1]
+    sel = (t >= lo) & (t <= hi)
+    if sel.sum() < 10:
+        sel = drive
+    p2p = {q: float(np.ptp(signals[q][sel])) for q in sc.quantities}
+    rms = {q: float(np.sqrt(np.mean((signals[q][sel] - signals[q][sel].mean()) ** 2))) for q in sc.quantities}
+    if sc.terrain in ("bump",):
+        p2p["BV"] = float(np.ptp(signals["BV"][sel]))
+    xs = signals["x"][drive]
+    ts = t[drive]
+    ach = float((xs[-1] - xs[0]) / (ts[-1] - ts[0])) if len(ts) > 2 else 0.0
+    res = ScenarioResult(sc, suspension, t - t0, {k: np.asarray(v_) for k, v_ in signals.items()},
+                         (lo - t0, hi - t0), p2p, rms, pen, finite and bool(np.isfinite(data).all()), ach,
+                         dict(terrain.facts))
+    res.wall_time = _time.perf_counter() - wall0
+    return res

@@ -1,0 +1,47 @@
+"""polibot_sim: MuJoCo digital twin of the POLIBOT tracked robot (ament_python package).
+
+The ROS 2 Python wheels (ros-jazzy-*) are not listed in install_requires: on a
+full ROS 2 install they come from the distribution, in a venv
+scripts/setup_venv.sh installs them.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "polibot_sim"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="MuJoCo digital twin of the POLIBOT tracked robot, with ROS 2 Jazzy nodes",
+    maintainer="POLIBOT twin maintainers",
+    maintainer_email="polibot-sim@poliba.it",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
+    ],
+    install_requires=[
+        "mujoco>=3.3",
+        "numpy",
+        "scipy",
+        "matplotlib",
+        "pyyaml",
+        "pymap3d",
+        "tqdm",
+        "rosbags",
+        "mcap",
+    ],
+    extras_require={"test": ["pytest"]},
+    zip_safe=True,
+    entry_points={
+        "console_scripts": [
+            "polibot-sim = polibot_sim.cli:main",
+            "simulator = polibot_sim.nodes.simulator:main",
+        ],
+    },
+)
