@@ -295,15 +295,10 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                  f'<actuatorfrc name="{side}_motor_frc" actuator="{side}_motor"/>',
                  f'<actuatorfrc name="{side}_servo_frc" actuator="{side}_servo"/>']
 
-    # net contact force on every belt geom (world frame), for the traction fed back to the sprockets
-    for side in T.SIDES:
-        for suffix in BELT_GEOMS:
-            sens.append(f'<contact name="{side}_{suffix}_force" geom1="{side}_{suffix}" data="force" '
-                        f'reduce="netforce" num="1"/>')
     grav = "0 0 -9.81"
     xml = f"""<mujoco model="polibot">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{dt:.6g}" integrator="implicitfast" cone="elliptic" iterations="{int(g['simulation.solver_iterations'])}" gravity="{grav}">
+  <option timestep="{dt:.6g}" integrator="implicitfast" cone="pyramidal" iterations="{int(g['simulation.solver_iterations'])}" gravity="{grav}">
     <flag energy="disable"/>
   </option>
   <size memory="20M"/>

@@ -26,7 +26,10 @@ by ``polibot-sim model --info``:
    contact would ring at an artificial frequency, so dampratio = max(zeta, 1).
 4. ``solimp`` width = delta_max: the impedance ramps up over the same first
    millimetre over which Eq. (10) ramps the damping in.
-5. Friction: MuJoCo's cone holds true stiction, so below v_s the coefficient
+5. Friction cone: pyramidal (MuJoCo's default), measured 1.5x faster than the
+   elliptic cone on the ISO profile here (bench/rtf.py); its limit is exact
+   along the contact frame's tangent axes and up to ~30 % off between them.
+6. Friction: MuJoCo's cone holds true stiction, so below v_s the coefficient
    is mu_s (Adams' regularising ramp to zero at v = 0 is not needed); above,
    :func:`coulomb_mu` blends to mu_d with the same STEP as Adams.  The core
    updates each belt geom's coefficient from its slip speed every control

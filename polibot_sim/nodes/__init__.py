@@ -1,1 +1,1 @@
-"""ROS 2 nodes of the POLIBOT twin (run with `ros2 run polibot_sim <node>`)."""
+"""ROS 2 nodes (rclpy): ``simulator`` (POLIBOT's hardware interface on the twin)."""

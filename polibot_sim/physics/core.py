@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from ..config import RobotConfig, load_config
-from ..model.builder import BELT_GEOMS, build_model
+from ..model.builder import build_model
 from ..terrain import Terrain, make_terrain
 from .motor import Battery, MotorConstants
 
@@ -73,7 +73,9 @@ class Twin:
         self._servo_act = np.array([self.info.servo_actuators[s] for s in SIDES])
         self._servo_kv = m.actuator_gainprm[self._servo_act, 0].copy()
         self._mode = None
-        self._cf_adr = self.info.sensors[f"{SIDES[0]}_{BELT_GEOMS[0]}_force"][0]
+        self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+        self._traction_stale = True
+        self._electrical_stale = True
         self._linvel_adr = self.info.sensors["base_linvel"][0]
         self._angvel_adr = self.info.sensors["base_angvel"][0]
         self._pos_adr = self.info.sensors["base_pos"][0]
@@ -143,9 +145,22 @@ class Twin:
     def sprocket_angle(self) -> np.ndarray:
         return self.data.qpos[self._qadr].copy()
 
+    def traction_now(self) -> np.ndarray:
+        """Ground friction along each belt now (N, positive pushes the robot forward)."""
+        if self._mode != "voltage" and self._traction_stale:
+            self.traction[:] = self._traction(self.data.geom_xmat[self._belt_ids][:, 2::3])
+            self._traction_stale = False
+        return self.traction.copy()
+
     def sprocket_torque(self) -> np.ndarray:
-        """Drive torque at each sprocket (N m): servo or motor actuator force."""
-        return self.data.actuator_force[self._servo_act] + self.data.actuator_force[self._motor_act]
+        """Drive torque at each sprocket (N m).
+
+        Torque mode: the motor actuator's torque.  Speed mode: the servo's torque plus the torque that
+        moves the belt against the ground's traction (traction * pitch radius).
+        """
+        if self._mode == "voltage":
+            return self.data.actuator_force[self._motor_act].copy()
+        return self.data.actuator_force[self._servo_act] + self.traction_now() * self.r_s
 
     def _belt_update(self) -> None:
         m, d = self.model, self.data
@@ -162,9 +177,15 @@ class Twin:
         vx = v0[0] + w[1] * r[:, 2] - w[2] * r[:, 1] + zax[:, 0] * sv
         vy = v0[1] + w[2] * r[:, 0] - w[0] * r[:, 2] + zax[:, 1] * sv
         m.geom_friction[ids, 0] = self._friction_law(np.sqrt(vx * vx + vy * vy))
-        # traction along the belt, per side, from this step's contact forces
-        self.traction[:] = self._traction(zax)
-        d.qfrc_applied[self._dof] = -self.traction * self.r_s
+        # torque mode: the belt's traction loads the sprocket (the motor must supply it).  Speed mode:
+        # the speed is prescribed (the paper's kinematic input), so the load only sets the torque the
+        # servo supplies; it is computed when asked (sprocket_torque), not every period.
+        if self._mode == "voltage":
+            self.traction[:] = self._traction(zax)
+            d.qfrc_applied[self._dof] = -self.traction * self.r_s
+        else:
+            d.qfrc_applied[self._dof] = 0.0
+            self._traction_stale = True
 
     def _friction_law(self, v: np.ndarray) -> np.ndarray:
         """coulomb_mu, inlined for the hot path (same law; checked against it in the tests)."""
@@ -173,17 +194,39 @@ class Twin:
         return mu_s + (mu_d - mu_s) * u * u * (3.0 - 2.0 * u)
 
     def _traction(self, zax: np.ndarray) -> np.ndarray:
-        """Ground force along the belt on each side (N, positive pushes the robot forward).
+        """Friction force of the ground along the belt on each side (N, positive pushes the robot forward).
 
-        From the ``contact`` net-force sensors of the belt geoms (world frame; the sensor gives the
-        force the geom exerts, so the force on the belt is its negative).
+        Only the tangential (friction) part of each contact force counts: a normal force on a tilted pad
+        is not traction.  Vectorised over MuJoCo's contact list (elliptic cones: efc rows are the
+        normal and the two tangential forces in the contact frame).
         """
-        f = -self.data.sensordata[self._cf_adr:self._cf_adr + 3 * len(self._belt_ids)].reshape(-1, 3)
-        push = -self._belt_sign * (f * zax).sum(axis=1)
-        return np.bincount(self._belt_side, weights=push, minlength=2)
+        d = self.data
+        n = d.ncon
+        if n == 0:
+            return np.zeros(2)
+        con = d.contact
+        g = con.geom[:n]
+        k = np.maximum(self._geom_to_belt[g[:, 0]], self._geom_to_belt[g[:, 1]])
+        adr = con.efc_address[:n]
+        use = (adr >= 0) & (k >= 0)
+        if not use.any():
+            return np.zeros(2)
+        k, adr = k[use], adr[use]
+        fr = con.frame[:n][use]
+        ef = d.efc_force
+        if self._pyramidal:  # 4 pyramid edges per contact: tangential = mu (f0 - f1), mu (f2 - f3)
+            mu = con.friction[:n][use][:, 0]
+            f1 = mu * (ef[adr] - ef[adr + 1])
+            f2 = mu * (ef[adr + 2] - ef[adr + 3])
+        else:  # elliptic: rows are normal, t1, t2
+            f1, f2 = ef[adr + 1], ef[adr + 2]
+        ft = fr[:, 3:6] * f1[:, None] + fr[:, 6:9] * f2[:, None]  # on geom2
+        sgn = np.where(self._geom_to_belt[g[use, 1]] >= 0, -1.0, 1.0) * self._belt_sign[k]
+        push = (ft * zax[k]).sum(axis=1) * sgn
+        return np.bincount(self._belt_side[k], weights=push, minlength=2)
 
     def traction_from_contacts(self) -> np.ndarray:
-        """The same traction summed over MuJoCo's contact list (slow; the reference for tests)."""
+        """The same friction traction summed over MuJoCo's contact list (slow; the reference for tests)."""
         m, d = self.model, self.data
         zax = d.geom_xmat[self._belt_ids][:, 2::3]
         out = np.zeros(2)
@@ -195,7 +238,7 @@ class Twin:
             if k < 0 or c.efc_address < 0:
                 continue
             mujoco.mj_contactForce(m, d, i, f6)
-            fw = c.frame.reshape(3, 3).T @ f6[:3]  # force on geom2, world frame
+            fw = c.frame.reshape(3, 3)[1:].T @ f6[1:3]  # friction force on geom2, world frame
             if self._geom_to_belt[g2] < 0:
                 fw = -fw
             out[self._belt_side[k]] += -self._belt_sign[k] * float(fw @ zax[k])
@@ -207,10 +250,20 @@ class Twin:
             self.voltage = self.data.ctrl[self._motor_act].copy()
             self.current = self.motor.current_from_voltage(self.voltage, om)
         else:
-            tq = self.data.actuator_force[self._servo_act]
+            self._electrical_stale = True
+            return
+        self.battery.update(self.voltage, self.current)
+
+    def electrical(self) -> tuple[np.ndarray, np.ndarray]:
+        """Motor voltages and currents now (speed mode: from the torque the servo supplies)."""
+        if self._mode != "voltage" and self._electrical_stale:
+            om = self.data.qvel[self._dof]
+            tq = self.sprocket_torque()
             self.current = self.motor.current_from_torque(tq, om)
             self.voltage = self.motor.voltage_for(tq, om)
-        self.battery.update(self.voltage, self.current)
+            self.battery.update(self.voltage, self.current)
+            self._electrical_stale = False
+        return self.voltage.copy(), self.current.copy()
 
     def step(self, record=None) -> None:
         """Advance one control period; *record(data)*, if given, is called after every physics step."""

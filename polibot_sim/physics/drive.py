@@ -113,39 +113,56 @@ class DriveParams:
                    cfg["drive.max_accel"], cfg["drive.speed_loop_kp"], cfg["drive.speed_loop_ki"])
 
 
+SPEED_CONTROLS = ("pi", "servo")
+
+
 @dataclass
 class DriveOutput:
-    duty: np.ndarray  # [left, right] in [-1, 1]
-    source: str  # 'cmd_vel', 'pwm' or 'none'
+    kind: str  # 'duty': apply with Twin.set_duty; 'speed': apply with Twin.set_sprocket_speed
+    value: np.ndarray  # [left, right]: duty in [-1, 1] or sprocket speed, rad/s
+    source: str  # the command source in force: 'cmd_vel', 'pwm' or 'none' (never commanded)
     stopped: bool  # the watchdog has stopped the motors
-    target_speed: np.ndarray  # sprocket speed targets, rad/s (after the limits); zeros in PWM mode
+    target_speed: np.ndarray  # sprocket speed targets, rad/s, after the limits (zeros in PWM mode)
+
+    def apply(self, twin) -> None:
+        if self.kind == "duty":
+            twin.set_duty(*self.value)
+        else:
+            twin.set_sprocket_speed(*self.value)
 
 
 class DriveController:
-    """Command sources, limits, PI speed loop and watchdog of the drive, stepped once per control period.
+    """Command sources, limits, speed loop and watchdog of the drive, stepped once per control period.
 
-    ``set_velocity(v, w, now)`` or ``set_pwm(left, right, now)`` set the command (the newest wins);
-    ``update(now, sprocket_speed, battery_voltage, dt)`` returns the duty to apply.  When the watchdog
-    expires the speed targets go to zero at once (not ramped: the hardware stops) and, in PWM mode, the
-    duty goes to zero.
+    ``set_velocity(v, w, now)`` or ``set_pwm(left, right, now)`` set the command (the newest source wins);
+    ``update(now, sprocket_speed, battery_voltage, dt)`` returns what to apply for the next period.
+    Velocity commands become rate-limited sprocket speed targets, then either a duty from the PI loop
+    through the motor model (``speed_control='pi'``, the robot's own controller) or the targets themselves
+    for the twin's ideal speed servo (``'servo'``, as the paper drives its model).  PWM commands are
+    duties, clamped to [-1, 1].  When the watchdog expires the speed targets drop to zero at once (the
+    hardware stops; no ramp) and a PWM duty goes to zero.  Before any command the tracks are held at zero
+    speed.
     """
 
-    def __init__(self, params: DriveParams, cmd_timeout: float = 0.5):
+    def __init__(self, params: DriveParams, cmd_timeout: float = 0.5, speed_control: str = "pi"):
+        if speed_control not in SPEED_CONTROLS:
+            raise ValueError(f"speed_control must be one of {SPEED_CONTROLS}, got {speed_control!r}")
         self.p = params
+        self.speed_control = speed_control
         self.limiter = RateLimiter(params.max_accel)
         self.pi = PISpeedLoop(params.kp, params.ki)
         self.watchdog = Watchdog(cmd_timeout)
         self.reset()
 
     @classmethod
-    def from_config(cls, cfg, cmd_timeout: float = 0.5) -> "DriveController":
-        return cls(DriveParams.from_config(cfg), cmd_timeout)
+    def from_config(cls, cfg, cmd_timeout: float = 0.5, speed_control: str = "pi") -> "DriveController":
+        return cls(DriveParams.from_config(cfg), cmd_timeout, speed_control)
 
     def reset(self) -> None:
         self.source = "none"
         self._track_cmd = np.zeros(2)
         self._pwm = np.zeros(2)
-        self._enter_velocity = False
+        self._enter_velocity = True
         self.limiter.reset(0.0)
         self.pi.reset()
         self.watchdog.reset()
@@ -169,23 +186,21 @@ class DriveController:
 
     def update(self, now: float, sprocket_speed, battery_voltage: float, dt: float) -> DriveOutput:
         omega = np.asarray(sprocket_speed, dtype=float)
-        r = self.p.sprocket_radius
         stopped = self.watchdog.expired(now)
         if self.source == "pwm":
-            return DriveOutput(np.zeros(2) if stopped else self._pwm.copy(), "pwm", stopped, np.zeros(2))
-        if self.source == "none":
-            # never commanded: hold still with the speed loop (a robot at power-up brakes its tracks)
-            pass
+            self._enter_velocity = True
+            return DriveOutput("duty", np.zeros(2) if stopped else self._pwm.copy(), "pwm", stopped, np.zeros(2))
+        r = self.p.sprocket_radius
         if self._enter_velocity:
-            # bumpless start of the velocity mode: ramp from the tracks' present speed, fresh integrator
+            # bumpless entry into velocity control: ramp from the tracks' present speed, fresh integrator
             self.limiter.reset(omega * r)
             self.pi.reset()
             self._enter_velocity = False
         if stopped:
             self.limiter.reset(0.0)
-            track = np.zeros(2)
+            target = np.zeros(2)
         else:
-            track = self.limiter.update(self._track_cmd, dt)
-        target = track / r
-        duty = self.pi.update(target, omega, battery_voltage, dt)
-        return DriveOutput(duty, self.source, stopped, target)
+            target = self.limiter.update(self._track_cmd, dt) / r
+        if self.speed_control == "servo":
+            return DriveOutput("speed", target.copy(), self.source, stopped, target)
+        return DriveOutput("duty", self.pi.update(target, omega, battery_voltage, dt), self.source, stopped, target)

@@ -66,9 +66,10 @@ SCENARIOS: dict[str, Scenario] = {
     "bump_0.25": Scenario("bump_0.25", "bump", 0.25, 3.0, ("BV", "BA", "AV", "AA"), "bump_0.25"),
     "ditch": Scenario("ditch", "ditch", 0.10, 2.6, ("VA", "LA"), "ditch"),
     "step": Scenario("step", "step", 0.50, 2.2, ("VA",), "step"),
-    "iso": Scenario("iso", "iso", 0.50, 11.5, ("VA",), "iso"),
-    "strips_0.1": Scenario("strips_0.1", "strips", 0.10, 4.6, ("VA",), "strips_0.1"),
-    "strips_0.2": Scenario("strips_0.2", "strips", 0.20, 4.6, ("VA",), "strips_0.2"),
+    # seed 12: the first seed (of 0-59) whose 10 m class F profile has the paper's RMS, 0.0383 m
+    "iso": Scenario("iso", "iso", 0.50, 11.5, ("VA",), "iso", {"seed": 12}),
+    "strips_0.1": Scenario("strips_0.1", "strips", 0.10, 6.6, ("VA",), "strips_0.1"),
+    "strips_0.2": Scenario("strips_0.2", "strips", 0.20, 6.6, ("VA",), "strips_0.2"),
     "flat": Scenario("flat", "flat", 0.55, 3.0, ("VA",), "flat"),
 }
 CHALLENGING = ("bump", "ditch", "step", "iso")

@@ -10,7 +10,9 @@ F 16384, G 65536, H 262144 (each class x4).  Synthesis over the band
 Its theoretical variance is the PSD integrated over the band,
 sigma^2 = G_d(n0) n0^2 (1/n1 - 1/n2) for w = 2.  The paper's class F profile
 (RMS 0.0383 m) fits the band n1 = 0.1 cycles/m (a 10 m profile) up to
-n2 = 10 cycles/m (0.1 m wavelength), for which sigma = 0.0403 m.
+n2 = 4 cycles/m (0.25 m wavelength; shorter waves are below the belt's
+pads), for which sigma = 0.0400 m.  Each frequency bin's amplitude carries the
+exact integral of the PSD over the bin.
 """
 from __future__ import annotations
 
@@ -54,15 +56,18 @@ def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, se
         raise TerrainError(f"ISO band [{n1}, {n2}] cycles/m is invalid; need 0 < n1 < n2 <= {0.5 / dx:g} (Nyquist)")
     gd0 = ISO_CLASSES[cls]
     rng = np.random.default_rng(seed)
-    n_freq = max(16, int(round((n2 - n1) / n1)) + 1)
-    n = np.linspace(n1, n2, n_freq)
-    dn = n[1] - n[0]
-    amp = np.sqrt(2.0 * gd0 * (n / N0) ** (-waviness) * dn)
+    # bins of width n1 (the profile's own frequency resolution); each bin's amplitude carries the
+    # exact integral of the PSD over the bin, so the sum's variance equals the band integral
+    n_freq = max(16, int(round((n2 - n1) / n1)))
+    edges = np.linspace(n1, n2, n_freq + 1)
+    n = 0.5 * (edges[:-1] + edges[1:])
+    if abs(waviness - 1.0) < 1e-12:
+        band_int = gd0 * N0 * np.log(edges[1:] / edges[:-1])
+    else:
+        band_int = gd0 * N0 ** waviness * (edges[:-1] ** (1 - waviness) - edges[1:] ** (1 - waviness)) / (waviness - 1)
+    amp = np.sqrt(2.0 * band_int)
     phi = rng.uniform(0.0, 2.0 * np.pi, n_freq)
     x = np.arange(0.0, length + 0.5 * dx, dx)
     h = (amp[None, :] * np.cos(2.0 * np.pi * n[None, :] * x[:, None] + phi[None, :])).sum(axis=1)
-    if abs(waviness - 2.0) < 1e-12:
-        var = gd0 * N0 ** 2 * (1.0 / n1 - 1.0 / n2)
-    else:
-        var = float(np.sum(amp ** 2) / 2.0)
+    var = float(np.sum(band_int))
     return IsoProfile(x, h, cls, gd0, (float(n1), float(n2)), int(seed), float(np.sqrt(var)))

@@ -72,30 +72,46 @@ def flat(mu: float = 0.9, **_) -> Terrain:
 
 
 def strips(mu: float = 0.9, n: int = 24, width: float = 0.06, gap: float = 0.10,
-           heights: list[float] | None = None, **_) -> Terrain:
-    """Track of rigid strips (paper 3.2.1, Fig. 6): 60 mm wide, 100 mm apart, 65-125 mm high."""
+           heights: list[float] | None = None, ramp: float = 1.0, **_) -> Terrain:
+    """Track of rigid strips (paper 3.2.1, Fig. 6): 60 mm wide, 100 mm apart, 65-125 mm high.
+
+    The robot rides on the strips' tops, its belt bridging the gaps, so the track starts with a ramp
+    up to the first strip and ends with one down.  Fig. 6 (heights of the first five strips) is not
+    in the text: the heights here rise and fall between 65 and 125 mm in 10 mm steps (assumed).
+    """
     if heights is None:
-        # Assumed order (Fig. 6 is not in the text): heights rise and fall between 65 and 125 mm.
-        cycle = [0.065, 0.080, 0.095, 0.110, 0.125, 0.110, 0.095, 0.080]
+        cycle = [0.065 + 0.010 * k for k in range(7)] + [0.115 - 0.010 * k for k in range(5)]
         heights = [cycle[i % len(cycle)] for i in range(n)]
-    if width <= 0 or gap <= 0 or any(hh <= 0 for hh in heights):
-        raise TerrainError(f"strips: width {width}, gap {gap} and heights must be positive")
-    x0 = TRACK_START + FRONT_REACH + 0.35
+    if width <= 0 or gap <= 0 or any(hh <= 0 for hh in heights) or ramp <= 0:
+        raise TerrainError(f"strips: width {width}, gap {gap}, ramp {ramp} and heights must be positive")
+    x0 = TRACK_START + FRONT_REACH + 0.2 + ramp
+    length = len(heights) * (width + gap) - gap
+    g = _ground(mu, "0.6 0.6 0.65 1")
     geoms = [_plane(mu)]
-    px, ph = [-100.0], [0.0]
+    px, ph = [-100.0, x0 - ramp], [0.0, 0.0]
+    for name, xa, xb, ha, hb in (("ramp_up", x0 - ramp, x0, 0.0, heights[0]),
+                                 ("ramp_down", x0 + length, x0 + length + ramp, heights[-1], 0.0)):
+        ang = math.atan2(hb - ha, xb - xa)
+        half = math.hypot(xb - xa, hb - ha) / 2
+        th = 0.02
+        cx = (xa + xb) / 2 + math.sin(ang) * th
+        cz = (ha + hb) / 2 - math.cos(ang) * th
+        q = (math.cos(-ang / 2), 0.0, math.sin(-ang / 2), 0.0)
+        geoms.append(f'<geom name="{name}" type="box" size="{half:.5f} 1.0 {th:.4f}" pos="{cx:.5f} 0 {cz:.5f}" '
+                     f'quat="{q[0]:.8f} 0 {q[2]:.8f} 0" {g}/>')
     for i, hh in enumerate(heights):
         xa = x0 + i * (width + gap)
         geoms.append(f'<geom name="strip{i}" type="box" size="{width / 2:.4f} 1.0 {hh / 2:.4f}" '
-                     f'pos="{xa + width / 2:.4f} 0 {hh / 2:.4f}" {_ground(mu, "0.6 0.6 0.65 1")}/>')
+                     f'pos="{xa + width / 2:.4f} 0 {hh / 2:.4f}" {g}/>')
         px += [xa - 1e-6, xa, xa + width, xa + width + 1e-6]
-        ph += [0.0, hh, hh, 0.0]
-    px.append(100.0)
-    ph.append(0.0)
-    length = len(heights) * (width + gap) - gap
+        ph += [0.0 if i else heights[0], hh, hh, 0.0 if i < len(heights) - 1 else heights[-1]]
+    px += [x0 + length + ramp, 100.0]
+    ph += [0.0, 0.0]
     return Terrain("strips", f"{len(heights)} rigid strips {width * 1e3:.0f} mm wide, {gap * 1e3:.0f} mm apart, "
-                   f"{min(heights) * 1e3:.0f}-{max(heights) * 1e3:.0f} mm high", geoms="".join(geoms),
-                   profile_x=np.array(px), profile_h=np.array(ph), feature_x=x0,
-                   facts={"strip_width_m": width, "gap_m": gap, "heights_m": list(heights), "length_m": length})
+                   f"{min(heights) * 1e3:.0f}-{max(heights) * 1e3:.0f} mm high, {ramp:g} m ramps",
+                   geoms="".join(geoms), profile_x=np.array(px), profile_h=np.array(ph), feature_x=x0,
+                   facts={"strip_width_m": width, "gap_m": gap, "heights_m": [round(h_, 4) for h_ in heights],
+                          "length_m": length, "ramp_m": ramp})
 
 
 def bump(mu: float = 0.9, H: float = 0.035, W: float = 0.070, run_up: float = 0.9, dx: float = 0.004, **_) -> Terrain:
@@ -164,7 +180,8 @@ def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int =
                         f"{p.band[0]:.3g}-{p.band[1]:.3g} cycles/m, seed {seed}", xs, hs, mu,
                         feature_x=float(x[0]),
                         facts={"class": p.iso_class, "Gd_n0_m3": p.gd_n0, "band_cycles_per_m": list(p.band),
-                               "length_m": length, "seed": seed, "rms_m": p.rms, "rms_theory_m": p.rms_theory,
+                               "length_m": length, "seed": seed, "rms_m": float(np.sqrt(np.mean((h - h.mean()) ** 2))),
+                               "rms_theory_m": p.rms_theory,
                                "paper_rms_m": 0.0383})
     return t
 

@@ -1,0 +1,30 @@
+# Parameters of the simulator node (polibot_sim/nodes/simulator.py), with their defaults.
+# python -m polibot_sim.nodes.simulator --ros-args --params-file config/simulator.yaml
+simulator:
+  ros__parameters:
+    config: ""  # robot config file (YAML with value/unit/source leaves); empty = the bundled config/polibot.yaml
+    terrain: flat  # terrain name accepted by polibot_sim.terrain.make_terrain: flat, strips, bump, ditch, step, iso, slope, iso_a .. iso_h
+    suspension: unlocked  # suspension: 'unlocked' (swing arms free) or 'locked' (rigid)
+    initial_pose:
+      x: -0.7  # initial x of base_link in odom, m (the terrains place their features for a start at -0.7 m)
+      y: 0.0  # initial y of base_link in odom, m (height-field terrains are 2 m wide about y = 0)
+      yaw: 0.0  # initial heading, rad, ENU (0 = facing east, counter-clockwise positive)
+    origin:
+      latitude: 44.956833  # geodetic latitude of the odom/map origin, deg WGS84
+      longitude: 7.55721  # geodetic longitude of the odom/map origin, deg WGS84
+      altitude: 240.0  # ellipsoidal height of the odom/map origin, m WGS84
+    noise: true  # add the config's Gaussian sensor noise (false = exact physics values; encoders still quantise)
+    seed: 0  # seed of the sensor noise generator
+    rates:
+      imu: 100.0  # /imu/data rate, Hz of simulation time (0 = off)
+      gps: 10.0  # /gps/fix and /gps/aux/fix rate, Hz of simulation time (0 = off)
+      joint_states: 50.0  # /joint_states rate, Hz of simulation time (0 = off)
+      motors_current: 50.0  # /motors/current rate, Hz of simulation time (0 = off)
+      battery: 10.0  # /battery rate, Hz of simulation time (0 = off)
+      ground_truth: 50.0  # /ground_truth/odom rate, Hz of simulation time (0 = off)
+      clock: 100.0  # /clock rate, Hz of simulation time (at most one per control period; 0 = off)
+    cmd_timeout: 0.5  # command watchdog, s of simulation time: no /cmd_vel or /motors/pwm for this long drives the motors to zero
+    cmd_vel_stamped: false  # subscribe /cmd_vel as geometry_msgs/TwistStamped instead of Twist
+    speed_control: servo  # how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM duty through the DC motor model; 'servo' = the twin's ideal sprocket speed servo
+    real_time_factor: 1.0  # simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible
+    diagnostics_period: 5.0  # wall-clock seconds between real-time-factor log lines and /diagnostics messages

@@ -1,0 +1,195 @@
+"""``polibot-sim``: the command-line front end (thin: parsing, printing, files).
+
+    polibot-sim scenario NAME [--suspension locked|unlocked|both] [--speed V] [--out DIR] [--json FILE]
+    polibot-sim scenario --all [--out DIR] [--json FILE]
+    polibot-sim static [--json FILE]
+    polibot-sim model [--terrain T] [--suspension S] [--xml FILE]
+    polibot-sim terrain NAME [--iso-class F] [--seed N] [--length L]
+
+Bad input prints one line ``polibot-sim: error: ...`` and exits with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import UserError
+
+
+def _progress(desc: str, enabled: bool):
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+    bar = tqdm(total=100, desc=desc, leave=False, file=sys.stderr, bar_format="{desc} {percentage:3.0f}%|{bar}|")
+
+    def cb(frac: float) -> None:
+        bar.n = int(frac * 100)
+        bar.refresh()
+    return cb, bar
+
+
+def _load_cfg(path):
+    from .config import load_config
+    return load_config(path)
+
+
+def cmd_scenario(args) -> int:
+    from .scenarios.report import plot_scenario, scenario_table, write_json
+    from .scenarios.runner import CHALLENGING, SCENARIOS, get_scenario, run_scenario
+
+    cfg = _load_cfg(args.config)
+    if args.all:
+        names = list(SCENARIOS)
+        states = ("locked", "unlocked")
+    else:
+        if not args.name:
+            raise UserError("scenario: give a NAME or --all; names: " + ", ".join(SCENARIOS))
+        get_scenario(args.name)
+        names = [args.name]
+        states = ("locked", "unlocked") if args.suspension == "both" else (args.suspension,)
+    if args.speed is not None and len(names) > 1:
+        raise UserError("--speed applies to one scenario, not --all")
+    out = Path(args.out) if args.out else None
+    show = not args.quiet and sys.stderr.isatty()
+    all_json, sections = [], []
+    for name in names:
+        res = {}
+        for st in states:
+            cb, bar = _progress(f"{name} [{st}]", show)
+            try:
+                res[st] = run_scenario(name, st, cfg, speed=args.speed, progress=cb, cutoff=args.cutoff)
+            finally:
+                if bar is not None:
+                    bar.close()
+            all_json.append(res[st].as_json())
+        table = scenario_table(res)
+        sections.append(table)
+        print(table + "\n", flush=True)
+        if out is not None and not args.no_plots:
+            png = plot_scenario(res, out / f"{name}.png")
+            sections.append(f"\n![{name}]({png.name})\n")
+    if args.all:
+        from .scenarios.paper import paper_ratio
+        ratio = ["### Suspension benefit in the challenging scenarios", "",
+                 "| scenario | RMS unlocked/locked (twin) | paper |", "|---|---|---|"]
+        by = {(j["scenario"], j["suspension"]): j for j in all_json}
+        for n in CHALLENGING:
+            q = "bounce_acceleration" if n == "bump" else "vertical_acceleration"
+            r = by[(n, "unlocked")]["rms"][q] / by[(n, "locked")]["rms"][q]
+            pr = paper_ratio(n, "BA" if n == "bump" else "VA")
+            ratio.append(f"| {n} | {r:.2f} | {pr:.2f} |")
+        print("\n".join(ratio))
+        sections.append("\n".join(ratio))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        summary = out / "summary.md"
+        tmp = summary.with_name("summary.md.tmp")
+        tmp.write_text("# polibot_sim scenarios beside the paper (Tables V-VIII, Fig. 9)\n\n"
+                       + "\n\n".join(sections) + "\n")
+        tmp.replace(summary)
+        print(f"\nwrote {summary}", file=sys.stderr)
+    if args.json:
+        write_json(all_json if len(all_json) > 1 else all_json[0], Path(args.json))
+    return 0
+
+
+def cmd_static(args) -> int:
+    from .scenarios.report import static_table, write_json
+    from .scenarios.static_tests import run_static_tests
+
+    cfg = _load_cfg(args.config)
+    res = run_static_tests(cfg, alpha_deg=args.alpha)
+    print(static_table(res))
+    if args.json:
+        write_json(res.as_json(), Path(args.json))
+    return 0
+
+
+def cmd_model(args) -> int:
+    from .model.builder import build_model, build_xml, static_setup
+    from .terrain import make_terrain
+
+    cfg = _load_cfg(args.config)
+    terrain = make_terrain(args.terrain, mu=cfg["contact.mu_static"])
+    m, info = build_model(cfg, terrain, args.suspension)
+    st = static_setup(cfg)
+    cm = info.contact_mapping
+    print(f"model: {m.nbody - 1} bodies, {m.nv} dof, {m.ngeom} geoms, timestep {m.opt.timestep:g} s, "
+          f"suspension {args.suspension}, terrain {terrain.name}")
+    print(f"mass {sum(m.body_mass):.3f} kg; belt tension at rest {st['belt_tension']['left']:.1f} N "
+          f"(target {cfg['track.initial_tension']:g} N), tensioner reference {st['tensioner_ref']['left'] * 1e3:.1f} mm")
+    print("contact mapping (Eq. 9-10 -> MuJoCo): "
+          + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in cm.items()))
+    if args.xml:
+        xml = build_xml(cfg, terrain, args.suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"])
+        Path(args.xml).write_text(xml)
+        print(f"wrote {args.xml}")
+    return 0
+
+
+def cmd_terrain(args) -> int:
+    from .terrain import make_terrain
+
+    params = {}
+    if args.iso_class:
+        params["iso_class"] = args.iso_class
+    if args.seed is not None:
+        params["seed"] = args.seed
+    if args.length is not None:
+        params["length"] = args.length
+    t = make_terrain(args.name, **params)
+    print(f"{t.name}: {t.description}")
+    for k, v in t.facts.items():
+        print(f"  {k}: {v}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="polibot-sim", description="POLIBOT digital twin")
+    p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("scenario", help="run a paper scenario and print its table beside the paper's")
+    s.add_argument("name", nargs="?", help="bump, bump_0.25, ditch, step, iso, strips_0.1, strips_0.2, flat")
+    s.add_argument("--all", action="store_true", help="every scenario, both suspension states, one summary")
+    s.add_argument("--suspension", choices=("locked", "unlocked", "both"), default="both")
+    s.add_argument("--speed", type=float, default=None, help="override the scenario speed (m/s)")
+    s.add_argument("--cutoff", type=float, default=30.0, help="acceleration measurement bandwidth, Hz (0: raw)")
+    s.add_argument("--out", default=None, help="folder for PNG plots and summary.md")
+    s.add_argument("--json", default=None, help="write the numbers as JSON")
+    s.add_argument("--no-plots", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.set_defaults(func=cmd_scenario)
+    s = sub.add_parser("static", help="virtual static tests of paper 3.1 (Tables II-III)")
+    s.add_argument("--alpha", type=float, default=15.0, help="tilt angle of the z_G test, deg")
+    s.add_argument("--json", default=None)
+    s.set_defaults(func=cmd_static)
+    s = sub.add_parser("model", help="build the model and print its facts (contact mapping, tension)")
+    s.add_argument("--terrain", default="flat")
+    s.add_argument("--suspension", choices=("locked", "unlocked"), default="unlocked")
+    s.add_argument("--xml", default=None, help="write the MJCF to this file")
+    s.set_defaults(func=cmd_model)
+    s = sub.add_parser("terrain", help="build a terrain and print its facts (e.g. the ISO profile RMS)")
+    s.add_argument("name")
+    s.add_argument("--iso-class", default=None)
+    s.add_argument("--seed", type=int, default=None)
+    s.add_argument("--length", type=float, default=None)
+    s.set_defaults(func=cmd_terrain)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"polibot-sim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("polibot-sim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

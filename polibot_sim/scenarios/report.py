@@ -1,0 +1,122 @@
+"""Tables beside the paper's, PNG plots like Figs. 17-25, and the Markdown summary of ``--all``."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .paper import PAPER, QUANTITY_NAMES, UNITS, paper_ratio
+from .runner import ScenarioResult
+
+
+def _fmt(v: float | None) -> str:
+    if v is None:
+        return "-"
+    a = abs(v)
+    if a != 0 and (a >= 1e4 or a < 1e-2):
+        return f"{v:.3g}"
+    return f"{v:.3f}" if a < 10 else f"{v:.2f}"
+
+
+def scenario_table(results: dict[str, ScenarioResult]) -> str:
+    """Markdown table of one scenario in one or both suspension states, beside the paper's values."""
+    any_r = next(iter(results.values()))
+    sc = any_r.scenario
+    paper = PAPER.get(sc.paper_key, {})
+    lines = [f"### {sc.name} ({sc.speed:g} m/s) - paper {paper.get('table', '-')}", "",
+             "| metric | quantity | unit | locked | unlocked | paper locked | paper unlocked |",
+             "|---|---|---|---|---|---|---|"]
+    for kind in ("p2p", "rms"):
+        for q in sc.quantities:
+            lo = results.get("locked")
+            un = results.get("unlocked")
+            pv = paper.get(kind, {}).get(q, (None, None)) if kind in paper else (None, None)
+            if kind == "rms" and "sim_rms_VA" in paper and q == "VA":
+                pv = (None, paper["sim_rms_VA"])
+            lines.append(f"| {'peak-to-peak' if kind == 'p2p' else 'RMS'} | {QUANTITY_NAMES[q]} ({q}) | {UNITS[q]} | "
+                         f"{_fmt(getattr(lo, kind)[q]) if lo else '-'} | {_fmt(getattr(un, kind)[q]) if un else '-'} | "
+                         f"{_fmt(pv[0])} | {_fmt(pv[1])} |")
+    if "locked" in results and "unlocked" in results:
+        q = "BA" if "BA" in sc.quantities else "VA"
+        ours = results["unlocked"].rms[q] / results["locked"].rms[q]
+        pr = paper_ratio(sc.paper_key, q)
+        lines += ["", f"RMS {QUANTITY_NAMES[q]} unlocked/locked: **{ours:.2f}** (paper {_fmt(pr)})"]
+    r0 = any_r
+    lines += ["", f"event window {r0.window[0]:.2f}-{r0.window[1]:.2f} s; achieved speed "
+              + ", ".join(f"{k} {v.achieved_speed:.3f} m/s" for k, v in results.items())
+              + "; max ground penetration " + ", ".join(f"{k} {v.max_penetration * 1e3:.1f} mm" for k, v in results.items())]
+    if sc.terrain == "iso":
+        f = r0.terrain_facts
+        lines.append(f"ISO 8608 class {f['class']}, {f['length_m']:g} m, band {f['band_cycles_per_m'][0]:.3g}-"
+                     f"{f['band_cycles_per_m'][1]:.3g} cycles/m, seed {f['seed']}: profile RMS {f['rms_m']:.4f} m "
+                     f"(theory {f['rms_theory_m']:.4f} m; paper 0.0383 m)")
+    return "\n".join(lines)
+
+
+def plot_scenario(results: dict[str, ScenarioResult], path: Path) -> Path:
+    """PNG like the paper's Figs. 17-25: response vs time, both suspension states overlaid."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sc = next(iter(results.values())).scenario
+    if sc.terrain == "bump":
+        panels = [("z", "bounce displacement (m)"), ("BA", "bounce acceleration (m/s$^2$)"),
+                  ("pitch", "pitch angle (deg)"), ("AA", "pitch acceleration (deg/s$^2$)")]
+    elif sc.terrain == "ditch":
+        panels = [("VA", "vertical acceleration (m/s$^2$)"), ("LA", "longitudinal acceleration (m/s$^2$)")]
+    else:
+        panels = [("z", "CoG height (m)"), ("VA", "vertical acceleration (m/s$^2$)")]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.4 * len(panels)), sharex=True)
+    axes = np.atleast_1d(axes)
+    colors = {"locked": "tab:red", "unlocked": "tab:blue"}
+    for ax, (key, label) in zip(axes, panels):
+        for state, r in results.items():
+            y = r.signals[key]
+            if key == "z":
+                y = y - y[0]
+            ax.plot(r.t, y, color=colors[state], lw=0.9, label=f"{state} suspension")
+        r0 = next(iter(results.values()))
+        ax.axvspan(*r0.window, color="0.9", zorder=0)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"{sc.name}: {sc.speed:g} m/s (grey: event window)")
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def write_json(obj, path: Path) -> None:
+    """Write JSON atomically (nothing half-written on failure)."""
+    path = Path(path)
+    if path.parent and not path.parent.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float))
+    os.replace(tmp, path)
+
+
+def static_table(res) -> str:
+    j = res.as_json()
+    c = j["cog_mm"]
+    I = j["inertia_kg_m2"]
+    rows = ["### Static tests (paper 3.1, Tables II-III)", "",
+            "| quantity | twin (virtual test) | paper measured | paper simulated |", "|---|---|---|---|",
+            f"| mass (kg) | {res.mass_model:.2f} (scales: {res.mass_scale:.2f}) | 97 | 97 |",
+            f"| x_G (mm), Eq. (6) | {c['x_G']:.1f} | -52 | -56 |",
+            f"| y_G (mm), Eq. (7) | {c['y_G']:.1f} | 8 | 0 |",
+            f"| z_G (mm), Eq. (8), alpha {res.alpha_deg:.1f} deg | {c['z_G']:.1f} | -100 | -99 |",
+            f"| Ixx (kg m^2) | {I['Ixx']:.2f} | - | 8.1 |",
+            f"| Iyy (kg m^2) | {I['Iyy']:.2f} | - | 6.3 |",
+            f"| Izz (kg m^2) | {I['Izz']:.2f} | - | 10.1 |",
+            f"| Ixz (kg m^2) | {I['Ixz']:.3f} | - | - |"]
+    return "\n".join(rows)

@@ -1,0 +1,73 @@
+"""IMU: attitude (ENU, heading included), angular rate and specific force (gravity included, REP-145)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions (w, x, y, z)."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def quat_yaw(q: np.ndarray) -> float:
+    """Heading (rad, about world z) of quaternion (w, x, y, z)."""
+    w, x, y, z = q
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (body to world) of unit quaternion (w, x, y, z)."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+@dataclass
+class ImuReading:
+    stamp: float  # simulation time, s
+    orientation: np.ndarray  # (w, x, y, z): imu_link in the ENU world frame
+    angular_velocity: np.ndarray  # rad/s, imu_link frame
+    linear_acceleration: np.ndarray  # m/s^2, imu_link frame, gravity included (+9.81 z at rest)
+    orientation_covariance: np.ndarray  # 3x3 (rad^2), about the body axes
+    angular_velocity_covariance: np.ndarray  # 3x3
+    linear_acceleration_covariance: np.ndarray  # 3x3
+
+
+class Imu:
+    """Reads the twin's ``imu_quat``, ``imu_gyro`` and ``imu_acc`` sensors and adds white Gaussian noise.
+
+    Orientation noise is a small rotation about the body axes (each component N(0, sigma_o^2)).
+    Covariances are the config's sigmas squared (the sensor's specification), noise on or off.
+    """
+
+    def __init__(self, twin, cfg, rng: np.random.Generator | None):
+        self.twin = twin
+        self.rng = rng
+        self.sigma_o = float(cfg["sensors.imu_orientation_noise"])
+        self.sigma_g = float(cfg["sensors.imu_gyro_noise"])
+        self.sigma_a = float(cfg["sensors.imu_accel_noise"])
+        self.orientation_covariance = np.eye(3) * self.sigma_o ** 2
+        self.angular_velocity_covariance = np.eye(3) * self.sigma_g ** 2
+        self.linear_acceleration_covariance = np.eye(3) * self.sigma_a ** 2
+
+    def read(self) -> ImuReading:
+        tw = self.twin
+        q = tw.sensor("imu_quat")
+        gyro = tw.sensor("imu_gyro")
+        acc = tw.sensor("imu_acc")
+        if self.rng is not None:
+            d = self.rng.normal(0.0, self.sigma_o, 3)
+            q = quat_mul(q, np.concatenate([[1.0], 0.5 * d]))
+            q /= np.linalg.norm(q)
+            gyro = gyro + self.rng.normal(0.0, self.sigma_g, 3)
+            acc = acc + self.rng.normal(0.0, self.sigma_a, 3)
+        return ImuReading(tw.time, q, gyro, acc, self.orientation_covariance.copy(),
+                          self.angular_velocity_covariance.copy(), self.linear_acceleration_covariance.copy())
