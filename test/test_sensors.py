@@ -36,7 +36,7 @@ def test_noise_off_gives_the_physics_values_exactly(twin):
         lat, lon, alt = pymap3d.enu2geodetic(*enu, lat0, lon0, h0)
         assert (fix.latitude, fix.longitude, fix.altitude) == pytest.approx((lat, lon, alt), rel=0, abs=1e-12)
     assert [f.frame_id for f in fixes] == ["gps_link", "gps_aux_link"]
-    assert np.array_equal(s.read_currents().current, twin.current)
+    assert np.array_equal(s.read_currents().current, twin.electrical()[1])
     b = s.read_battery()
     assert (b.voltage, b.current) == (twin.battery.V_term, twin.battery.current)
 
@@ -78,7 +78,7 @@ def test_noise_has_the_configured_sigma(twin):
     s = SensorSuite(twin, CFG, noise=True, seed=3)
     acc = np.array([s.read_imu().linear_acceleration for _ in range(n)]) - twin.sensor("imu_acc")
     gps = np.array([s.read_gnss()[0].enu for _ in range(n)]) - twin.sensor("gps_pos")
-    cur = np.array([s.read_currents().current for _ in range(n)]) - twin.current
+    cur = np.array([s.read_currents().current for _ in range(n)]) - twin.electrical()[1]
     assert acc.std(axis=0) == pytest.approx([CFG["sensors.imu_accel_noise"]] * 3, rel=0.05)
     h, v = CFG["sensors.gps_horizontal_noise"], CFG["sensors.gps_vertical_noise"]
     assert gps.std(axis=0) == pytest.approx([h, h, v], rel=0.05)

@@ -78,6 +78,7 @@ PARAMS: dict[str, tuple] = {
     "real_time_factor": (1.0, "simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible"),
     "diagnostics_period": (5.0, "wall-clock seconds between real-time-factor log lines and /diagnostics messages"),
 }
+POLL_INTERVAL = 0.002  # s wall: at real_time_factor 0, serve callbacks this often (a poll costs ~0.07 ms)
 RUNTIME_PARAMS = {"real_time_factor", "cmd_timeout", "diagnostics_period"}
 
 
@@ -95,7 +96,7 @@ class Schedule:
         self.next = 0.0
 
     def due(self, k: int) -> bool:
-        if k + 1e-9 < self.next:
+        if k + 1e-9 < self.next or self.every == math.inf:
             return False
         self.next += self.every
         if self.next <= k:  # slower than the periods can give: no backlog
@@ -352,10 +353,14 @@ class Simulator(Node):
     def run(self, executor) -> None:
         """The main loop: step, serve callbacks, pace to the wall clock when asked."""
         diag_wall, diag_k = time.monotonic(), self.k
+        last_poll = 0.0
         while rclpy.ok():
             if self._pace_reset:
                 wall0, k0, self._pace_reset = time.monotonic(), self.k, False
-            executor.spin_once(timeout_sec=0.0)
+            now = time.monotonic()
+            if self.rtf_target > 0 or now - last_poll >= POLL_INTERVAL:
+                executor.spin_once(timeout_sec=0.0)
+                last_poll = now
             self.step()
             if self.rtf_target > 0:
                 target = wall0 + (self.k - k0) * self.period / self.rtf_target

@@ -36,8 +36,15 @@ class Twin:
     """POLIBOT on a terrain.  ``Twin(terrain='bump', suspension='locked')``."""
 
     def __init__(self, cfg: RobotConfig | None = None, terrain: Terrain | str = "flat", suspension: str = "unlocked",
-                 start: tuple | None = None, terrain_params: dict | None = None):
+                 start: tuple | None = None, terrain_params: dict | None = None, effects=()):
         self.cfg = cfg if cfg is not None else load_config()
+        # physical effects (polibot_sim.effects) may change the config and the terrain before the build
+        self.effects = [e for e in effects if getattr(e, "kind", "physical") == "physical"]
+        for e in self.effects:
+            self.cfg = e.modify_config(self.cfg)
+        if isinstance(terrain, str):
+            for e in self.effects:
+                terrain, terrain_params = e.modify_terrain(terrain, dict(terrain_params or {}))
         if isinstance(terrain, str):
             terrain = make_terrain(terrain, mu=self.cfg["contact.mu_static"], **(terrain_params or {}))
         self.terrain = terrain
@@ -73,6 +80,7 @@ class Twin:
         self._servo_act = np.array([self.info.servo_actuators[s] for s in SIDES])
         self._servo_kv = m.actuator_gainprm[self._servo_act, 0].copy()
         self._mode = None
+        self.belt_scale = np.ones(2)  # belt ground speed / (omega r) per side: effects set it
         self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
         self._traction_stale = True
         self._electrical_stale = True
@@ -94,6 +102,8 @@ class Twin:
         self._speed_target = np.zeros(2)
         self.data.ctrl[:] = 0.0
         self.traction[:] = 0.0
+        self.belt_scale = np.ones(2)
+        self.data.xfrc_applied[:] = 0.0
         self.battery = Battery.from_config(self.cfg)
         mujoco.mj_forward(self.model, self.data)
 
@@ -166,7 +176,7 @@ class Twin:
         m, d = self.model, self.data
         ids = self._belt_ids
         omega = d.qvel[self._dof]
-        sv = self._belt_sign * (omega[self._belt_side] * self.r_s)  # surfacevel z of each belt geom
+        sv = self._belt_sign * (omega * self.belt_scale * self.r_s)[self._belt_side]  # surfacevel z per belt geom
         m.geom_surfacevel[ids, 2] = sv
         zax = d.geom_xmat[ids][:, 2::3]  # geom z axes (third column of each 3x3)
         # slip speed of each belt geom's surface at its centre, from the hull's motion
@@ -267,6 +277,11 @@ class Twin:
 
     def step(self, record=None) -> None:
         """Advance one control period; *record(data)*, if given, is called after every physics step."""
+        if self.effects:  # each effect multiplies the belt scale and adds its forces
+            self.belt_scale = np.ones(2)
+            self.data.xfrc_applied[self.info.hull_body] = 0.0
+            for e in self.effects:
+                e.on_control(self)
         self._belt_update()
         if record is None:
             mujoco.mj_step(self.model, self.data, nstep=self.n_sub)

@@ -53,7 +53,8 @@ class RateLimiter:
 
     def update(self, target, dt: float) -> np.ndarray:
         step = self.rate * dt
-        self.value = self.value + np.clip(np.asarray(target, dtype=float) - self.value, -step, step)
+        d = np.asarray(target, dtype=float) - self.value
+        self.value = self.value + np.minimum(np.maximum(d, -step), step)  # np.clip is slower on 2 elements
         return self.value.copy()
 
 

@@ -36,7 +36,7 @@ class ImuReading:
     orientation: np.ndarray  # (w, x, y, z): imu_link in the ENU world frame
     angular_velocity: np.ndarray  # rad/s, imu_link frame
     linear_acceleration: np.ndarray  # m/s^2, imu_link frame, gravity included (+9.81 z at rest)
-    orientation_covariance: np.ndarray  # 3x3 (rad^2), about the body axes
+    orientation_covariance: np.ndarray  # 3x3 (rad^2), about the body axes (read-only, shared)
     angular_velocity_covariance: np.ndarray  # 3x3
     linear_acceleration_covariance: np.ndarray  # 3x3
 
@@ -54,9 +54,11 @@ class Imu:
         self.sigma_o = float(cfg["sensors.imu_orientation_noise"])
         self.sigma_g = float(cfg["sensors.imu_gyro_noise"])
         self.sigma_a = float(cfg["sensors.imu_accel_noise"])
-        self.orientation_covariance = np.eye(3) * self.sigma_o ** 2
-        self.angular_velocity_covariance = np.eye(3) * self.sigma_g ** 2
-        self.linear_acceleration_covariance = np.eye(3) * self.sigma_a ** 2
+        # constants of the sensor, shared (read-only) by every reading
+        self.orientation_covariance = _frozen(np.eye(3) * self.sigma_o ** 2)
+        self.angular_velocity_covariance = _frozen(np.eye(3) * self.sigma_g ** 2)
+        self.linear_acceleration_covariance = _frozen(np.eye(3) * self.sigma_a ** 2)
+        self._sigmas = np.repeat([0.5 * self.sigma_o, self.sigma_g, self.sigma_a], 3)
 
     def read(self) -> ImuReading:
         tw = self.twin
@@ -64,10 +66,15 @@ class Imu:
         gyro = tw.sensor("imu_gyro")
         acc = tw.sensor("imu_acc")
         if self.rng is not None:
-            d = self.rng.normal(0.0, self.sigma_o, 3)
-            q = quat_mul(q, np.concatenate([[1.0], 0.5 * d]))
-            q /= np.linalg.norm(q)
-            gyro = gyro + self.rng.normal(0.0, self.sigma_g, 3)
-            acc = acc + self.rng.normal(0.0, self.sigma_a, 3)
-        return ImuReading(tw.time, q, gyro, acc, self.orientation_covariance.copy(),
-                          self.angular_velocity_covariance.copy(), self.linear_acceleration_covariance.copy())
+            z = self.rng.standard_normal(9) * self._sigmas  # one draw per reading: half-angles, rates, forces
+            q = quat_mul(q, np.array([1.0, z[0], z[1], z[2]]))
+            q /= np.sqrt(q @ q)
+            gyro += z[3:6]
+            acc += z[6:9]
+        return ImuReading(tw.time, q, gyro, acc, self.orientation_covariance, self.angular_velocity_covariance,
+                          self.linear_acceleration_covariance)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a

@@ -28,7 +28,7 @@ class CurrentSensors:
         self.sigma = float(cfg["sensors.current_noise"])
 
     def read(self) -> MotorCurrents:
-        i = np.array(self.twin.current, dtype=float)
+        _, i = self.twin.electrical()  # in speed mode the twin computes them on demand
         if self.rng is not None:
             i = i + self.rng.normal(0.0, self.sigma, 2)
         return MotorCurrents(self.twin.time, i)
@@ -41,5 +41,6 @@ class BatteryMonitor:
         self.twin = twin
 
     def read(self) -> BatteryReading:
+        self.twin.electrical()  # brings the battery up to date in speed mode
         b = self.twin.battery
         return BatteryReading(self.twin.time, float(b.V_term), float(b.current))

@@ -1,0 +1,150 @@
+"""Benchmark of the simulator node as a process over real DDS, every publisher active and subscribed.
+
+    python bench/bench_node.py                 # both figures
+    python bench/bench_node.py --rtf-seconds 10 --cpu-seconds 20
+
+1. Achieved real-time factor with real_time_factor:=0 on flat ground, driving (0.5 m/s on a 5 m circle):
+   simulated seconds per wall second from /clock over the window.  Target >= 10x.
+2. CPU load with real_time_factor:=1: the node process's user + system CPU time (from /proc) over the
+   window, in cores.  Target < 0.5 core.
+
+The node runs in its own ROS domain (170) on localhost; this process subscribes to every topic (counting
+messages) so that the node really sends them, and publishes the velocity command at 50 Hz.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_ID = 170
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import Twist  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix  # noqa: E402
+from std_msgs.msg import Float32MultiArray  # noqa: E402
+
+SENSOR_TOPICS = {"/imu/data": Imu, "/gps/fix": NavSatFix, "/gps/aux/fix": NavSatFix, "/joint_states": JointState,
+                 "/motors/current": Float32MultiArray, "/battery": BatteryState}
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, s (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class Probe:
+    def __init__(self):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
+        self.node = rclpy.create_node("bench_node_probe", context=self.ctx)
+        self.counts = {t: 0 for t in [*SENSOR_TOPICS, "/ground_truth/odom", "/clock"]}
+        self.clock = -1.0
+        for topic, typ in SENSOR_TOPICS.items():
+            self.node.create_subscription(typ, topic, self._counter(topic), qos_profile_sensor_data)
+        self.node.create_subscription(Odometry, "/ground_truth/odom", self._counter("/ground_truth/odom"), 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None, 10)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10)
+        self.pub = self.node.create_publisher(Twist, "/cmd_vel", 10)
+        self.cmd = Twist()
+        self.cmd.linear.x, self.cmd.angular.z = 0.5, 0.1
+        self.running = True
+        self.ex = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.threads = [threading.Thread(target=self._spin, daemon=True),
+                        threading.Thread(target=self._send, daemon=True)]
+        for th in self.threads:
+            th.start()
+
+    def _counter(self, topic):
+        def cb(_msg):
+            self.counts[topic] += 1
+        return cb
+
+    def _on_clock(self, msg):
+        self.clock = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.counts["/clock"] += 1
+
+    def _spin(self):
+        while self.running and self.ctx.ok():
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def _send(self):
+        while self.running:
+            self.pub.publish(self.cmd)
+            time.sleep(0.02)
+
+    def wait_clock(self, t: float, timeout: float = 30.0):
+        end = time.monotonic() + timeout
+        while self.clock < t:
+            if time.monotonic() > end:
+                raise RuntimeError("the simulator's /clock did not arrive")
+            time.sleep(0.01)
+
+    def close(self):
+        self.running = False
+        for th in self.threads:
+            th.join(timeout=2)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def run(rtf: float, seconds: float) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    cmd = [sys.executable, "-m", "polibot_sim.nodes.simulator", "--ros-args", "-p", f"real_time_factor:={rtf}",
+           "-p", "cmd_timeout:=5.0", "-p", "diagnostics_period:=5.0"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = Probe()
+    try:
+        probe.wait_clock(0.5)
+        time.sleep(1.0)  # past start-up
+        counts0 = dict(probe.counts)
+        w0, s0, c0 = time.monotonic(), probe.clock, cpu_seconds(proc.pid)
+        time.sleep(seconds)
+        w1, s1, c1 = time.monotonic(), probe.clock, cpu_seconds(proc.pid)
+        sim = s1 - s0
+        rates = {t: (probe.counts[t] - counts0[t]) / sim for t in probe.counts}
+        return {"rtf": sim / (w1 - w0), "cores": (c1 - c0) / (w1 - w0), "sim_s": sim, "wall_s": w1 - w0,
+                "rates_per_sim_s": rates}
+    finally:
+        probe.close()
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rtf-seconds", type=float, default=10.0, help="wall seconds of the real_time_factor:=0 run")
+    ap.add_argument("--cpu-seconds", type=float, default=20.0, help="wall seconds of the real_time_factor:=1 run")
+    a = ap.parse_args(argv)
+    fast = run(0.0, a.rtf_seconds)
+    print(f"real_time_factor:=0  achieved real-time factor {fast['rtf']:.1f}x over {fast['wall_s']:.1f} s wall "
+          f"(node CPU {fast['cores']:.2f} cores; target >= 10x)", flush=True)
+    print("  messages received per simulated second: "
+          + ", ".join(f"{t} {r:.0f}" for t, r in fast["rates_per_sim_s"].items()), flush=True)
+    paced = run(1.0, a.cpu_seconds)
+    print(f"real_time_factor:=1  node CPU load {paced['cores']:.3f} cores over {paced['wall_s']:.1f} s wall "
+          f"(achieved {paced['rtf']:.3f}x; target < 0.5 core)", flush=True)
+    print("  messages received per simulated second: "
+          + ", ".join(f"{t} {r:.0f}" for t, r in paced["rates_per_sim_s"].items()), flush=True)
+    return 0 if fast["rtf"] >= 10.0 and paced["cores"] < 0.5 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,279 @@
+"""Effect units.  Physical effects act on the Twin; measurement effects on the sensor readings."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import UserError
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    off: float
+    meaning: str = ""
+
+
+class Effect:
+    """Base class.  Subclasses set ``name``, ``meaning``, ``kind`` and ``params``."""
+
+    name: ClassVar[str] = ""
+    meaning: ClassVar[str] = ""
+    kind: ClassVar[str] = "physical"  # or "measurement"
+    metric: ClassVar[str] = "E_p"  # the validation metric the effect mostly drives
+    params: ClassVar[tuple[Param, ...]] = ()
+
+    def __init__(self, **values):
+        self.values = {p.name: p.off for p in self.params}
+        for k, v in values.items():
+            self.set(k, v)
+
+    def set(self, key: str, value: float) -> None:
+        p = {q.name: q for q in self.params}.get(key)
+        if p is None:
+            raise UserError(f"effect '{self.name}' has no parameter '{key}'; it has "
+                            f"{', '.join(q.name for q in self.params)}")
+        v = float(value)
+        if not (math.isfinite(v) and p.lo <= v <= p.hi):
+            raise UserError(f"effect '{self.name}': {key} = {value!r} {p.unit} is out of range; allowed "
+                            f"{p.lo:g} .. {p.hi:g} {p.unit}")
+        self.values[key] = v
+
+    def __getitem__(self, key: str) -> float:
+        return self.values[key]
+
+    @property
+    def is_off(self) -> bool:
+        return all(self.values[p.name] == p.off for p in self.params)
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "params": dict(self.values)}
+
+    def __repr__(self) -> str:
+        return f"{self.name}({', '.join(f'{k}={v:g}' for k, v in self.values.items())})"
+
+    # hooks (defaults do nothing)
+    def modify_config(self, cfg):
+        return cfg
+
+    def modify_terrain(self, name: str, params: dict):
+        return name, params
+
+    def on_control(self, twin) -> None:
+        pass
+
+    def measure(self, kind: str, t: np.ndarray, value: np.ndarray, extra: dict) -> tuple[np.ndarray, np.ndarray]:
+        return t, value
+
+
+# ---------------------------------------------------------------- physical effects
+class TrackSlip(Effect):
+    name = "track_slip"
+    meaning = ("longitudinal slip of the tracks growing with traction: the belt moves over the ground at "
+               "r omega (1 - i), i = k F_x / (W/2) per track (slip ratio grows with the traction ratio)")
+    metric = "E"
+    params = (Param("k", "-", 0.0, 1.0, 0.0, "slip ratio per unit traction ratio"),)
+
+    def on_control(self, twin) -> None:
+        k = self.values["k"]
+        if k == 0.0:
+            return
+        w_half = twin.cfg["inertia.mass"] * G / 2
+        f = twin.traction_now()
+        # signed: driving traction (F > 0) slows the belt over the ground, braking traction (F < 0) skids it faster
+        twin.belt_scale = twin.belt_scale * np.clip(1.0 - k * f / w_half, 0.5, 1.5)
+
+
+class SkidResistance(Effect):
+    name = "skid_resistance"
+    meaning = ("lateral resistance to skid steering (Wong's turning resistance moment M = mu_t W l / 4): the "
+               "yaw rate falls short of the kinematic one, the tracks' centres of rotation spread outwards")
+    metric = "E_psi"
+    params = (Param("mu_t", "-", 0.0, 1.0, 0.0, "lateral resistance coefficient"),)
+
+    def on_control(self, twin) -> None:
+        mu_t = self.values["mu_t"]
+        if mu_t == 0.0:
+            return
+        from ..model.templates import track_contact_length
+        W = twin.cfg["inertia.mass"] * G
+        l = track_contact_length(twin.cfg)
+        wz = twin.sensor("base_angvel")[2]
+        twin.data.xfrc_applied[twin.info.hull_body, 5] += -mu_t * W * l / 4 * math.tanh(wz / 0.05)
+
+
+class TrackRadiusAsymmetry(Effect):
+    name = "track_radius_asymmetry"
+    meaning = "left and right effective sprocket radii differ (wear, tension): r_l = r (1 - d/2), r_r = r (1 + d/2)"
+    metric = "E_psi"
+    params = (Param("d", "-", -0.1, 0.1, 0.0, "relative radius difference (right - left) / r"),)
+
+    def on_control(self, twin) -> None:
+        d = self.values["d"]
+        if d == 0.0:
+            return
+        twin.belt_scale = twin.belt_scale * np.array([1.0 - d / 2, 1.0 + d / 2])
+
+
+class RollingResistance(Effect):
+    name = "rolling_resistance"
+    meaning = "internal (track, wheels) and terrain rolling resistance F = c_rr W opposing motion: seen in torque and current"
+    metric = "torque"
+    params = (Param("c_rr", "-", 0.0, 0.3, 0.0, "rolling resistance coefficient"),)
+
+    def on_control(self, twin) -> None:
+        c = self.values["c_rr"]
+        if c == 0.0:
+            return
+        v = twin.sensor("base_linvel")
+        sp = math.hypot(v[0], v[1])
+        if sp < 1e-6:
+            return
+        W = twin.cfg["inertia.mass"] * G
+        f = -c * W * math.tanh(sp / 0.02) * np.array([v[0], v[1]]) / sp
+        twin.data.xfrc_applied[twin.info.hull_body, 0:2] += f
+
+
+class CogOffset(Effect):
+    name = "cog_offset"
+    meaning = "the centre of gravity away from its nominal place (payload, battery position)"
+    metric = "torque"
+    params = (Param("dx", "m", -0.2, 0.2, 0.0, "forward offset"), Param("dz", "m", -0.1, 0.1, 0.0, "upward offset"))
+
+    def modify_config(self, cfg):
+        if self.is_off:
+            return cfg
+        c = list(cfg["inertia.cog"])
+        new = cfg.copy()
+        new.set("inertia.cog", [c[0] + self.values["dx"], c[1], c[2] + self.values["dz"]], source="effect cog_offset")
+        return new
+
+
+class TerrainSlope(Effect):
+    name = "terrain_slope"
+    meaning = "the ground has a grade (along +x of the world)"
+    metric = "torque"
+    params = (Param("grade_deg", "deg", -20.0, 20.0, 0.0, "grade"),)
+
+    def modify_terrain(self, name, params):
+        if self.values["grade_deg"] == 0.0 or name != "flat":
+            return name, params
+        p = dict(params)
+        p["grade_deg"] = self.values["grade_deg"]
+        return "slope", p
+
+
+class SuspensionMismatch(Effect):
+    name = "suspension_mismatch"
+    meaning = "shock-absorber stiffness and damping differ from nominal (seen in vertical acceleration)"
+    metric = "vertical_acceleration"
+    params = (Param("k_factor", "-", 0.2, 5.0, 1.0, "stiffness / nominal"),
+              Param("c_factor", "-", 0.2, 5.0, 1.0, "damping / nominal"))
+
+    def modify_config(self, cfg):
+        if self.is_off:
+            return cfg
+        new = cfg.copy()
+        new.set("suspension.shock_stiffness", cfg["suspension.shock_stiffness"] * self.values["k_factor"],
+                source="effect suspension_mismatch")
+        new.set("suspension.shock_damping", cfg["suspension.shock_damping"] * self.values["c_factor"],
+                source="effect suspension_mismatch")
+        return new
+
+
+# ---------------------------------------------------------------- measurement effects
+class GpsLatency(Effect):
+    name = "gps_latency"
+    kind = "measurement"
+    meaning = "GNSS fixes report the position of delay seconds earlier (receiver and link latency)"
+    metric = "E_p"
+    params = (Param("delay", "s", 0.0, 1.0, 0.0, "latency"),)
+
+    def measure(self, kind, t, value, extra):
+        if kind != "gps" or self.values["delay"] == 0.0:
+            return t, value
+        tt = t - self.values["delay"]
+        out = np.stack([np.interp(tt, t, value[:, i]) for i in range(value.shape[1])], axis=1)
+        return t, out
+
+
+class GpsAntennaOffset(Effect):
+    name = "gps_antenna_offset"
+    kind = "measurement"
+    meaning = "the primary antenna sits away from its nominal place on the hull (lever arm)"
+    metric = "E_p"
+    params = (Param("dx", "m", -0.5, 0.5, 0.0, "forward offset"), Param("dy", "m", -0.5, 0.5, 0.0, "leftward offset"))
+
+    def measure(self, kind, t, value, extra):
+        if kind != "gps" or self.is_off:
+            return t, value
+        yaw = extra["yaw"]
+        dx, dy = self.values["dx"], self.values["dy"]
+        out = value.copy()
+        out[:, 0] += dx * np.cos(yaw) - dy * np.sin(yaw)
+        out[:, 1] += dx * np.sin(yaw) + dy * np.cos(yaw)
+        return t, out
+
+
+class ImuHeadingBias(Effect):
+    name = "imu_heading_bias"
+    kind = "measurement"
+    meaning = "the IMU's absolute heading is offset by a constant bias (magnetometer, mounting)"
+    metric = "E_psi"
+    params = (Param("bias_deg", "deg", -30.0, 30.0, 0.0, "heading bias"),)
+
+    def measure(self, kind, t, value, extra):
+        if kind != "yaw" or self.values["bias_deg"] == 0.0:
+            return t, value
+        return t, value + math.radians(self.values["bias_deg"])
+
+
+CATALOG: dict[str, type[Effect]] = {c.name: c for c in (
+    TrackSlip, SkidResistance, TrackRadiusAsymmetry, RollingResistance, CogOffset, TerrainSlope,
+    SuspensionMismatch, GpsLatency, GpsAntennaOffset, ImuHeadingBias)}
+
+
+def catalog() -> dict[str, type[Effect]]:
+    """The built-in effects plus those of the ``polibot_sim.effects`` entry-point group."""
+    out = dict(CATALOG)
+    try:
+        from importlib.metadata import entry_points
+        for ep in entry_points(group="polibot_sim.effects"):
+            try:
+                cls = ep.load()
+            except Exception as exc:  # a broken plug-in must not break the tool
+                import warnings
+                warnings.warn(f"effect plug-in '{ep.name}' failed to load: {exc}")
+                continue
+            if isinstance(cls, type) and issubclass(cls, Effect) and cls.name:
+                out.setdefault(cls.name, cls)
+    except Exception:
+        pass
+    return out
+
+
+def make_effect(name: str, **values) -> Effect:
+    cat = catalog()
+    if name not in cat:
+        raise UserError(f"unknown effect '{name}'; expected one of {', '.join(cat)}")
+    return cat[name](**values)
+
+
+def effect_from_dict(d: dict) -> Effect:
+    return make_effect(d["name"], **d.get("params", {}))
+
+
+def apply_measurement(effects, kind: str, t: np.ndarray, value: np.ndarray, extra: dict | None = None):
+    """Apply every measurement effect to a measured stream ('gps': (N,2+) ENU, 'yaw': (N,) rad)."""
+    for e in effects:
+        if e.kind == "measurement":
+            t, value = e.measure(kind, t, value, extra or {})
+    return t, value

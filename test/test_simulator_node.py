@@ -1,0 +1,379 @@
+"""The simulator node over real DDS: one node process shared by the module's tests (they run in order and
+build on each other's state: rest, drive, watchdog stop, turn, bad input, PWM, reset).
+
+Times are simulation times from /clock and the header stamps; the node runs at real_time_factor 2."""
+import contextlib
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+
+pytestmark = pytest.mark.slow
+
+DOMAIN_ID = 151
+DOMAIN_ID_STAMPED = 152  # a second node, alone in its own domain
+ROOT = Path(__file__).resolve().parents[1]
+YAW0 = 0.3  # rad: initial heading, not zero so that frame mix-ups show
+X0, Y0 = -0.7, 0.4
+ORIGIN = (44.9, 7.5, 200.0)
+RTF = 2.0
+TIMEOUT = 0.5  # cmd_timeout, s
+V0_BATT, R_MOTOR = 25.2, 0.18  # config drive.battery_voltage, drive.motor_resistance
+
+rclpy = pytest.importorskip("rclpy")
+from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix  # noqa: E402
+from std_msgs.msg import Float32MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+TOPICS = {  # topic: (type, nominal rate Hz, frame id or None when the message has no header)
+    "/imu/data": (Imu, 100.0, "imu_link"),
+    "/gps/fix": (NavSatFix, 10.0, "gps_link"),
+    "/gps/aux/fix": (NavSatFix, 10.0, "gps_aux_link"),
+    "/joint_states": (JointState, 50.0, ""),
+    "/motors/current": (Float32MultiArray, 50.0, None),
+    "/battery": (BatteryState, 10.0, ""),
+    "/ground_truth/odom": (Odometry, 50.0, "odom"),
+}
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _yaw(q) -> float:
+    return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+
+
+class Client:
+    """Subscribes to everything (stamps kept), publishes a held command at 50 Hz wall from a thread."""
+
+    def __init__(self, domain_id: int, stamped: bool = False):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.stamped = stamped
+        self.node = rclpy.create_node(f"simulator_test_client_{domain_id}", context=self.ctx)
+        self.lock = threading.Lock()
+        self.msgs = defaultdict(list)  # topic -> [(sim time, msg)]
+        self.clock = -1.0
+        deep_be = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
+        for topic, (typ, _, frame) in TOPICS.items():
+            self.node.create_subscription(typ, topic, self._cb(topic, frame is None), deep_be)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(depth=100))
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._cb("/diagnostics", False), 10)
+        self.pub_cmd = self.node.create_publisher(TwistStamped if stamped else Twist, "/cmd_vel", 10)
+        self.pub_pwm = self.node.create_publisher(Float32MultiArray, "/motors/pwm", 10)
+        self.reset_cli = self.node.create_client(Trigger, "/simulator/reset")
+        self.held = None  # message to republish at 50 Hz (Twist or Float32MultiArray)
+        self.last_sent = None  # sim time (as seen here) of the last command sent
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.threads = [threading.Thread(target=self._spin, daemon=True),
+                        threading.Thread(target=self._send, daemon=True)]
+        for th in self.threads:
+            th.start()
+
+    def _cb(self, topic, by_clock):
+        def cb(msg):
+            with self.lock:
+                self.msgs[topic].append((self.clock if by_clock else _t(msg.header.stamp), msg))
+        return cb
+
+    def _on_clock(self, msg):
+        with self.lock:
+            self.clock = _t(msg.clock)
+            self.msgs["/clock"].append((self.clock, msg))
+
+    def _spin(self):
+        while self.running and self.ctx.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _send(self):
+        while self.running:
+            msg = self.held
+            if isinstance(msg, Twist) and self.stamped:
+                msg = TwistStamped(twist=msg)
+            if msg is not None:
+                (self.pub_cmd if isinstance(msg, (Twist, TwistStamped)) else self.pub_pwm).publish(msg)
+                self.last_sent = self.clock
+            time.sleep(0.02)
+
+    def hold(self, msg):
+        self.held = msg
+        time.sleep(0.05)  # at least one send
+
+    def release(self) -> float:
+        """Stop sending; the sim time of the last command sent."""
+        self.held = None
+        time.sleep(0.05)
+        return self.last_sent
+
+    def now(self) -> float:
+        return self.clock
+
+    def wait_until(self, t: float, wall_timeout: float = 30.0):
+        end = time.monotonic() + wall_timeout
+        while self.clock < t:
+            if time.monotonic() > end:
+                raise TimeoutError(f"simulation time stuck at {self.clock} (waiting for {t})")
+            time.sleep(0.005)
+        time.sleep(0.05)  # let the last messages of the window arrive
+
+    def wait(self, dt: float):
+        self.wait_until(self.now() + dt)
+
+    def window(self, topic, t0, t1):
+        with self.lock:
+            return [(t, m) for t, m in self.msgs[topic] if t0 <= t <= t1]
+
+    def close(self):
+        self.running = False
+        for th in self.threads:
+            th.join(timeout=2)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@contextlib.contextmanager
+def simulator(log: Path, domain_id: int, **params):
+    """The node as a subprocess plus a client in the same ROS domain; the node must exit cleanly on SIGINT."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    args = [a for k, v in params.items() for a in ("-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}")]
+    fh = open(log, "w")
+    proc = subprocess.Popen([sys.executable, "-m", "polibot_sim.nodes.simulator", "--ros-args", *args],
+                            cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT)
+    client = Client(domain_id, stamped=params.get("cmd_vel_stamped", False))
+    client.proc, client.log = proc, log
+    try:
+        client.wait_until(1.0, wall_timeout=30.0)  # discovery, then 1 s to settle on the suspension
+        yield client
+    finally:
+        client.close()
+        proc.send_signal(signal.SIGINT)
+        try:
+            rc = proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rc = None
+        fh.close()
+        print(log.read_text()[-3000:])
+    assert rc == 0, f"the simulator did not exit cleanly on SIGINT (rc {rc})"
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    with simulator(tmp_path_factory.mktemp("sim") / "simulator.log", DOMAIN_ID, real_time_factor=RTF, noise=True,
+                   seed=1, cmd_timeout=TIMEOUT, **{"initial_pose.x": X0, "initial_pose.y": Y0,
+                                                  "initial_pose.yaw": YAW0, "origin.latitude": ORIGIN[0],
+                                                  "origin.longitude": ORIGIN[1], "origin.altitude": ORIGIN[2],
+                                                  "diagnostics_period": 1.0}) as client:
+        yield client
+
+
+def alive(sim):
+    assert sim.proc.poll() is None, "the simulator died:\n" + sim.log.read_text()[-3000:]
+    t = sim.now()
+    sim.wait(0.05)  # and its clock still runs
+    assert sim.now() > t
+
+
+def speed(odom: Odometry) -> float:
+    v = odom.twist.twist.linear
+    return math.hypot(v.x, v.y)
+
+
+def test_rates_frames_clock_and_imu_at_rest(sim):
+    t0 = sim.now()
+    sim.wait(3.0)
+    t1 = t0 + 3.0
+    for topic, (_, rate, frame) in TOPICS.items():
+        got = sim.window(topic, t0, t1)
+        assert len(got) > 5, f"{topic}: {len(got)} messages"
+        stamps = np.array([t for t, _ in got])
+        measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        assert measured == pytest.approx(rate, rel=0.10), topic
+        if frame is not None:
+            assert {m.header.frame_id for _, m in got} == {frame}, topic
+    gt = sim.window("/ground_truth/odom", t0, t1)
+    assert {m.child_frame_id for _, m in gt} == {"base_link"}
+    clock = np.array([t for t, _ in sim.window("/clock", t0, t1)])
+    assert np.all(np.diff(clock) > 0) and (len(clock) - 1) / (clock[-1] - clock[0]) == pytest.approx(100, rel=0.1)
+    js = sim.window("/joint_states", t0, t1)[-1][1]
+    assert js.name[:2] == ["left_sprocket_joint", "right_sprocket_joint"] and len(js.name) > 2
+    assert len(js.position) == len(js.velocity) == len(js.effort) == len(js.name)
+    # IMU at rest: specific force +g on z (mean of ~300 samples, sigma 0.02 each), heading = ground truth
+    imu = sim.window("/imu/data", t0, t1)
+    acc = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for _, m in imu])
+    assert acc[:, 2].mean() == pytest.approx(9.81, abs=0.05)
+    assert np.abs(acc[:, :2].mean(axis=0)).max() < 0.05
+    assert imu[0][1].orientation_covariance[0] > 0 and imu[0][1].linear_acceleration_covariance[8] > 0
+    gt_yaw = {round(t, 3): _yaw(m.pose.pose.orientation) for t, m in gt}
+    dyaw = [_yaw(m.orientation) - gt_yaw[round(t, 3)] for t, m in imu if round(t, 3) in gt_yaw]
+    assert len(dyaw) > 100
+    assert abs(np.mean(dyaw)) < 0.005 and abs(gt_yaw[round(gt[-1][0], 3)] - YAW0) < 0.01
+    p = gt[-1][1].pose.pose.position
+    assert (p.x, p.y) == pytest.approx((X0, Y0), abs=0.02)
+    bat = sim.window("/battery", t0, t1)[-1][1]
+    assert 20.0 < bat.voltage <= V0_BATT + 1e-5  # float32
+    diag = sim.window("/diagnostics", 0.0, 1e9)
+    assert diag and any(kv.key == "real_time_factor" for kv in diag[-1][1].status[0].values)
+
+
+def test_forward_at_half_a_metre_per_second(sim):
+    sim.hold(Twist())
+    sim.held.linear.x = 0.5
+    sim.wait(1.0)  # 0.5 s ramp at max_accel 1 m/s^2, then settle
+    t0 = sim.now()
+    sim.wait(2.0)
+    t1 = t0 + 2.0
+    gt = sim.window("/ground_truth/odom", t0, t1)
+    (ta, a), (tb, b) = gt[0], gt[-1]
+    pa, pb = a.pose.pose.position, b.pose.pose.position
+    d = math.hypot(pb.x - pa.x, pb.y - pa.y)
+    assert d / (tb - ta) == pytest.approx(0.5, rel=0.10)
+    assert math.atan2(pb.y - pa.y, pb.x - pa.x) == pytest.approx(YAW0, abs=0.05)  # along the heading
+    assert np.mean([m.twist.twist.linear.x for _, m in gt]) == pytest.approx(0.5, rel=0.10)  # body frame x
+    bat = [m for _, m in sim.window("/battery", t0, t1)]
+    assert max(b.current for b in bat) < 0  # sensor_msgs/BatteryState: negative while discharging
+    assert max(b.voltage for b in bat) < V0_BATT  # the pack sags under load
+    for topic in ("/gps/fix", "/gps/aux/fix"):
+        fixes = sim.window(topic, t0, t1)
+        ts = np.array([t for t, _ in fixes])
+        enu = np.array([pymap3d.geodetic2enu(m.latitude, m.longitude, m.altitude, *ORIGIN) for _, m in fixes])
+        ve, vn = (np.polyfit(ts, enu[:, k], 1)[0] for k in (0, 1))  # least squares over ~20 noisy fixes
+        assert math.hypot(ve, vn) == pytest.approx(0.5, rel=0.10), topic
+        assert math.atan2(vn, ve) == pytest.approx(YAW0, abs=0.1), topic
+
+
+def test_watchdog_stops_the_robot(sim):
+    t_last = sim.release()
+    sim.wait_until(t_last + TIMEOUT + 0.5)
+    gt = sim.window("/ground_truth/odom", t_last, t_last + TIMEOUT + 0.5)
+    before = [speed(m) for t, m in gt if t <= t_last + TIMEOUT - 0.1]
+    after = [speed(m) for t, m in gt if t >= t_last + TIMEOUT + 0.1]
+    assert min(before) > 0.4  # still driving on the last command until the timeout
+    assert max(after) < 0.05  # stopped (under 10 % of the speed) within cmd_timeout + 0.1 s
+
+
+def _turn(sim, w, seconds=2.0):
+    msg = Twist()
+    msg.angular.z = w
+    sim.hold(msg)
+    sim.wait(0.5)
+    t0 = sim.now()
+    sim.wait(seconds)
+    gt = sim.window("/ground_truth/odom", t0, t0 + seconds)
+    yaw = np.unwrap([_yaw(m.pose.pose.orientation) for _, m in gt])
+    pa, pb = gt[0][1].pose.pose.position, gt[-1][1].pose.pose.position
+    return (yaw[-1] - yaw[0]) / (gt[-1][0] - gt[0][0]), math.hypot(pb.x - pa.x, pb.y - pa.y)
+
+
+def test_turns_on_the_spot_in_the_commanded_direction(sim):
+    # kinematic yaw rate 0.6 rad/s; skid steering on Coulomb pads gives about half of it (physics notes)
+    rate, drift = _turn(sim, 0.6)
+    assert 0.15 < rate <= 0.6 * 1.05 and drift < 0.1
+    rate, drift = _turn(sim, -0.6)
+    assert -0.6 * 1.05 <= rate < -0.15 and drift < 0.1
+    sim.release()
+    sim.wait(TIMEOUT + 0.3)
+
+
+def test_nan_command_rejected_last_valid_kept(sim):
+    good = Twist()
+    good.linear.x = 0.4
+    sim.hold(good)
+    sim.wait(1.2)
+    bad = Twist()
+    bad.linear.x = float("nan")
+    sim.hold(bad)
+    t0 = sim.now()
+    sim.wait(0.3)  # shorter than the timeout: the last valid command still drives
+    gt = sim.window("/ground_truth/odom", t0 + 0.05, t0 + 0.3)
+    assert np.mean([speed(m) for _, m in gt]) == pytest.approx(0.4, rel=0.10)
+    inf = Twist()
+    inf.angular.z = float("inf")
+    sim.hold(inf)
+    sim.wait(0.1)
+    sim.release()
+    alive(sim)
+    assert "/cmd_vel rejected" in sim.log.read_text()
+    sim.wait(TIMEOUT + 0.3)  # rejected commands do not feed the watchdog: the robot stops
+    assert speed(sim.window("/ground_truth/odom", sim.now() - 0.1, sim.now())[-1][1]) < 0.05
+
+
+def test_pwm_wrong_length_and_nan_rejected(sim):
+    t0 = sim.now()
+    sim.hold(Float32MultiArray(data=[0.5, 0.5, 0.5]))
+    sim.wait(0.3)
+    sim.hold(Float32MultiArray(data=[float("nan"), 0.5]))
+    sim.wait(0.3)
+    sim.release()
+    alive(sim)
+    gt = sim.window("/ground_truth/odom", t0, sim.now())
+    assert max(speed(m) for _, m in gt) < 0.05  # never driven
+    assert sim.log.read_text().count("/motors/pwm rejected") >= 1
+
+
+def test_pwm_above_one_is_clamped_and_logged_once_then_reset(sim):
+    t0 = sim.now()
+    sim.hold(Float32MultiArray(data=[2.0, 2.0]))
+    sim.wait(0.15)
+    sim.release()
+    alive(sim)
+    text = sim.log.read_text()
+    assert text.count("clamped to [-1, 1]") == 1  # many messages above 1, one log line
+    cur = np.array([m.data for _, m in sim.window("/motors/current", t0, sim.now())])
+    # |i| <= |d| V_batt / R while the motor speeds up from rest: duty 1 bounds it by V0/R (+ sensor noise);
+    # an unclamped duty of 2 could draw up to twice that
+    assert len(cur) > 3 and cur.max() <= V0_BATT / R_MOTOR + 0.5
+    gt = sim.window("/ground_truth/odom", t0, sim.now())
+    assert gt[-1][1].pose.pose.position.x > gt[0][1].pose.pose.position.x  # it drove forward
+    # ~/reset: back to the initial pose, the clock keeps running forward
+    assert sim.reset_cli.wait_for_service(timeout_sec=5.0)
+    t_before = sim.now()
+    fut = sim.reset_cli.call_async(Trigger.Request())
+    end = time.monotonic() + 10
+    while not fut.done() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert fut.done() and fut.result().success, fut.result()
+    sim.wait(0.3)
+    gt = sim.window("/ground_truth/odom", t_before, sim.now())
+    p = gt[-1][1].pose.pose.position
+    assert (p.x, p.y) == pytest.approx((X0, Y0), abs=0.02)
+    assert _yaw(gt[-1][1].pose.pose.orientation) == pytest.approx(YAW0, abs=0.01)
+    clock = [t for t, _ in sim.window("/clock", t_before - 1.0, 1e9)]
+    assert np.all(np.diff(clock) > 0)
+    alive(sim)
+
+
+def test_twist_stamped_at_full_speed(tmp_path, sim):
+    """cmd_vel_stamped:=true takes TwistStamped; at real_time_factor 0 the commands are still served."""
+    sim.release()  # the shared node idles (watchdog) meanwhile
+    with simulator(tmp_path / "stamped.log", DOMAIN_ID_STAMPED, real_time_factor=0.0, cmd_vel_stamped=True,
+                   noise=False, **{"rates.imu": 0.0, "rates.gps": 0.0}) as fast:
+        msg = Twist()
+        msg.linear.x = 0.5
+        fast.hold(msg)
+        fast.wait(1.0)
+        t0 = fast.now()
+        fast.wait(1.0)
+        gt = fast.window("/ground_truth/odom", t0, t0 + 1.0)
+        assert np.mean([m.twist.twist.linear.x for _, m in gt]) == pytest.approx(0.5, rel=0.10)
+        assert not fast.window("/imu/data", 0.0, 1e9)  # rate 0: off
+        fast.release()
