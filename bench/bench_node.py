@@ -4,7 +4,9 @@
     python bench/bench_node.py --rtf-seconds 10 --cpu-seconds 20
 
 1. Achieved real-time factor with real_time_factor:=0 on flat ground, driving (0.5 m/s on a 5 m circle):
-   simulated seconds per wall second from /clock over the window.  Target >= 10x.
+   simulated seconds per wall second from /clock over the window.  Target >= 10x.  Twice: with only
+   /clock and /ground_truth/odom subscribed (the node's own cost), and with every topic subscribed (the
+   subscriber then shares the 2 cores and DDS really delivers every message).
 2. CPU load with real_time_factor:=1: the node process's user + system CPU time (from /proc) over the
    window, in cores.  Target < 0.5 core.
 
@@ -47,13 +49,13 @@ def cpu_seconds(pid: int) -> float:
 
 
 class Probe:
-    def __init__(self):
+    def __init__(self, subscribe_all: bool = True):
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
         self.node = rclpy.create_node("bench_node_probe", context=self.ctx)
         self.counts = {t: 0 for t in [*SENSOR_TOPICS, "/ground_truth/odom", "/clock"]}
         self.clock = -1.0
-        for topic, typ in SENSOR_TOPICS.items():
+        for topic, typ in (SENSOR_TOPICS if subscribe_all else {}).items():
             self.node.create_subscription(typ, topic, self._counter(topic), qos_profile_sensor_data)
         self.node.create_subscription(Odometry, "/ground_truth/odom", self._counter("/ground_truth/odom"), 10)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None, 10)
@@ -102,12 +104,12 @@ class Probe:
         rclpy.shutdown(context=self.ctx)
 
 
-def run(rtf: float, seconds: float) -> dict:
+def run(rtf: float, seconds: float, subscribe_all: bool = True) -> dict:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     cmd = [sys.executable, "-m", "polibot_sim.nodes.simulator", "--ros-args", "-p", f"real_time_factor:={rtf}",
            "-p", "cmd_timeout:=5.0", "-p", "diagnostics_period:=5.0"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    probe = Probe()
+    probe = Probe(subscribe_all)
     try:
         probe.wait_clock(0.5)
         time.sleep(1.0)  # past start-up
@@ -133,17 +135,20 @@ def main(argv=None) -> int:
     ap.add_argument("--rtf-seconds", type=float, default=10.0, help="wall seconds of the real_time_factor:=0 run")
     ap.add_argument("--cpu-seconds", type=float, default=20.0, help="wall seconds of the real_time_factor:=1 run")
     a = ap.parse_args(argv)
-    fast = run(0.0, a.rtf_seconds)
-    print(f"real_time_factor:=0  achieved real-time factor {fast['rtf']:.1f}x over {fast['wall_s']:.1f} s wall "
-          f"(node CPU {fast['cores']:.2f} cores; target >= 10x)", flush=True)
-    print("  messages received per simulated second: "
-          + ", ".join(f"{t} {r:.0f}" for t, r in fast["rates_per_sim_s"].items()), flush=True)
+    fast = {}
+    for sub in (False, True):
+        r = fast[sub] = run(0.0, a.rtf_seconds, subscribe_all=sub)
+        who = "every topic subscribed" if sub else "only /clock and /ground_truth/odom subscribed"
+        print(f"real_time_factor:=0  achieved real-time factor {r['rtf']:.1f}x over {r['wall_s']:.1f} s wall, "
+              f"every publisher active, {who} (node CPU {r['cores']:.2f} cores; target >= 10x)", flush=True)
+        print("  messages received per simulated second: "
+              + ", ".join(f"{t} {v:.0f}" for t, v in r["rates_per_sim_s"].items()), flush=True)
     paced = run(1.0, a.cpu_seconds)
     print(f"real_time_factor:=1  node CPU load {paced['cores']:.3f} cores over {paced['wall_s']:.1f} s wall "
           f"(achieved {paced['rtf']:.3f}x; target < 0.5 core)", flush=True)
     print("  messages received per simulated second: "
           + ", ".join(f"{t} {r:.0f}" for t, r in paced["rates_per_sim_s"].items()), flush=True)
-    return 0 if fast["rtf"] >= 10.0 and paced["cores"] < 0.5 else 1
+    return 0 if min(r["rtf"] for r in fast.values()) >= 10.0 and paced["cores"] < 0.5 else 1
 
 
 if __name__ == "__main__":

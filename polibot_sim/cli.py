@@ -145,9 +145,64 @@ def cmd_terrain(args) -> int:
     return 0
 
 
+def _report_run(v, history):
+    from .validation.report import ValidationRun
+    import numpy as np
+    psi_m = np.interp(v.t, v.t_psi, v.psi_mea)
+    psi_s = np.interp(v.t, v.t_psi, v.psi_sim)
+    keep = ("E", "E_p", "E_psi_deg", "torque_rms_error_Nm", "torque_rms_error_pct", "vertical_acc_rms_mea",
+            "vertical_acc_rms_sim", "samples_used", "samples_excluded_near_origin")
+    return ValidationRun(name=v.name, t=v.t, r_mea=v.r_mea, r_sim=v.r_sim, psi_mea=psi_m, psi_sim=psi_s,
+                         t_az=v.t_az, az_mea=v.az_mea, az_sim=v.az_sim, t_T=v.t_T, T_est=v.T_est, T_sim=v.T_sim,
+                         phases=v.phases, metrics={k: v.metrics[k] for k in keep if k in v.metrics},
+                         notes=v.notes, history=history, min_radius=v.metrics["ep_min_radius_m"])
+
+
+def cmd_validate(args) -> int:
+    from .validation.report import write_report
+    from .validation.validate import append_history, json_safe, validate_bag
+    from .scenarios.report import write_json
+
+    cfg = _load_cfg(args.model)
+    v = validate_bag(args.bag, cfg, terrain=args.terrain)
+    m = v.metrics
+    print(f"{v.name}: E = {m['E']:.2f} %, E_p = {m['E_p']:.2f} %, E_psi = {m['E_psi_deg']:.2f} deg "
+          f"(d_mea {m['d_mea_m']:.2f} m; {m['samples_used']} samples used, {m['samples_excluded_near_origin']} "
+          f"within {m['ep_min_radius_m']:g} m of the origin left out)")
+    if "torque_rms_error_Nm" in m:
+        print(f"  summed motor torque (Eq. 11, straight driving): RMS error {m['torque_rms_error_Nm']:.4f} N m "
+              f"({m['torque_rms_error_pct']:.1f} %)")
+    if "vertical_acc_rms_mea" in m:
+        print(f"  vertical acceleration RMS: measured {m['vertical_acc_rms_mea']:.3f}, simulated "
+              f"{m['vertical_acc_rms_sim']:.3f} m/s^2")
+    print(f"  simulated {m['duration_s']:.1f} s in {m['sim_wall_s']:.2f} s "
+          f"({m['duration_s'] / max(m['sim_wall_s'], 1e-9):.0f}x real time)")
+    for line in v.notes:
+        print(f"  bag: {line}")
+    if args.report:
+        rd = Path(args.report)
+        hist = append_history(rd, v, str(args.model or "nominal"))
+        write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
+        print(f"wrote {rd / 'report.html'}", file=sys.stderr)
+    if args.json:
+        write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag),
+                   "effects": m.get("effects", [])}), Path(args.json))
+    return 0
+
+
+def cmd_effects(args) -> int:
+    from .effects import catalog
+    for name, cls in catalog().items():
+        ps = ", ".join(f"{p.name} [{p.unit}] {p.lo:g}..{p.hi:g} (off {p.off:g})" for p in cls.params)
+        print(f"{name:<24} {cls.kind:<12} drives {cls.metric:<22} {ps}")
+        print(f"{'':<24} {cls.meaning}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="polibot-sim", description="POLIBOT digital twin")
     p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
+    p.add_argument("--version", action="version", version="polibot-sim 0.1.0")
     sub = p.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("scenario", help="run a paper scenario and print its table beside the paper's")
     s.add_argument("name", nargs="?", help="bump, bump_0.25, ditch, step, iso, strips_0.1, strips_0.2, flat")
@@ -169,6 +224,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--suspension", choices=("locked", "unlocked"), default="unlocked")
     s.add_argument("--xml", default=None, help="write the MJCF to this file")
     s.set_defaults(func=cmd_model)
+    s = sub.add_parser("validate", help="validate the model against a field bag: E, E_p, E_psi (paper 3.2)")
+    s.add_argument("bag")
+    s.add_argument("--model", default=None, help="model config (default: the nominal config/polibot.yaml)")
+    s.add_argument("--terrain", default=None, help="terrain of the run (default: from the bag's name; flat)")
+    s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
+    s.add_argument("--json", default=None)
+    s.set_defaults(func=cmd_validate)
+    s = sub.add_parser("effects", help="list the effects catalog")
+    s.set_defaults(func=cmd_effects)
     s = sub.add_parser("terrain", help="build a terrain and print its facts (e.g. the ISO profile RMS)")
     s.add_argument("name")
     s.add_argument("--iso-class", default=None)

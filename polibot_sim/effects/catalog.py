@@ -78,7 +78,7 @@ class Effect:
 class TrackSlip(Effect):
     name = "track_slip"
     meaning = ("longitudinal slip of the tracks growing with traction: the belt moves over the ground at "
-               "r omega (1 - i), i = k F_x / (W/2) per track (slip ratio grows with the traction ratio)")
+               "r omega (1 - i), i = k F_x sign(omega) / (W/2) per track (slip ratio grows with the traction ratio)")
     metric = "E"
     params = (Param("k", "-", 0.0, 1.0, 0.0, "slip ratio per unit traction ratio"),)
 
@@ -87,9 +87,17 @@ class TrackSlip(Effect):
         if k == 0.0:
             return
         w_half = twin.cfg["inertia.mass"] * G / 2
-        f = twin.traction_now()
+        # the traction is low-passed (tau = 0.2 s, the belt's creep settling): with rigid friction the
+        # instantaneous traction answers any belt-speed change at once, which would make the loop ill-posed
+        a = twin.control_period / (0.2 + twin.control_period)
+        prev = getattr(twin, "_slip_traction", None)
+        now = twin.traction_now()
+        f = now if prev is None else prev + a * (now - prev)
+        twin._slip_traction = f
         # signed: driving traction (F > 0) slows the belt over the ground, braking traction (F < 0) skids it faster
-        twin.belt_scale = twin.belt_scale * np.clip(1.0 - k * f / w_half, 0.5, 1.5)
+        # (relative to the belt's direction of motion)
+        drive = f * np.sign(twin.sprocket_speed())
+        twin.belt_scale = twin.belt_scale * np.clip(1.0 - k * drive / w_half, 0.5, 1.5)
 
 
 class SkidResistance(Effect):

@@ -7,7 +7,7 @@ import numpy as np
 
 from .encoder import EncoderReading, Encoders
 from .gnss import Gnss, GnssFix
-from .imu import Imu, ImuReading, quat_to_matrix
+from .imu import Imu, ImuReading
 from .power import BatteryMonitor, BatteryReading, CurrentSensors, MotorCurrents
 
 SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
@@ -58,6 +58,7 @@ class SensorSuite:
         self._susp_q = np.array([m.jnt_qposadr[j] for j in jid], dtype=int)
         self._susp_v = np.array([m.jnt_dofadr[j] for j in jid], dtype=int)
         self.joint_names = list(SPROCKET_JOINTS) + names
+        self._base_site = twin.info.sites["base_link"]
 
     def _rngs(self) -> list[np.random.Generator | None]:
         if not self.noise:
@@ -100,7 +101,6 @@ class SensorSuite:
 
     def ground_truth(self) -> GroundTruth:
         tw = self.twin
-        q = tw.sensor("base_quat")
-        R = quat_to_matrix(q)
-        return GroundTruth(tw.time, tw.sensor("base_pos"), q, R.T @ tw.sensor("base_linvel"),
-                           R.T @ tw.sensor("base_angvel"))
+        Rt = tw.data.site_xmat[self._base_site].reshape(3, 3).T  # world to base_link
+        return GroundTruth(tw.time, tw.sensor("base_pos"), tw.sensor("base_quat"), Rt @ tw.sensor("base_linvel"),
+                           Rt @ tw.sensor("base_angvel"))

@@ -1,0 +1,93 @@
+"""Replay-driven simulation: drive the twin with a field bag's measured sprocket speeds (paper 3.2).
+
+The initial position is the first valid GNSS fix (the origin of the local ENU
+frame) and the initial heading comes from the IMU, as in the paper.  The
+simulated antenna position, heading, vertical acceleration and motor torque
+are recorded every control period and compared with the measurements at the
+measured timestamps (:mod:`polibot_sim.validation.validate`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..effects import apply_measurement
+from ..physics.core import Twin
+from .metrics import yaw_from_quat
+
+G = 9.81
+
+
+@dataclass
+class SimTrace:
+    t: np.ndarray  # s, bag time
+    gps: np.ndarray  # (N, 2) simulated primary antenna, local ENU (origin = first fix), after measurement effects
+    yaw: np.ndarray  # (N,) rad, simulated IMU heading, after measurement effects
+    acc_z: np.ndarray  # (N,) m/s^2 IMU specific force z minus g
+    torque_motor: np.ndarray  # (N,) summed motor-shaft torque, N m (sprocket torques / gear ratio)
+    sprocket_speed: np.ndarray  # (N, 2)
+    base: np.ndarray  # (N, 2) base_link ENU
+    wall_s: float = 0.0
+
+
+def terrain_for_bag(name: str) -> tuple[str, dict]:
+    """Terrain of a bundled run, from its folder name (asphalt and circle: flat hard ground)."""
+    n = name.lower()
+    if n.startswith("strips"):
+        return "strips", {}
+    if n.startswith("bump"):
+        return "bump", {}
+    return "flat", {}
+
+
+def initial_state(fd, t0: float) -> tuple[float, np.ndarray]:
+    """Heading (rad, ENU) from the IMU at t0 and the first valid fix time."""
+    q = fd.imu.quat
+    i = int(np.clip(np.searchsorted(fd.imu.t, t0), 0, len(fd.imu.t) - 1))
+    return float(yaw_from_quat(q[i])), q[i]
+
+
+def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params: dict | None = None,
+                 name: str = "", suspension: str = "unlocked", t_start: float | None = None) -> SimTrace:
+    """Drive the twin with the bag's measured sprocket speeds from the first valid fix to the end."""
+    import time as _time
+
+    if terrain is None:
+        terrain, tp = terrain_for_bag(name)
+        terrain_params = {**tp, **(terrain_params or {})}
+    t0 = float(fd.gps.t[0]) if t_start is None else float(t_start)
+    yaw0, _ = initial_state(fd, t0)
+    phys = [e for e in effects if e.kind == "physical"]
+    wall0 = _time.perf_counter()
+    tw = Twin(cfg, terrain, suspension, start=(None, yaw0, None), terrain_params=terrain_params, effects=phys)
+    if tw.terrain.name == "flat" or tw.terrain.name == "slope":
+        pass  # the world is unbounded: start where the builder put the robot
+    tw.reset()
+    dt = tw.control_period
+    jt, jv = fd.joints.t, fd.joints.velocity
+    t_end = float(min(jt[-1], fd.gps.t[-1] if fd.gps is not None else jt[-1]))
+    n = max(1, int((t_end - t0) / dt))
+    G_ = cfg["drive.gear_ratio"]
+    T, gps, yaw, accz, tq, om, base = (np.zeros(n + 1), np.zeros((n + 1, 2)), np.zeros(n + 1), np.zeros(n + 1),
+                                       np.zeros(n + 1), np.zeros((n + 1, 2)), np.zeros((n + 1, 2)))
+    p_ant0 = tw.sensor("gps_pos")[:2].copy()
+    for k in range(n + 1):
+        tk = t0 + k * dt
+        if k:
+            wl = float(np.interp(tk - dt / 2, jt, jv[:, 0]))
+            wr = float(np.interp(tk - dt / 2, jt, jv[:, 1]))
+            tw.set_sprocket_speed(wl, wr)
+            tw.step()
+        T[k] = tk
+        gps[k] = tw.sensor("gps_pos")[:2] - p_ant0
+        base[k] = tw.sensor("base_pos")[:2] - p_ant0
+        yaw[k] = tw.yaw()
+        accz[k] = tw.sensor("imu_acc")[2] - G
+        tq[k] = float(np.sum(tw.sprocket_torque())) / G_
+        om[k] = tw.sprocket_speed()
+    yaw = np.unwrap(yaw)
+    _, gps = apply_measurement(effects, "gps", T, gps, {"yaw": yaw})
+    _, yaw = apply_measurement(effects, "yaw", T, yaw)
+    return SimTrace(T, gps, yaw, accz, tq, om, base, _time.perf_counter() - wall0)

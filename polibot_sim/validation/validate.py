@@ -1,0 +1,181 @@
+"""Offline validation: a field bag in, the paper's metrics E, E_p, E_psi (Eqs. 11-14) out.
+
+No ROS graph is needed.  Steps (paper 3.2): read the bag; local ENU around the
+first valid fix; drive the twin with the measured sprocket speeds from that
+fix on, with the IMU's initial heading; sample the simulated measurements at
+the measured timestamps; compute the metrics; split the position and heading
+error by manoeuvre phase (from the measured yaw rate) and find the worst
+windows.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import RobotConfig, load_config
+from ..effects import effect_from_dict
+from ..errors import UserError
+from . import metrics as M
+from .replay_sim import SimTrace, simulate_bag, terrain_for_bag
+
+EP_MIN_RADIUS = 1.0  # m: E_p leaves out samples closer to the origin than this (GNSS noise ~1.5 cm is 1.5 %)
+
+
+@dataclass
+class Validation:
+    name: str
+    metrics: dict
+    t: np.ndarray
+    r_mea: np.ndarray
+    r_sim: np.ndarray
+    t_psi: np.ndarray
+    psi_mea: np.ndarray
+    psi_sim: np.ndarray
+    phases: np.ndarray
+    sim: SimTrace
+    residuals: dict = field(default_factory=dict)  # per-sample signals for diagnosis
+    notes: list = field(default_factory=list)
+    t_T: np.ndarray | None = None
+    T_est: np.ndarray | None = None
+    T_sim: np.ndarray | None = None
+    t_az: np.ndarray | None = None
+    az_mea: np.ndarray | None = None
+    az_sim: np.ndarray | None = None
+
+
+def model_effects(cfg: RobotConfig) -> list:
+    """Effects a model config includes (its ``effects:`` list, written by ``polibot-sim fit``)."""
+    out = []
+    for d in cfg.extra.get("effects", []) or []:
+        try:
+            out.append(effect_from_dict(d))
+        except (KeyError, TypeError) as exc:
+            raise UserError(f"{cfg.path}: bad entry in 'effects': {d!r} ({exc})") from None
+    return out
+
+
+def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = "", terrain: str | None = None,
+                  sim: SimTrace | None = None) -> Validation:
+    cfg = cfg if cfg is not None else load_config()
+    effects = model_effects(cfg) if effects is None else list(effects)
+    if fd.gps is None or len(fd.gps.t) < 2:
+        raise UserError(f"{name or 'bag'}: fewer than two valid GNSS fixes; cannot validate positions")
+    if fd.imu is None or len(fd.imu.t) < 2:
+        raise UserError(f"{name or 'bag'}: no usable IMU orientation; the initial heading comes from the IMU")
+    origin = (float(fd.gps.lat[0]), float(fd.gps.lon[0]), float(fd.gps.alt[0]))
+    r_mea = M.geodetic_to_enu(fd.gps.lat, fd.gps.lon, fd.gps.alt, origin)[:, :2]
+    if sim is None:
+        sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
+    tg = fd.gps.t
+    keep = (tg >= sim.t[0]) & (tg <= sim.t[-1])
+    tg, r_mea = tg[keep], r_mea[keep]
+    r_sim = np.stack([np.interp(tg, sim.t, sim.gps[:, i]) for i in range(2)], axis=1)
+    ti = fd.imu.t
+    ki = (ti >= sim.t[0]) & (ti <= sim.t[-1])
+    ti = ti[ki]
+    psi_mea = np.unwrap(M.yaw_from_quat(fd.imu.quat[ki]))
+    psi_sim = np.interp(ti, sim.t, sim.yaw)
+    E = M.final_error_E(r_mea, r_sim)
+    Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
+    Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
+    d_mea = M.path_length(r_mea)
+    # manoeuvre phases from the measured yaw rate (IMU gyro z) and the measured speed (GNSS)
+    yaw_rate = np.interp(tg, fd.imu.t, fd.imu.gyro[:, 2])
+    speed = np.gradient(M.cumulative_distance(r_mea), tg) if len(tg) > 2 else np.zeros(len(tg))
+    phases = M.manoeuvre_phases(tg, yaw_rate, speed)
+    pos_err = np.linalg.norm(r_mea - r_sim, axis=1)
+    head_err_at_gps = np.degrees(M.wrap_angle(np.interp(tg, ti, psi_mea) - np.interp(tg, ti, psi_sim)))
+    metrics = {"E": E, "E_p": Ep, "E_psi_deg": Epsi, "d_mea_m": d_mea, "samples_used": n_used,
+               "samples_excluded_near_origin": n_excl, "ep_min_radius_m": EP_MIN_RADIUS,
+               "gps_samples": int(len(tg)), "imu_samples": int(len(ti)),
+               "duration_s": float(sim.t[-1] - sim.t[0]), "sim_wall_s": sim.wall_s,
+               "effects": [e.as_dict() for e in effects]}
+    metrics["phases"] = {"position_m": M.error_by_phase(phases, pos_err),
+                         "heading_deg": M.error_by_phase(phases, head_err_at_gps)}
+    metrics["worst_windows_position"] = [list(w) for w in M.worst_windows(tg, pos_err)]
+    v = Validation(name, metrics, tg, r_mea, r_sim, ti, psi_mea, psi_sim, phases, sim)
+    v.residuals = {"t": tg, "pos_err": pos_err, "head_err_deg": head_err_at_gps, "yaw_rate": yaw_rate,
+                   "speed": speed, "dx": r_mea[:, 0] - r_sim[:, 0], "dy": r_mea[:, 1] - r_sim[:, 1]}
+    # torque: Eq. (11) from the battery vs the simulated motor torques (straight driving)
+    if fd.battery is not None and fd.joints is not None and len(fd.battery.t) > 5:
+        tb = fd.battery.t
+        kb = (tb >= sim.t[0]) & (tb <= sim.t[-1])
+        tb = tb[kb]
+        G_ = cfg["drive.gear_ratio"]
+        w_mean = G_ * np.interp(tb, fd.joints.t, fd.joints.velocity.mean(axis=1))
+        T_est = M.torque_from_battery(fd.battery.current[kb], fd.battery.voltage[kb], w_mean,
+                                      cfg["drive.efficiency"], omega_min=0.3 * G_)
+        T_sim = np.interp(tb, sim.t, sim.torque_motor)
+        ph_b = M.manoeuvre_phases(tb, np.interp(tb, fd.imu.t, fd.imu.gyro[:, 2]), np.interp(tb, tg, speed))
+        straight = ph_b == "straight"
+        if straight.sum() > 5:
+            rms_nm, rms_pct = M.torque_rms_error(T_est[straight], T_sim[straight])
+            metrics["torque_rms_error_Nm"] = rms_nm
+            metrics["torque_rms_error_pct"] = rms_pct
+            metrics["torque_mean_est_Nm"] = float(np.nanmean(T_est[straight]))
+            metrics["torque_mean_sim_Nm"] = float(np.nanmean(T_sim[straight]))
+            v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
+        v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
+    # vertical acceleration where the run is about it (strips, bump)
+    terr = terrain or terrain_for_bag(name)[0]
+    if terr in ("strips", "bump"):
+        ta = fd.imu.t[ki]
+        az_mea = fd.imu.acc[ki, 2] - 9.81
+        az_sim = np.interp(ta, sim.t, sim.acc_z)
+        from ..scenarios.runner import lowpass
+        fs = 1.0 / float(np.median(np.diff(ta)))
+        az_mea_f, az_sim_f = lowpass(az_mea, fs, 30.0), lowpass(az_sim, fs, 30.0)
+        moving = np.abs(np.interp(ta, tg, speed)) > 0.03
+        metrics["vertical_acc_rms_mea"] = M.rms(az_mea_f[moving] - az_mea_f[moving].mean())
+        metrics["vertical_acc_rms_sim"] = M.rms(az_sim_f[moving] - az_sim_f[moving].mean())
+        metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"] - metrics["vertical_acc_rms_mea"]) \
+            / metrics["vertical_acc_rms_mea"]
+        v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
+    return v
+
+
+def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None) -> Validation:
+    from ..bags import read_field_bag
+    fd = read_field_bag(path)
+    name = Path(path).name
+    v = validate_data(fd, cfg, effects, name=name, terrain=terrain)
+    v.notes = list(fd.summary()) if hasattr(fd, "summary") else []
+    return v
+
+
+def append_history(report_dir: Path, v: Validation, model: str) -> list[dict]:
+    """Append this run's metrics to ``history.jsonl`` beside the report; return the whole history."""
+    report_dir.mkdir(parents=True, exist_ok=True)
+    h = report_dir / "history.jsonl"
+    rec = {"bag": v.name, "model": model, "revision": None,
+           **{k: v.metrics.get(k) for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct",
+                                              "vertical_acc_rms_error_pct")},
+           "effects": v.metrics.get("effects", [])}
+    hist = []
+    if h.exists():
+        for line in h.read_text().splitlines():
+            try:
+                hist.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    rec["revision"] = len(hist)
+    hist.append(rec)
+    with h.open("a") as f:
+        f.write(json.dumps(rec, default=float) + "\n")
+    return hist
+
+
+def json_safe(o):
+    if isinstance(o, dict):
+        return {k: json_safe(x) for k, x in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(x) for x in o]
+    if isinstance(o, (np.floating, float)):
+        return None if not math.isfinite(float(o)) else float(o)
+    if isinstance(o, np.integer):
+        return int(o)
+    return o
