@@ -42,6 +42,7 @@ setup(
         "console_scripts": [
             "polibot-sim = polibot_sim.cli:main",
             "simulator = polibot_sim.nodes.simulator:main",
+            "replay = polibot_sim.nodes.replay:main",
         ],
     },
 )

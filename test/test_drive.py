@@ -146,9 +146,6 @@ def test_servo_mode_reaches_the_target_on_the_twin():
     assert np.all(np.abs(rec[:, 1:] * R - 0.5) < 0.05)
 
 
-@pytest.mark.xfail(strict=True, reason="core: in voltage/duty mode the twin's sprockets chatter (the motor actuator "
-                                       "has no back-EMF bias, biastype missing; the per-period explicit traction "
-                                       "feedback on the light sprocket is unstable), see the report")
 def test_pi_reaches_the_target_on_the_twin_in_duty_mode():
     tw = Twin(CFG)
     rec = _run(tw, _ctrl("pi"), 0.5, 0.0, 3.0)[-100:]  # the last second, after the 0.5 s ramp and settling

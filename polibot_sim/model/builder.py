@@ -274,7 +274,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     act = []
     for side in T.SIDES:
         act.append(f'<general name="{side}_motor" joint="{side}_sprocket_joint" ctrlrange="{-vmax:.4f} {vmax:.4f}" '
-                   f'gainprm="{gain:.6g}" biasprm="0 0 {bias_v:.6g}"/>')
+                   f'gainprm="{gain:.6g}" biastype="affine" biasprm="0 0 {bias_v:.6g}"/>')
         act.append(f'<velocity name="{side}_servo" joint="{side}_sprocket_joint" kv="{g["drive.speed_servo_gain"]:.6g}" '
                    f'ctrlrange="-100 100"/>')
     sens = ['<accelerometer name="imu_acc" site="imu_link"/>', '<gyro name="imu_gyro" site="imu_link"/>',

@@ -79,6 +79,8 @@ PARAMS: dict[str, tuple] = {
     "diagnostics_period": (5.0, "wall-clock seconds between real-time-factor log lines and /diagnostics messages"),
 }
 POLL_INTERVAL = 0.002  # s wall: at real_time_factor 0, serve callbacks this often (a poll costs ~0.07 ms)
+MAX_CALLBACKS_PER_PERIOD = 20
+ORIGIN_PARAMS = ("origin.latitude", "origin.longitude", "origin.altitude")
 RUNTIME_PARAMS = {"real_time_factor", "cmd_timeout", "diagnostics_period"}
 
 
@@ -107,13 +109,12 @@ class Schedule:
 class Simulator(Node):
     def __init__(self):
         super().__init__("simulator")
-        for name, (default, desc) in PARAMS.items():
-            if default is None:
-                default = float(load_config()["sensors.geodetic_origin"][
-                    ("origin.latitude", "origin.longitude", "origin.altitude").index(name)])
-            # floats accept integers too (``-p rates.imu:=100``)
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=desc, read_only=name not in RUNTIME_PARAMS, dynamic_typing=isinstance(default, float)))
+        self._declare("config", PARAMS["config"][0])
+        cfg = load_config(self.get_parameter("config").value or None)
+        origin_default = dict(zip(ORIGIN_PARAMS, cfg["sensors.geodetic_origin"]))
+        for name, (default, _) in PARAMS.items():
+            if name != "config":
+                self._declare(name, float(origin_default[name]) if default is None else default)
         p = {n: self.get_parameter(n).value for n in PARAMS}
         for n, (default, _) in PARAMS.items():
             if isinstance(default, float) or default is None:
@@ -127,7 +128,6 @@ class Simulator(Node):
             raise UserError(f"parameter suspension = {p['suspension']!r}; expected 'locked' or 'unlocked'")
         if not p["real_time_factor"] >= 0.0:
             raise UserError(f"parameter real_time_factor = {p['real_time_factor']}; expected >= 0")
-        cfg = load_config(p["config"] or None)
         self.twin = Twin(cfg, terrain=p["terrain"], suspension=p["suspension"],
                          start=(float(p["initial_pose.x"]), float(p["initial_pose.yaw"]), None))
         # The core's start has no y (the terrains are extruded along y): shift the initial state.
@@ -143,6 +143,7 @@ class Simulator(Node):
         self.diag_period = float(p["diagnostics_period"])
         self.counts = {"cmd_vel_rejected": 0, "pwm_rejected": 0, "pwm_clamped": 0, "callback_errors": 0}
         self._clamp_logged = False
+        self.callbacks = 0  # of ours (commands, reset) served so far
         self._pace_reset = True
 
         r = {k.split(".", 1)[1]: float(v) for k, v in p.items() if k.startswith("rates.")}
@@ -171,6 +172,12 @@ class Simulator(Node):
             f"{p['suspension']}, speed control {p['speed_control']}, noise {p['noise']}, real-time factor "
             f"{'max' if self.rtf_target == 0 else self.rtf_target}, control period {self.period * 1e3:g} ms")
 
+    def _declare(self, name: str, default) -> None:
+        # floats accept integers too (``-p rates.imu:=100``)
+        self.declare_parameter(name, default, ParameterDescriptor(
+            description=PARAMS[name][1], read_only=name not in RUNTIME_PARAMS,
+            dynamic_typing=isinstance(default, float)))
+
     # ------------------------------------------------------------------ time
     @property
     def now(self) -> float:
@@ -179,6 +186,7 @@ class Simulator(Node):
 
     # ------------------------------------------------------------------ inputs
     def _guard(self, fn, msg) -> None:
+        self.callbacks += 1
         try:
             fn(msg)
         except Exception as exc:  # the node never dies on a message
@@ -209,6 +217,7 @@ class Simulator(Node):
         self.drive.set_pwm(d[0], d[1], self.now)
 
     def _on_reset(self, request, response):
+        self.callbacks += 1
         try:
             self.t_offset = self.now
             self.twin.reset()
@@ -359,7 +368,12 @@ class Simulator(Node):
                 wall0, k0, self._pace_reset = time.monotonic(), self.k, False
             now = time.monotonic()
             if self.rtf_target > 0 or now - last_poll >= POLL_INTERVAL:
-                executor.spin_once(timeout_sec=0.0)
+                # one callback per spin_once: go on while our own callbacks keep coming (a command backlog)
+                for _ in range(MAX_CALLBACKS_PER_PERIOD):
+                    seen = self.callbacks
+                    executor.spin_once(timeout_sec=0.0)
+                    if self.callbacks == seen:
+                        break
                 last_poll = now
             self.step()
             if self.rtf_target > 0:

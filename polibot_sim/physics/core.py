@@ -79,6 +79,9 @@ class Twin:
         self._motor_act = np.array([self.info.motor_actuators[s] for s in SIDES])
         self._servo_act = np.array([self.info.servo_actuators[s] for s in SIDES])
         self._servo_kv = m.actuator_gainprm[self._servo_act, 0].copy()
+        self._armature = m.dof_armature[self._dof].copy()
+        self._motor_bias = m.actuator_biasprm[self._motor_act, 2].copy()
+        self._j_extra = self.cfg["inertia.mass"] / 2 * self.r_s ** 2
         self._mode = None
         self.belt_scale = np.ones(2)  # belt ground speed / (omega r) per side: effects set it
         self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
@@ -105,6 +108,8 @@ class Twin:
         self.belt_scale = np.ones(2)
         self.data.xfrc_applied[:] = 0.0
         self.battery = Battery.from_config(self.cfg)
+        self._traction_stale = True
+        self._electrical_stale = True
         mujoco.mj_forward(self.model, self.data)
 
     @property
@@ -122,7 +127,17 @@ class Twin:
         if mode == "speed":
             m.actuator_gainprm[self._servo_act, 0] = self._servo_kv
             m.actuator_biasprm[self._servo_act, 2] = -self._servo_kv
+            m.dof_armature[self._dof] = self._armature
+            m.actuator_biasprm[self._motor_act, 2] = 0.0  # the motor model is out of the loop (no back-EMF drag)
         else:
+            m.actuator_biasprm[self._motor_act, 2] = self._motor_bias
+            # torque mode: the belt's traction reaches the sprocket one control period late (explicit
+            # coupling).  With rigid friction that loop has gain (m/2) r^2 / J = 2.5 and would ring, so
+            # the sprocket carries the reflected inertia of its half of the robot, J_x = (m/2) r^2
+            # (gain 0.71).  Known cost: in torque mode the robot accelerates as if its mass counted
+            # about twice at the sprocket (transients slower); steady speeds, torques and currents are
+            # unaffected.
+            m.dof_armature[self._dof] = self._armature + self._j_extra
             m.actuator_gainprm[self._servo_act, 0] = 0.0
             m.actuator_biasprm[self._servo_act, 2] = 0.0
             self.data.ctrl[self._servo_act] = 0.0
@@ -175,7 +190,7 @@ class Twin:
     def _belt_update(self) -> None:
         m, d = self.model, self.data
         ids = self._belt_ids
-        omega = d.qvel[self._dof]
+        omega = d.qvel[self._dof].copy()
         sv = self._belt_sign * (omega * self.belt_scale * self.r_s)[self._belt_side]  # surfacevel z per belt geom
         m.geom_surfacevel[ids, 2] = sv
         zax = d.geom_xmat[ids][:, 2::3]  # geom z axes (third column of each 3x3)

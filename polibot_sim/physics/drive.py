@@ -2,16 +2,18 @@
 
 * :func:`track_speeds`: skid-steer kinematics, body twist (v, w) to left/right
   track speeds ``v_l = v - w B/2``, ``v_r = v + w B/2`` (B = ``geometry.track_gauge``),
-  scaled together so neither exceeds ``drive.max_speed`` (the curvature is kept).
+  scaled together so neither exceeds ``drive.max_speed`` (the curvature is kept);
+  sprocket speed = track speed / pitch radius.
 * :class:`RateLimiter`: per-track acceleration limit ``drive.max_accel``.
 * :class:`PISpeedLoop`: one PI loop per side, sprocket speed error (rad/s) to a
   motor voltage (gains ``drive.speed_loop_kp`` V s/rad, ``drive.speed_loop_ki`` V/rad),
   divided by the battery voltage into a PWM duty clamped to [-1, 1]; the integrator
   stops integrating while the output saturates in the error's direction (anti-windup).
 * :class:`Watchdog`: no command for ``cmd_timeout`` -> stop.
-* :class:`DriveController`: the three above plus the command sources (velocity
-  command or raw PWM; the newest wins); ``update()`` gives the duty for one control
-  period.
+* :class:`DriveController`: the above plus the command sources (velocity command or
+  raw PWM; the newest wins); ``update()`` says what to apply for one control period:
+  a duty (PI loop through the motor model, or PWM) or sprocket speeds for the twin's
+  ideal servo.
 """
 from __future__ import annotations
 

@@ -44,7 +44,8 @@ class MotorConstants:
     def current_from_torque(self, T_s, omega_s):
         """Current needed for sprocket torque T_s at speed omega_s, with the no-load current."""
         T_s = np.asarray(T_s, dtype=float)
-        return T_s / (self.eta * self.G * self.k_t) + self.i0 * np.sign(np.asarray(omega_s))
+        # no-load current with a smooth sign (0.5 rad/s), so a sprocket at rest does not flicker +-i0
+        return T_s / (self.eta * self.G * self.k_t) + self.i0 * np.tanh(np.asarray(omega_s) / 0.5)
 
     def voltage_for(self, T_s, omega_s):
         return self.R * (np.asarray(T_s) / (self.eta * self.G * self.k_t)) + self.k_e * self.G * np.asarray(omega_s)

@@ -142,7 +142,9 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
     meas = [e for e in effs if e.kind == "measurement"]
     tw = Twin(cfg, run.terrain, "unlocked", terrain_params=run.terrain_params, effects=phys)
     suite = SensorSuite(tw, cfg, noise=noise, seed=seed)
-    drive = DriveController.from_config(cfg, cmd_timeout=1.0, speed_control="pi")
+    # the robot's speed loop is taken as ideal (the twin's stiff speed servo on rate-limited targets); the
+    # PWM recorded is the duty the motor model needs for that speed and torque (V = R i + k_e G omega)
+    drive = DriveController.from_config(cfg, cmd_timeout=1.0, speed_control="servo")
     teleop = Teleop(tw, run.segments, cfg["geometry.track_gauge"])
     rng = np.random.default_rng(seed + 1000)
     sig_h = cfg["sensors.gps_horizontal_noise"] if noise else 0.0
@@ -155,7 +157,7 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
     hist_yaw: list[float] = []
     latency = max([e["delay"] for e in meas if e.name == "gps_latency"] or [0.0])
     path = Path(out_dir) / run.name
-    with FieldBagWriter(path, storage=storage or run.storage) as bag:
+    with FieldBagWriter(path, storage=storage or run.storage, overwrite=True) as bag:
         k = 0
         max_steps = int(600.0 / dt)
         while not teleop.done and k < max_steps:
@@ -165,7 +167,9 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
             out = drive.update(now, tw.sprocket_speed(), tw.battery.V_term, dt)
             out.apply(tw)
             if k % k_pwm == 0:
-                bag.float_array("/motors/pwm", now, [float(x) for x in (out.value if out.kind == "duty" else (0.0, 0.0))])
+                volts, _ = tw.electrical()
+                duty = np.clip(volts / max(tw.battery.V_term, 1e-6), -1.0, 1.0)
+                bag.float_array("/motors/pwm", now, [float(x) for x in duty])
             tw.step()
             k += 1
             t = tw.time

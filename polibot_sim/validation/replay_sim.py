@@ -66,28 +66,34 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
         pass  # the world is unbounded: start where the builder put the robot
     tw.reset()
     dt = tw.control_period
-    jt, jv = fd.joints.t, fd.joints.velocity
+    # the sprocket speed over each control period comes from the encoder *angles* at its ends, so the
+    # simulated sprockets turn exactly as far as the measured ones (velocity samples lag by their window)
+    jt, jp = fd.joints.t, np.unwrap(fd.joints.position, axis=0)
     t_end = float(min(jt[-1], fd.gps.t[-1] if fd.gps is not None else jt[-1]))
     n = max(1, int((t_end - t0) / dt))
     G_ = cfg["drive.gear_ratio"]
     T, gps, yaw, accz, tq, om, base = (np.zeros(n + 1), np.zeros((n + 1, 2)), np.zeros(n + 1), np.zeros(n + 1),
                                        np.zeros(n + 1), np.zeros((n + 1, 2)), np.zeros((n + 1, 2)))
     p_ant0 = tw.sensor("gps_pos")[:2].copy()
+    tk_all = t0 + dt * np.arange(n + 1)
+    ang = np.stack([np.interp(tk_all, jt, jp[:, i]) for i in range(2)], axis=1)
+    speeds = np.diff(ang, axis=0) / dt
+    torque_every = max(1, int(round(0.1 / dt)))  # torque at 10 Hz (the /battery rate), interpolated between
     for k in range(n + 1):
-        tk = t0 + k * dt
+        tk = tk_all[k]
         if k:
-            wl = float(np.interp(tk - dt / 2, jt, jv[:, 0]))
-            wr = float(np.interp(tk - dt / 2, jt, jv[:, 1]))
-            tw.set_sprocket_speed(wl, wr)
+            tw.set_sprocket_speed(float(speeds[k - 1, 0]), float(speeds[k - 1, 1]))
             tw.step()
         T[k] = tk
         gps[k] = tw.sensor("gps_pos")[:2] - p_ant0
         base[k] = tw.sensor("base_pos")[:2] - p_ant0
         yaw[k] = tw.yaw()
         accz[k] = tw.sensor("imu_acc")[2] - G
-        tq[k] = float(np.sum(tw.sprocket_torque())) / G_
+        tq[k] = float(np.sum(tw.sprocket_torque())) / G_ if k % torque_every == 0 else np.nan
         om[k] = tw.sprocket_speed()
     yaw = np.unwrap(yaw)
+    ok = np.isfinite(tq)
+    tq = np.interp(T, T[ok], tq[ok])
     _, gps = apply_measurement(effects, "gps", T, gps, {"yaw": yaw})
     _, yaw = apply_measurement(effects, "yaw", T, yaw)
     return SimTrace(T, gps, yaw, accz, tq, om, base, _time.perf_counter() - wall0)

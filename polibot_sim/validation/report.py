@@ -36,7 +36,7 @@ import numpy as np
 
 from . import metrics as M
 
-__all__ = ["ValidationRun", "compute_metrics", "write_report", "PLOT_FILES"]
+__all__ = ["ValidationRun", "compute_metrics", "write_report", "PLOT_FILES", "METRIC_ALIASES"]
 
 #: Every PNG the report may write, by plot key.
 PLOT_FILES = {
@@ -74,6 +74,26 @@ _METRIC_LABELS = {
     "T_rms_err_pct": ("RMS torque percentage error, 100 rms(dT)/rms(T_est)", "%"),
 }
 
+#: Other spellings of the standard keys (those of ``validate.py`` / ``history.jsonl``): a value given
+#: under an alias in ``run.metrics`` or ``history`` is stored and shown under the canonical key.
+METRIC_ALIASES = {
+    "E": "E_pct",
+    "E_p": "E_p_pct",
+    "E_psi": "E_psi_deg",
+    "samples_used": "E_p_n_used",
+    "samples_excluded_near_origin": "E_p_n_excluded",
+    "ep_min_radius_m": "E_p_min_radius_m",
+    "torque_rms_error_Nm": "T_rms_err_Nm",
+    "torque_rms_error_pct": "T_rms_err_pct",
+    "vertical_acc_rms_mea": "az_rms_mea",
+    "vertical_acc_rms_sim": "az_rms_sim",
+    "vertical_acc_rms_error_pct": "az_rms_err_pct",
+}
+
+
+def _canonical(d: Mapping) -> dict:
+    return {METRIC_ALIASES.get(k, k): v for k, v in d.items()}
+
 
 @dataclass
 class ValidationRun:
@@ -85,7 +105,7 @@ class ValidationRun:
     ``t_az`` (M,); torque ``T_est`` (Eq. 11) and ``T_sim`` (sum of the simulated
     sprocket torques) on ``t_T`` (K,); ``phases`` (N,) labels (computed from the
     measured heading rate and speed when ``None``); ``metrics`` -- extra or
-    overriding values (merged over the computed ones); ``notes`` -- lines shown in
+    overriding values (merged over the computed ones, alias keys of :data:`METRIC_ALIASES` renamed); ``notes`` -- lines shown in
     the report; ``history`` -- one dict of metrics per model revision (key
     ``"revision"`` names it), oldest first.
     """
@@ -228,7 +248,7 @@ def compute_metrics(run: "ValidationRun | Mapping", derived: dict | None = None)
         m["az_rms_err_pct"] = 100.0 * abs(a_s - a_m) / a_m if a_m > 0 else float("nan")
     if run.T_est is not None:
         m["T_rms_err_Nm"], m["T_rms_err_pct"] = M.torque_rms_error(run.T_est, run.T_sim)
-    m.update(run.metrics)
+    m.update(_canonical(run.metrics))
     return m
 
 
@@ -433,6 +453,7 @@ _HISTORY_DEG = ("E_psi_deg",)
 def _plot_history(history: list) -> bytes:
     fig = _figure(8.0, 3.8)
     ax = fig.add_subplot()
+    history = [_canonical(h) for h in history]
     x = np.arange(len(history))
     labels = [str(h.get("revision", i)) for i, h in enumerate(history)]
 
@@ -516,10 +537,12 @@ def _html(run: ValidationRun, mtr: dict, dv: dict, by_pos: dict, by_head: dict,
                   _table(("#", "t0 (s)", "t1 (s)", "RMS position error (m)"),
                          [(i + 1, a, b, v) for i, (a, b, v) in enumerate(dv["worst"])])]
     if run.history:
-        keys = ["revision"] + [k for k in dict.fromkeys(k for h in run.history for k in h) if k != "revision"]
+        hist = [_canonical(h) for h in run.history]
+        scalar = (str, numbers.Real, type(None))
+        keys = ["revision"] + [k for k in dict.fromkeys(k for h in hist for k in h)
+                               if k != "revision" and all(isinstance(h.get(k), scalar) for h in hist)]
         parts += ["<h2>Model revisions</h2>",
-                  _table(keys, [[h.get(k, "") if h.get(k) is not None else "n/a" for k in keys]
-                                for h in run.history])]
+                  _table(keys, [[h.get(k, "") if h.get(k) is not None else "n/a" for k in keys] for h in hist])]
     parts.append("<h2>Plots</h2>")
     for key, data in pngs.items():
         b64 = base64.b64encode(data).decode("ascii")

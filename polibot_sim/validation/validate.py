@@ -79,13 +79,14 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     ti = ti[ki]
     psi_mea = np.unwrap(M.yaw_from_quat(fd.imu.quat[ki]))
     psi_sim = np.interp(ti, sim.t, sim.yaw)
-    E = M.final_error_E(r_mea, r_sim)
+    E = M.final_error_E(r_mea, r_sim, M.path_length(_smooth(tg, r_mea, 1.0)))
     Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
     Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
-    d_mea = M.path_length(r_mea)
+    # d_mea: length of the measured path, smoothed over 1 s so GNSS noise does not add length
+    d_mea = M.path_length(_smooth(tg, r_mea, 1.0))
     # manoeuvre phases from the measured yaw rate (IMU gyro z) and the measured speed (GNSS)
     yaw_rate = np.interp(tg, fd.imu.t, fd.imu.gyro[:, 2])
-    speed = np.gradient(M.cumulative_distance(r_mea), tg) if len(tg) > 2 else np.zeros(len(tg))
+    speed = M.speed_from_positions(tg, r_mea)
     phases = M.manoeuvre_phases(tg, yaw_rate, speed)
     pos_err = np.linalg.norm(r_mea - r_sim, axis=1)
     head_err_at_gps = np.degrees(M.wrap_angle(np.interp(tg, ti, psi_mea) - np.interp(tg, ti, psi_sim)))
@@ -107,8 +108,13 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         tb = tb[kb]
         G_ = cfg["drive.gear_ratio"]
         w_mean = G_ * np.interp(tb, fd.joints.t, fd.joints.velocity.mean(axis=1))
-        T_est = M.torque_from_battery(fd.battery.current[kb], fd.battery.voltage[kb], w_mean,
-                                      cfg["drive.efficiency"], omega_min=0.3 * G_)
+        # Eq. (11) with the drain measured at standstill (electronics) taken out of C when the bag has any
+        C = fd.battery.current[kb].astype(float)
+        still = np.abs(np.interp(tb, fd.joints.t, np.abs(fd.joints.velocity).max(axis=1))) < 0.05
+        c0 = float(np.median(C[still])) if still.sum() >= 3 else 0.0
+        metrics["battery_standstill_current_A"] = c0
+        T_est = M.torque_from_battery(C - c0, fd.battery.voltage[kb], w_mean, cfg["drive.efficiency"],
+                                      omega_min=0.3 * G_)
         T_sim = np.interp(tb, sim.t, sim.torque_motor)
         ph_b = M.manoeuvre_phases(tb, np.interp(tb, fd.imu.t, fd.imu.gyro[:, 2]), np.interp(tb, tg, speed))
         straight = ph_b == "straight"
@@ -136,6 +142,19 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
             / metrics["vertical_acc_rms_mea"]
         v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
     return v
+
+
+def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
+    """Centred moving average over *window_s* seconds (edges shrink the window)."""
+    if len(t) < 3:
+        return r
+    dt = float(np.median(np.diff(t)))
+    h = max(1, int(round(window_s / dt / 2)))
+    c = np.cumsum(np.vstack([np.zeros((1, r.shape[1])), r]), axis=0)
+    idx = np.arange(len(r))
+    lo = np.clip(idx - h, 0, len(r))
+    hi = np.clip(idx + h + 1, 0, len(r))
+    return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
 def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None) -> Validation:

@@ -1,0 +1,772 @@
+"""Reading field bags: rosbag2 recordings (MCAP or SQLite3) of POLIBOT's topics into numpy streams.
+
+Real bags are untidy, so the reader uses what is usable and says what it skipped:
+
+* a topic missing from the bag gives a stream of ``None`` (and a line in the report);
+* a sample with a non-finite value it needs is dropped and counted (``nan``); a field the message
+  marks as *not provided* is kept as NaN and counted as a note instead: IMU orientation with
+  ``orientation_covariance[0] == -1`` (or an all-zero quaternion), a NavSatFix altitude of NaN,
+  a BatteryState current of NaN (the message's "not measured"), an empty JointState velocity or
+  effort array;
+* a GPS fix with ``status.status == -1`` (no fix) is dropped and counted (``no_fix``);
+* samples are sorted by time (a stable sort; the number of stamps that went backwards is reported as
+  ``out_of_order``) and a sample with the same stamp as the previous one is dropped (``duplicate``);
+* the largest gap between consecutive samples is reported per stream, with the number of gaps longer
+  than five median periods;
+* a truncated MCAP file (a recording that ended abruptly, or a file cut short) is read record by record
+  up to where it breaks, partial last chunk included; a bag directory without ``metadata.yaml`` (the
+  recorder was killed) is read from its storage files.
+
+Times: ``t`` is the header stamp, in seconds.  A message without a header (``Float32MultiArray``,
+``Twist``), or whose header stamp is zero, takes its recording timestamp, shifted onto the header time
+base by the bag's clock offset: the median of (recording time - header stamp) over the header-stamped
+messages (zero when there are none).  For a real robot's bag the offset is the small transport latency;
+for the simulator's bags (:mod:`polibot_sim.bags.writer`) it is the writer's fixed epoch offset, so the
+times come out as simulation seconds.
+
+What makes the bag unusable raises :class:`BagError`, one line naming the file: a path that is not a
+bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix on ``/gps/fix``.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import sqlite3
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path, PurePath
+from typing import Iterator
+
+import numpy as np
+
+from ..errors import UserError
+
+STREAM_TOPICS: dict[str, str] = {  # FieldData attribute -> default topic (interface.md)
+    "imu": "/imu/data",
+    "gps": "/gps/fix",
+    "gps_aux": "/gps/aux/fix",
+    "joints": "/joint_states",
+    "currents": "/motors/current",
+    "battery": "/battery",
+    "pwm": "/motors/pwm",
+    "cmd_vel": "/cmd_vel",
+}
+STREAM_TYPES: dict[str, tuple[str, ...]] = {
+    "imu": ("sensor_msgs/msg/Imu",),
+    "gps": ("sensor_msgs/msg/NavSatFix",),
+    "gps_aux": ("sensor_msgs/msg/NavSatFix",),
+    "joints": ("sensor_msgs/msg/JointState",),
+    "currents": ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray"),
+    "battery": ("sensor_msgs/msg/BatteryState",),
+    "pwm": ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray"),
+    "cmd_vel": ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"),
+}
+SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
+GAP_FACTOR = 5.0  # a gap is an interval longer than this many median periods
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_OPS = {0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message", 0x06: "chunk",
+        0x07: "message index", 0x08: "chunk index", 0x09: "attachment", 0x0A: "attachment index",
+        0x0B: "statistics", 0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", 0x0F: "data end"}
+
+
+class BagError(UserError):
+    """A bag that cannot be used; the message is one line naming the file and the problem."""
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore():
+    """The ROS 2 Jazzy typestore (shared, never registered into: custom types get a store of their own)."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+# ----------------------------------------------------------------------------------------------------
+# MCAP record scanner: the fallback for files rosbags cannot open (no footer, no summary, cut short)
+# ----------------------------------------------------------------------------------------------------
+
+def _decompress(data: bytes, compression: str, partial: bool) -> bytes:
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        import zstandard
+        if partial:  # a cut frame: the streaming decoder gives what it can
+            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
+        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=1 << 31)
+    if compression == "lz4":
+        import lz4.frame
+        if partial:
+            return lz4.frame.LZ4FrameDecompressor().decompress(bytes(data))
+        return lz4.frame.decompress(bytes(data))
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+class _McapScan:
+    """Every schema, channel and message of an MCAP file that can be read, record by record."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.schemas: dict[int, tuple[str, str, str]] = {}  # id -> (name, encoding, definition)
+        self.channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
+        self.messages: list[tuple[int, int, bytes]] = []  # (log time ns, channel id, data)
+        self.problem: str | None = None  # why the scan stopped early, None when the file is whole
+        self.bad_chunks = 0
+        buf = path.read_bytes()
+        if len(buf) < 8 or buf[:8] != MCAP_MAGIC:
+            raise BagError(f"{path}: not an MCAP file (bad magic bytes)")
+        complete = self._records(memoryview(buf), 8, len(buf), nested=False)
+        if complete is False and self.problem is None:
+            self.problem = f"the file ends at byte {len(buf)} without the MCAP end of data (recording ended abruptly?)"
+
+    def _records(self, buf: memoryview, pos: int, end: int, nested: bool) -> bool | None:
+        """Parse records in buf[pos:end]. True: reached data end; False: ran out; None: broke off."""
+        while pos < end:
+            if end - pos < 9:
+                self.problem = self.problem or f"the file ends inside a record header at byte {pos} (cut short?)"
+                return None
+            op = buf[pos]
+            (size,) = struct.unpack_from("<Q", buf, pos + 1)
+            start, stop = pos + 9, pos + 9 + size
+            if stop > end:
+                what = _OPS.get(op, f"op 0x{op:02x}")
+                self.problem = self.problem or (f"the file ends inside a {what} record starting at byte {pos} "
+                                                f"(cut short?)" if not nested else f"a cut {what} record")
+                if op == 0x06 and not nested:  # the last chunk, cut: recover the records it still holds
+                    self._chunk(buf[start:end], partial=True)
+                return None
+            try:
+                if op == 0x0F and not nested:  # data end: the summary follows, nothing more to scan
+                    return True
+                if op == 0x02:
+                    return True
+                self._record(op, buf[start:stop], nested)
+            except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:
+                self.problem = self.problem or f"corrupt record at byte {pos}: {_one_line(err)}"
+                return None
+            pos = stop
+        return False
+
+    @staticmethod
+    def _string(buf: memoryview, pos: int) -> tuple[str, int]:
+        (n,) = struct.unpack_from("<I", buf, pos)
+        if pos + 4 + n > len(buf):
+            raise ValueError("string past the record end")
+        return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
+
+    def _record(self, op: int, rec: memoryview, nested: bool) -> None:
+        if op == 0x03:  # schema
+            (sid,) = struct.unpack_from("<H", rec, 0)
+            name, p = self._string(rec, 2)
+            enc, p = self._string(rec, p)
+            (n,) = struct.unpack_from("<I", rec, p)
+            self.schemas[sid] = (name, enc, bytes(rec[p + 4:p + 4 + n]).decode(errors="replace"))
+        elif op == 0x04:  # channel
+            cid, sid = struct.unpack_from("<HH", rec, 0)
+            topic, p = self._string(rec, 4)
+            enc, p = self._string(rec, p)
+            self.channels[cid] = (topic, sid, enc)
+        elif op == 0x05:  # message
+            cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rec, 0)
+            self.messages.append((log_time, cid, bytes(rec[22:])))
+        elif op == 0x06 and not nested:
+            self._chunk(rec, partial=False)
+
+    def _chunk(self, rec: memoryview, partial: bool) -> None:
+        try:
+            _t0, _t1, usize, crc = struct.unpack_from("<QQQI", rec, 0)
+            compression, p = self._string(rec, 28)
+            (csize,) = struct.unpack_from("<Q", rec, p)
+            data = rec[p + 8:p + 8 + csize]
+            partial = partial or len(data) < csize
+            raw = _decompress(data, compression, partial)
+            if not partial and (len(raw) != usize or (crc and zlib.crc32(raw) != crc)):
+                self.bad_chunks += 1
+                self.problem = self.problem or "a chunk failed its size or CRC check (skipped)"
+                return
+        except Exception as err:  # noqa: BLE001 - a broken chunk: skip it, say so
+            self.bad_chunks += 1
+            self.problem = self.problem or f"unreadable chunk: {_one_line(err)}"
+            return
+        self._records(memoryview(raw), 0, len(raw), nested=True)
+
+
+# ----------------------------------------------------------------------------------------------------
+# BagSource: the raw messages of a bag, whatever state it is in
+# ----------------------------------------------------------------------------------------------------
+
+class BagSource:
+    """A rosbag2 bag (a bag directory, or a bare ``.mcap``/``.db3`` file) opened for reading raw messages.
+
+    Attributes after construction: ``storage`` ('mcap' or 'sqlite3'), ``topics`` (topic -> type),
+    ``index_counts`` (topic -> message count from metadata.yaml or the MCAP index; empty when unknown),
+    ``custom`` (the bag's custom_data), ``notes`` (lines on what was unusual), ``truncated`` (why reading
+    stopped early, or None), ``start_ns``/``end_ns`` (recording times of the first/last message, when known).
+    Raises :class:`BagError` when the path is not a bag or its metadata or storage cannot be read.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.storage = ""
+        self.topics: dict[str, str] = {}
+        self.index_counts: dict[str, int] = {}
+        self.custom: dict[str, str] = {}
+        self.notes: list[str] = []
+        self.truncated: str | None = None
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self._default_ts = _typestore()
+        self._stores: dict[str, object] = {}  # msgtype -> typestore that knows it
+        self._units: list[Path] = []  # what rosbags opens: the bag directory, or storage files
+        self._scans: list[_McapScan] | None = None  # set when rosbags could not open the MCAP storage
+        try:
+            self._resolve()
+            self._open()
+        except BagError:
+            raise
+        except Exception as err:  # noqa: BLE001 - never a traceback for a bad bag
+            raise BagError(f"{self.path}: unreadable bag ({_one_line(err)})") from None
+
+    # -- opening -------------------------------------------------------------------------------------
+    def _resolve(self) -> None:
+        p = self.path
+        if not p.exists():
+            raise BagError(f"{p}: no such bag (the path does not exist)")
+        if p.is_file() and p.name == "metadata.yaml":
+            p = self.path = p.parent
+        if p.is_dir():
+            meta = p / "metadata.yaml"
+            if meta.exists():
+                files = self._metadata(meta)
+                self._files = files
+                self._units = [p]
+                return
+            files = sorted(p.glob("*.mcap")) or sorted(p.glob("*.db3"))
+            if not files:
+                raise BagError(f"{p}: not a rosbag2 bag (no metadata.yaml and no .mcap or .db3 file)")
+            self.notes.append("no metadata.yaml (the recording was not closed?): read the storage files directly")
+            self.storage = "mcap" if files[0].suffix == ".mcap" else "sqlite3"
+            self._files = self._units = files
+            return
+        if p.suffix in (".mcap", ".db3"):
+            self.storage = "mcap" if p.suffix == ".mcap" else "sqlite3"
+            self._files = self._units = [p]
+            return
+        raise BagError(f"{p}: not a rosbag2 bag (expected a bag directory, an .mcap or a .db3 file)")
+
+    def _metadata(self, meta: Path) -> list[Path]:
+        import yaml
+        where = meta.parent
+        try:
+            doc = yaml.safe_load(meta.read_text())
+            info = doc["rosbag2_bagfile_information"]
+            storage = str(info["storage_identifier"])
+            files = [where / PurePath(str(x)).name for x in info["relative_file_paths"]]
+            topics = info.get("topics_with_message_count") or []
+            for entry in topics:
+                tm = entry["topic_metadata"]
+                self.index_counts[str(tm["name"])] = self.index_counts.get(str(tm["name"]), 0) + int(
+                    entry.get("message_count", 0))
+                self.topics[str(tm["name"])] = str(tm["type"])
+            self.custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+        except Exception as err:  # noqa: BLE001 - yaml errors, missing keys, wrong shapes
+            raise BagError(f"{where}: corrupt metadata.yaml ({_one_line(err)})") from None
+        if storage not in ("mcap", "sqlite3"):
+            raise BagError(f"{where}: unsupported storage {storage!r} (expected mcap or sqlite3)")
+        self.storage = storage
+        if missing := [f.name for f in files if not f.exists()]:
+            raise BagError(f"{where}: storage file(s) listed in metadata.yaml are missing: {', '.join(missing)}")
+        if not files:
+            raise BagError(f"{where}: metadata.yaml lists no storage file")
+        return files
+
+    def _open(self) -> None:
+        from rosbags.highlevel import AnyReader
+        try:
+            topics: dict[str, str] = {}
+            counts: dict[str, int] = {}
+            start, end = None, None
+            for unit in self._units:
+                with AnyReader([unit], default_typestore=self._default_ts) as reader:
+                    for c in reader.connections:
+                        topics[c.topic] = c.msgtype
+                        counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+                        self._stores.setdefault(c.msgtype, reader.typestore)
+                    if reader.message_count:
+                        start = reader.start_time if start is None else min(start, reader.start_time)
+                        end = reader.end_time - 1 if end is None else max(end, reader.end_time - 1)
+            self.topics.update(topics)
+            if not self.index_counts:
+                self.index_counts = counts
+            self.start_ns, self.end_ns = start, end
+        except Exception as err:  # noqa: BLE001
+            if self.storage != "mcap":
+                raise BagError(f"{self.path}: unreadable {self.storage} storage ({_one_line(err)})") from None
+            self._scan(err)
+
+    def _scan(self, err: BaseException) -> None:
+        self._scans = [_McapScan(f) for f in self._files]  # BagError when a file is not MCAP at all
+        problems = [f"{s.path.name}: {s.problem}" for s in self._scans if s.problem]
+        self.truncated = "; ".join(problems) or (
+            f"the MCAP index or footer is cut or missing ({_one_line(err)}); every data record was read")
+        self.notes.append(f"MCAP storage read record by record ({_one_line(err)})")
+        stamps = [m[0] for s in self._scans for m in s.messages]
+        if not stamps:
+            raise BagError(f"{self.path}: unreadable mcap storage, no message could be recovered ({self.truncated})")
+        self.start_ns, self.end_ns = min(stamps), max(stamps)
+        for s in self._scans:
+            for cid, (topic, sid, _enc) in s.channels.items():
+                name = s.schemas.get(sid, ("", "", ""))[0]
+                if name:
+                    self.topics.setdefault(topic, name)
+                    self._register(name, s.schemas[sid])
+
+    def _register(self, msgtype: str, schema: tuple[str, str, str]) -> None:
+        if msgtype in self._stores:
+            return
+        if msgtype in self._default_ts.fielddefs:
+            self._stores[msgtype] = self._default_ts
+            return
+        if schema[1] == "ros2msg" and schema[2]:
+            try:
+                from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+                ts = get_typestore(Stores.ROS2_JAZZY)
+                ts.register(get_types_from_msg(schema[2], msgtype))
+                self._stores[msgtype] = ts
+            except Exception:  # noqa: BLE001 - an unknown type stays undecodable; raw replay still works
+                pass
+
+    # -- reading -------------------------------------------------------------------------------------
+    def messages(self) -> Iterator[tuple[str, str, int, bytes]]:
+        """(topic, msgtype, recording time ns, CDR bytes) in recording order.  A read error part way sets
+        ``truncated`` and ends the iteration: what was read is kept."""
+        if self._scans is not None:
+            merged = []
+            for s in self._scans:
+                for log_time, cid, data in s.messages:
+                    if cid in s.channels:
+                        topic = s.channels[cid][0]
+                        if topic in self.topics:
+                            merged.append((log_time, topic, data))
+            merged.sort(key=lambda m: m[0])  # stable: ties keep file order
+            for log_time, topic, data in merged:
+                yield topic, self.topics[topic], log_time, data
+            return
+        from rosbags.highlevel import AnyReader
+        n = 0
+        try:
+            for unit in self._units:
+                with AnyReader([unit], default_typestore=self._default_ts) as reader:
+                    for conn, stamp, data in reader.messages():
+                        n += 1
+                        yield conn.topic, conn.msgtype, stamp, bytes(data)
+        except (Exception, sqlite3.Error) as err:  # noqa: BLE001 - a storage that breaks part way
+            self.truncated = f"reading stopped after {n} messages ({_one_line(err)})"
+
+    def deserialize(self, data: bytes, msgtype: str):
+        ts = self._stores.get(msgtype, self._default_ts)
+        return ts.deserialize_cdr(data, msgtype)
+
+    @property
+    def epoch_offset_ns(self) -> int:
+        """The writer's recording-time offset (custom_data ``polibot_sim.epoch_offset_ns``), 0 if unset."""
+        try:
+            return int(self.custom.get("polibot_sim.epoch_offset_ns", 0))
+        except ValueError:
+            return 0
+
+
+# ----------------------------------------------------------------------------------------------------
+# Streams
+# ----------------------------------------------------------------------------------------------------
+
+class _Stream:
+    t: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass
+class ImuData(_Stream):
+    t: np.ndarray  # (N,) s
+    quat: np.ndarray  # (N,4) w, x, y, z; NaN where the IMU gave no orientation
+    gyro: np.ndarray  # (N,3) rad/s
+    acc: np.ndarray  # (N,3) m/s^2, gravity included
+
+
+@dataclass
+class FixData(_Stream):
+    t: np.ndarray
+    lat: np.ndarray  # deg WGS84
+    lon: np.ndarray
+    alt: np.ndarray  # m ellipsoidal, NaN where unknown
+    status: np.ndarray  # NavSatStatus.status (int), -1 never (dropped)
+
+
+@dataclass
+class JointData(_Stream):
+    t: np.ndarray
+    position: np.ndarray  # (N,2) rad, [left_sprocket_joint, right_sprocket_joint]
+    velocity: np.ndarray  # (N,2) rad/s, NaN where the bag has no velocities
+    effort: np.ndarray  # (N,2) N m, NaN where the bag has no efforts
+
+
+@dataclass
+class PairData(_Stream):
+    t: np.ndarray
+    data: np.ndarray  # (N,2) [left, right]
+
+    @property
+    def left(self) -> np.ndarray:
+        return self.data[:, 0]
+
+    @property
+    def right(self) -> np.ndarray:
+        return self.data[:, 1]
+
+
+@dataclass
+class BatteryData(_Stream):
+    t: np.ndarray
+    voltage: np.ndarray  # V
+    current: np.ndarray  # A, NaN where not measured
+
+
+@dataclass
+class CmdVelData(_Stream):
+    t: np.ndarray
+    v: np.ndarray  # linear.x, m/s
+    w: np.ndarray  # angular.z, rad/s
+
+
+class _Drop(Exception):
+    """A sample that cannot be used; args[0] is the reason counted in the report."""
+
+
+def _finite(*xs) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+def _hns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _x_imu(m, notes):
+    q = (m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z)
+    g = (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z)
+    a = (m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z)
+    if not _finite(*g, *a):
+        raise _Drop("nan")
+    if float(m.orientation_covariance[0]) == -1.0 or all(v == 0.0 for v in q):
+        q = (math.nan,) * 4
+        notes["no_orientation"] = notes.get("no_orientation", 0) + 1
+    elif not _finite(*q):
+        raise _Drop("nan")
+    return _hns(m.header), (*q, *g, *a)
+
+
+def _x_fix(m, notes):
+    if int(m.status.status) == -1:
+        raise _Drop("no_fix")
+    if not _finite(m.latitude, m.longitude):
+        raise _Drop("nan")
+    alt = float(m.altitude)
+    if not math.isfinite(alt):
+        alt = math.nan
+        notes["no_altitude"] = notes.get("no_altitude", 0) + 1
+    return _hns(m.header), (m.latitude, m.longitude, alt, int(m.status.status))
+
+
+def _x_joints(m, notes):
+    names = list(m.name)
+    try:
+        idx = [names.index(j) for j in SPROCKET_JOINTS]
+    except ValueError:
+        raise _Drop("missing_joint") from None
+    out = []
+    for fname in ("position", "velocity", "effort"):
+        arr = getattr(m, fname)
+        if len(arr) == 0 and fname != "position":
+            out += [math.nan, math.nan]
+            notes[f"no_{fname}"] = notes.get(f"no_{fname}", 0) + 1
+            continue
+        if len(arr) != len(names):
+            raise _Drop("bad_length")
+        vals = [float(arr[i]) for i in idx]
+        if not _finite(*vals):
+            raise _Drop("nan")
+        out += vals
+    return _hns(m.header), tuple(out)
+
+
+def _x_pair(m, notes):
+    if len(m.data) != 2:
+        raise _Drop("bad_length")
+    left, right = float(m.data[0]), float(m.data[1])
+    if not _finite(left, right):
+        raise _Drop("nan")
+    return 0, (left, right)
+
+
+def _x_battery(m, notes):
+    if not _finite(m.voltage):
+        raise _Drop("nan")
+    cur = float(m.current)
+    if not math.isfinite(cur):
+        cur = math.nan
+        notes["no_current"] = notes.get("no_current", 0) + 1
+    return _hns(m.header), (m.voltage, cur)
+
+
+def _x_cmd_vel(m, notes):
+    h = 0
+    if hasattr(m, "twist"):  # TwistStamped
+        h, m = _hns(m.header), m.twist
+    v, w = float(m.linear.x), float(m.angular.z)
+    if not _finite(v, w):
+        raise _Drop("nan")
+    return h, (v, w)
+
+
+_EXTRACT = {"imu": _x_imu, "gps": _x_fix, "gps_aux": _x_fix, "joints": _x_joints, "currents": _x_pair,
+            "battery": _x_battery, "pwm": _x_pair, "cmd_vel": _x_cmd_vel}
+
+
+def _build(stream: str, t: np.ndarray, v: np.ndarray):
+    if stream == "imu":
+        return ImuData(t, v[:, 0:4], v[:, 4:7], v[:, 7:10])
+    if stream in ("gps", "gps_aux"):
+        return FixData(t, v[:, 0], v[:, 1], v[:, 2], v[:, 3].astype(np.int8))
+    if stream == "joints":
+        return JointData(t, v[:, 0:2], v[:, 2:4], v[:, 4:6])
+    if stream in ("currents", "pwm"):
+        return PairData(t, v[:, 0:2])
+    if stream == "battery":
+        return BatteryData(t, v[:, 0], v[:, 1])
+    return CmdVelData(t, v[:, 0], v[:, 1])
+
+
+# ----------------------------------------------------------------------------------------------------
+# FieldData
+# ----------------------------------------------------------------------------------------------------
+
+@dataclass
+class FieldData:
+    """The usable streams of a field bag.  A stream absent from the bag (or with no usable sample) is None."""
+
+    path: str
+    imu: ImuData | None = None
+    gps: FixData | None = None
+    gps_aux: FixData | None = None
+    joints: JointData | None = None
+    currents: PairData | None = None
+    battery: BatteryData | None = None
+    pwm: PairData | None = None
+    cmd_vel: CmdVelData | None = None
+    report: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    def streams(self) -> dict[str, _Stream]:
+        return {n: getattr(self, n) for n in STREAM_TOPICS if getattr(self, n) is not None}
+
+    @property
+    def t0(self) -> float:
+        """Earliest sample time over all streams, s."""
+        return min((float(s.t[0]) for s in self.streams().values()), default=math.nan)
+
+    @property
+    def t1(self) -> float:
+        """Latest sample time over all streams, s."""
+        return max((float(s.t[-1]) for s in self.streams().values()), default=math.nan)
+
+    @property
+    def duration(self) -> float:
+        return self.t1 - self.t0
+
+    def summary(self) -> list[str]:
+        """Human-readable lines: the bag, then one line per expected topic, then what else was unusual."""
+        r, m = self.report, self.meta
+        lines = [f"bag {self.path}: {m.get('storage', '?')} storage, {sum(m.get('message_counts', {}).values())} "
+                 f"messages, {m.get('duration_s', 0.0):.1f} s"]
+        if r.get("truncated"):
+            lines.append(f"  truncated: {r['truncated']} (the readable part is used)")
+        for stream, topic in r.get("streams", {}).items():
+            rep = r["topics"].get(topic)
+            if rep is None or rep.get("absent"):
+                lines.append(f"  {topic}: absent")
+                continue
+            if rep.get("ignored"):
+                lines.append(f"  {topic}: ignored ({rep['ignored']})")
+                continue
+            s = f"  {topic}: {rep['used']} of {rep['messages']} used"
+            if rep["used"]:
+                s += f", {rep['t0']:.3f}..{rep['t1']:.3f} s"
+                if rep.get("rate_hz"):
+                    s += f" at {rep['rate_hz']:.3g} Hz"
+            if rep["dropped"]:
+                s += "; dropped " + ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in rep["dropped"].items())
+            if rep["out_of_order"]:
+                s += f"; {rep['out_of_order']} out of order (sorted)"
+            if rep["notes"]:
+                s += "; " + ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in rep["notes"].items())
+            if rep.get("largest_gap_s") is not None and rep["used"] > 1:
+                s += f"; largest gap {rep['largest_gap_s']:.3g} s at t={rep['largest_gap_at_s']:.3f}"
+                if rep.get("gaps"):
+                    s += f" ({rep['gaps']} gaps > {GAP_FACTOR:g} periods)"
+            lines.append(s)
+        if r.get("other_topics"):
+            lines.append("  other topics: " + ", ".join(f"{k} ({n})" for k, n in r["other_topics"].items()))
+        if r.get("clock_offset_s"):
+            lines.append(f"  headerless messages: recording time - {r['clock_offset_s']:.6f} s")
+        for note in r.get("notes", []):
+            lines.append(f"  note: {note}")
+        return lines
+
+
+def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
+                   require: tuple[str, ...] = ("joints", "gps")) -> FieldData:
+    """Read a field bag into :class:`FieldData`.
+
+    *topics* overrides stream -> topic names (defaults :data:`STREAM_TOPICS`); *require* lists the streams
+    without which the bag is unusable (default: ``joints`` and ``gps``, i.e. /joint_states and a valid fix
+    on /gps/fix), raising :class:`BagError`.
+    """
+    src = BagSource(path)
+    names = dict(STREAM_TOPICS, **(topics or {}))
+    by_topic = {topic: stream for stream, topic in names.items()}
+    raw: dict[str, tuple[list, list, list]] = {s: ([], [], []) for s in names}  # header ns, rec ns, values
+    reps: dict[str, dict] = {}
+    counts: dict[str, int] = {}
+    offsets: list[int] = []
+    for topic, msgtype, stamp, data in src.messages():
+        counts[topic] = counts.get(topic, 0) + 1
+        stream = by_topic.get(topic)
+        if stream is None:
+            continue
+        rep = reps.setdefault(topic, {"stream": stream, "type": msgtype, "messages": 0, "used": 0, "dropped": {},
+                                      "notes": {}, "out_of_order": 0, "header_zero": 0})
+        rep["messages"] += 1
+        if msgtype not in STREAM_TYPES[stream]:
+            rep["ignored"] = f"type {msgtype}, expected {' or '.join(STREAM_TYPES[stream])}"
+            continue
+        try:
+            msg = src.deserialize(data, msgtype)
+            h, vals = _EXTRACT[stream](msg, rep["notes"])
+        except _Drop as why:
+            rep["dropped"][why.args[0]] = rep["dropped"].get(why.args[0], 0) + 1
+            continue
+        except Exception:  # noqa: BLE001 - a corrupt payload: count it, go on
+            rep["dropped"]["undecodable"] = rep["dropped"].get("undecodable", 0) + 1
+            continue
+        if h:
+            offsets.append(stamp - h)
+        hs, rs, vs = raw[stream]
+        hs.append(h)
+        rs.append(stamp)
+        vs.append(vals)
+
+    offset = int(np.median(np.array(offsets, dtype=np.int64))) if offsets else 0
+    out = FieldData(path=str(src.path))
+    for stream, topic in names.items():
+        rep = reps.get(topic)
+        if rep is None:
+            continue
+        hs, rs, vs = raw[stream]
+        if rep.get("ignored") or not vs:
+            continue
+        h = np.array(hs, dtype=np.int64)
+        t_ns = np.where(h != 0, h, np.array(rs, dtype=np.int64) - offset)
+        rep["header_zero"] = int(np.count_nonzero(h == 0)) if _has_header(rep["type"]) else 0
+        rep["out_of_order"] = int(np.count_nonzero(np.diff(t_ns) < 0))
+        order = np.argsort(t_ns, kind="stable")
+        t_ns, v = t_ns[order], np.array(vs, dtype=float)[order]
+        keep = np.ones(len(t_ns), dtype=bool)
+        keep[1:] = t_ns[1:] != t_ns[:-1]
+        if (dups := int(np.count_nonzero(~keep))):
+            rep["dropped"]["duplicate"] = dups
+        t_ns, v = t_ns[keep], v[keep]
+        t = t_ns.astype(np.float64) * 1e-9
+        rep["used"] = len(t)
+        rep["t0"], rep["t1"] = float(t[0]), float(t[-1])
+        if len(t) > 1:
+            dt = np.diff(t)
+            k = int(np.argmax(dt))
+            med = float(np.median(dt))
+            rep["largest_gap_s"], rep["largest_gap_at_s"] = float(dt[k]), float(t[k])
+            rep["rate_hz"] = 1.0 / med if med > 0 else None
+            rep["gaps"] = int(np.count_nonzero(dt > GAP_FACTOR * med)) if len(t) > 2 else 0
+        else:
+            rep["largest_gap_s"], rep["largest_gap_at_s"], rep["rate_hz"], rep["gaps"] = None, None, None, 0
+        setattr(out, stream, _build(stream, t, v))
+
+    for stream, topic in names.items():
+        if topic not in reps:
+            reps[topic] = {"stream": stream, "absent": True}
+    other = {k: n for k, n in sorted(counts.items()) if k not in by_topic}
+    notes = list(src.notes)
+    for topic, n in src.index_counts.items():
+        if counts.get(topic, 0) < n:
+            notes.append(f"{topic}: {counts.get(topic, 0)} of the {n} messages the index lists were readable")
+    out.report = {
+        "path": str(src.path),
+        "storage": src.storage,
+        "truncated": src.truncated,
+        "clock_offset_s": offset * 1e-9,
+        "streams": names,
+        "topics": reps,
+        "missing": [topic for topic in names.values() if reps[topic].get("absent")],
+        "other_topics": other,
+        "notes": notes,
+    }
+    t_rec = [src.start_ns, src.end_ns]
+    out.meta = {
+        "path": str(src.path),
+        "storage": src.storage,
+        "message_counts": counts,
+        "index_counts": dict(src.index_counts),
+        "types": dict(src.topics),
+        "start_ns": t_rec[0],
+        "end_ns": t_rec[1],
+        "duration_s": (t_rec[1] - t_rec[0]) * 1e-9 if None not in t_rec else 0.0,
+        "custom": dict(src.custom),
+        "truncated": src.truncated,
+    }
+    _require(out, names, reps, require)
+    return out
+
+
+def _has_header(msgtype: str) -> bool:
+    return msgtype not in ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray",
+                           "geometry_msgs/msg/Twist")
+
+
+def _require(out: FieldData, names: dict, reps: dict, require: tuple[str, ...]) -> None:
+    for stream in require:
+        if getattr(out, stream) is not None:
+            continue
+        topic = names[stream]
+        rep = reps[topic]
+        what = {"gps": "valid GPS fix"}.get(stream, "usable message")
+        if rep.get("absent"):
+            why = f"no {topic} in the bag"
+        elif rep.get("ignored"):
+            why = f"{topic} is unusable ({rep['ignored']})"
+        else:
+            dropped = ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in rep["dropped"].items())
+            why = f"no {what} on {topic} ({rep['messages']} messages; dropped {dropped})"
+        if out.report.get("truncated"):
+            why += f"; the bag is truncated: {out.report['truncated']}"
+        raise BagError(f"{out.path}: {why}")
+
+
+def bag_duration(path: str | Path) -> float:
+    """Seconds between the first and the last message's recording time (0 for an empty bag)."""
+    src = BagSource(path)
+    if src.start_ns is None or src.end_ns is None:
+        return 0.0
+    return (src.end_ns - src.start_ns) * 1e-9

@@ -1,0 +1,156 @@
+"""The replay node over real DDS: a generated bag is replayed under /field and a subscriber in this process
+gets every message exactly once, with /clock following the bag time; bad bags exit 2 with one line."""
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+DOMAIN_ID = 187
+ROOT = Path(__file__).resolve().parents[1]
+PREFIX = "/field"
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
+from polibot_sim.bags import BagSource, FieldBagWriter  # noqa: E402
+from polibot_sim.nodes.replay import SENSOR_TOPICS, msg_class  # noqa: E402
+
+JOINTS = ["left_sprocket_joint", "right_sprocket_joint"]
+
+
+def make_bag(path, T=1.5, storage="mcap"):
+    """T s at the robot's rates: 150 IMU, 75 joint states, currents and PWM, 15 of each 10 Hz topic."""
+    with FieldBagWriter(path, storage=storage) as w:
+        for k in range(int(round(T * 100))):
+            t = k / 100
+            w.imu(t, (1, 0, 0, 0), (0, 0, 0.1), (0, 0, 9.81))
+            if k % 2 == 0:
+                w.joint_state(t, JOINTS, [t, 2 * t], [1, 2], [0, 0])
+                w.float_array("/motors/current", t, [1.0, 2.0])
+                w.float_array("/motors/pwm", t, [0.1, 0.2])
+            if k % 10 == 0:
+                w.fix("/gps/fix", t, 44.9, 7.5, 200.0)
+                w.fix("/gps/aux/fix", t, 44.9, 7.5, 200.0)
+                w.battery(t, 25.0, -2.0)
+                w.twist(t, 0.5, 0.0)
+    return path
+
+
+def env():
+    return dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1",
+                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+
+
+def replay(*params, timeout=60):
+    args = [a for p in params for a in ("-p", p)]
+    return subprocess.run([sys.executable, "-m", "polibot_sim.nodes.replay", "--ros-args", *args], cwd=ROOT,
+                          env=env(), capture_output=True, text=True, timeout=timeout)
+
+
+def test_replay_publishes_every_message_once(tmp_path, monkeypatch):
+    bag = make_bag(tmp_path / "run")
+    src = BagSource(bag)
+    expected = dict(src.index_counts)
+    assert sum(expected.values()) == 150 + 3 * 75 + 4 * 15
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN_ID))  # before rclpy.init: read when DDS starts
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = rclpy.create_node("replay_listener", context=ctx)
+    got = {topic: [] for topic in expected}
+    clocks = []
+    lock = threading.Lock()
+
+    def on(topic):
+        def cb(msg):
+            with lock:
+                got[topic].append(msg)
+        return cb
+
+    for topic, msgtype in src.topics.items():
+        reliability = ReliabilityPolicy.BEST_EFFORT if topic in SENSOR_TOPICS else ReliabilityPolicy.RELIABLE
+        node.create_subscription(msg_class(msgtype), PREFIX + topic, on(topic),
+                                 QoSProfile(depth=1000, reliability=reliability))
+    node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec + m.clock.nanosec * 1e-9),
+                             QoSProfile(depth=1000))
+    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    running = True
+
+    def spin():
+        while running:
+            executor.spin_once(timeout_sec=0.05)
+
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        proc = replay(f"bag:={bag}", "rate:=0.0", f"prefix:={PREFIX}", "start_delay:=2.0")
+        deadline = time.monotonic() + 5.0  # in-flight messages
+        while time.monotonic() < deadline and any(len(got[t]) < n for t, n in expected.items()):
+            time.sleep(0.05)
+        time.sleep(0.3)  # anything extra (a duplicate) would arrive now
+    finally:
+        running = False
+        th.join(timeout=2)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    log = proc.stdout + proc.stderr
+    print(log)
+    assert proc.returncode == 0, log
+    total = sum(expected.values())
+    assert f"published {total} messages" in log
+    assert {t: len(m) for t, m in got.items()} == expected
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got["/joint_states"]]
+    np.testing.assert_allclose(sorted(stamps), np.arange(75) * 0.02, atol=1e-9)  # each once, as written
+    np.testing.assert_allclose([m.position[1] for m in got["/joint_states"]], 2 * np.array(stamps), atol=1e-12)
+    assert list(got["/motors/pwm"][0].data) == pytest.approx([0.1, 0.2])
+    # /clock: the bag's time base (header stamps), advancing from 0 to the last message
+    assert len(clocks) > 10 and clocks == sorted(clocks)
+    assert clocks[0] == pytest.approx(0.0, abs=0.011) and clocks[-1] == pytest.approx(1.49, abs=1e-6)
+
+
+def test_replay_paces_at_rate(tmp_path):
+    bag = make_bag(tmp_path / "run", T=1.0, storage="sqlite3")
+    t0 = time.monotonic()
+    proc = replay(f"bag:={bag}", "rate:=2.0", "publish_clock:=false")
+    assert proc.returncode == 0, proc.stderr
+    log = proc.stdout + proc.stderr
+    assert "published 290 messages" in log
+    took = float(log.split("pass 1: published 290 messages")[1].split(" in ")[1].split(" s")[0])
+    assert 0.45 <= took < 1.2, log  # 0.99 s of bag at twice real time
+    assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.parametrize("case", ["missing", "garbage", "no_param"])
+def test_bad_bag_exits_2_with_one_line(tmp_path, case):
+    path = tmp_path / "bad.mcap"
+    if case == "garbage":
+        path.write_bytes(b"not a bag at all" * 100)
+    proc = replay(*([] if case == "no_param" else [f"bag:={path}"]), timeout=30)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    errors = [line for line in (proc.stdout + proc.stderr).splitlines() if "ERROR" in line]
+    assert len(errors) == 1 and "Traceback" not in proc.stderr
+    assert (str(path) if case != "no_param" else "bag:=PATH") in errors[0]
+
+
+def test_replay_loops_until_interrupted(tmp_path):
+    import signal
+    bag = make_bag(tmp_path / "run", T=1.0)
+    proc = subprocess.Popen([sys.executable, "-m", "polibot_sim.nodes.replay", "--ros-args", "-p", f"bag:={bag}",
+                             "-p", "rate:=10.0", "-p", "loop:=true"], cwd=ROOT, env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+    assert "pass 1: published 290 messages" in out and "pass 2: published 290 messages" in out, out
+    assert "interrupted: published" in out
