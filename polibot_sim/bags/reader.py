@@ -622,7 +622,7 @@ class FieldData:
         if r.get("other_topics"):
             lines.append("  other topics: " + ", ".join(f"{k} ({n})" for k, n in r["other_topics"].items()))
         if r.get("clock_offset_s"):
-            lines.append(f"  headerless messages: recording time - {r['clock_offset_s']:.6f} s")
+            lines.append(f"  clock offset (recording time - header stamp): {r['clock_offset_s']:.6f} s")
         for note in r.get("notes", []):
             lines.append(f"  note: {note}")
         return lines

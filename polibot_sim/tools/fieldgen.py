@@ -30,7 +30,7 @@ G = 9.81
 
 # The field configuration of the bundled runs: what the real robot has and the nominal model lacks.
 FIELD_EFFECTS = {
-    "asphalt": [("skid_resistance", {"mu_t": 0.25}), ("track_radius_asymmetry", {"d": 0.012}),
+    "asphalt": [("skid_resistance", {"mu_t": 0.12}), ("track_radius_asymmetry", {"d": 0.006}),
                 ("rolling_resistance", {"c_rr": 0.04})],
     "rough": [("suspension_mismatch", {"k_factor": 1.5, "c_factor": 1.6}), ("rolling_resistance", {"c_rr": 0.04})],
 }
