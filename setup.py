@@ -43,6 +43,7 @@ setup(
             "polibot-sim = polibot_sim.cli:main",
             "simulator = polibot_sim.nodes.simulator:main",
             "replay = polibot_sim.nodes.replay:main",
+            "validator = polibot_sim.nodes.validator:main",
         ],
     },
 )

@@ -13,6 +13,7 @@ inertia:
   mass: {value: 97.0, unit: kg, source: "paper 3.1: weighed, 'the overall robot weight is 97 kg'"}
   cog: {value: [-0.056, 0.0, -0.099], unit: m, source: "paper Table II, simulated column (x -56, y 0, z -99 mm)"}
   moments: {value: [8.1, 6.3, 10.1], unit: kg m^2, source: "paper Table III (Ixx, Iyy, Izz about the CoG); products assumed 0 (symmetric model)"}
+  hull_shift: {value: [0.0, 0.0, 0.0], unit: m, source: "assumed: none; the cog_offset effect moves the hull's mass (payload, battery) by this, keeping the hull's own inertia"}
   part_masses:
     sprocket: {value: 1.5, unit: kg, source: "assumed: aluminium sprocket with hub and shaft"}
     road_wheel: {value: 0.8, unit: kg, source: "assumed: 120 mm polymer road wheel with bearings"}

@@ -190,6 +190,77 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def _cases(bags, terrain):
+    from .bags import read_field_bag
+    from .diagnosis.diagnose import BagCase
+    return [BagCase(Path(b).name, read_field_bag(b), terrain) for b in bags]
+
+
+def cmd_diagnose(args) -> int:
+    import time as _time
+    from .diagnosis.diagnose import diagnose
+    from .diagnosis.report import write_diagnosis_report
+    from .scenarios.report import write_json
+    from .validation.validate import json_safe
+
+    cfg = _load_cfg(args.model)
+    cases = _cases(args.bag, args.terrain)
+    t0 = _time.perf_counter()
+    res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers)
+    wall = _time.perf_counter() - t0
+    b = res["baseline"] if isinstance(res["baseline"], dict) else res["baseline"][0]
+    print(f"baseline ({', '.join(c.name for c in cases)}): E {b['E']:.2f} %, E_p {b['E_p']:.2f} %, "
+          f"E_psi {b['E_psi_deg']:.2f} deg" + (f", torque {b['torque_rms_error_pct']:.1f} %"
+                                              if 'torque_rms_error_pct' in b else ""))
+    print(f"{'rank':<5}{'effect':<24}{'metric':<22}{'improvement':>12}  significant  fitted (95 % CI)")
+    for i, e in enumerate(res["ranking"], 1):
+        ps = ", ".join(f"{k} = {v:.4g} [{e['ci'][k][0]:.3g}, {e['ci'][k][1]:.3g}]" for k, v in e["params"].items())
+        print(f"{i:<5}{e['effect']:<24}{e['metric']:<22}{e['improvement'] * 100:>11.0f}%  "
+              f"{'yes' if e['significant'] else 'no ':<11}  {ps}")
+        print(f"     {e['evidence']}")
+    for e in res["not_applicable"]:
+        print(f"  -  {e['effect']:<24} not applicable: {e['reason']}")
+    print(f"(threshold: improvement >= {res['threshold']['improvement'] * 100:.0f} % on the effect's metric and the "
+          f"parameter > {res['threshold']['param_sigma']:g} standard errors from off; {wall:.0f} s)")
+    if args.report:
+        write_diagnosis_report(Path(args.report), res, cases)
+        print(f"wrote {Path(args.report) / 'diagnosis.html'}", file=sys.stderr)
+    if args.json:
+        out = {k: v for k, v in res.items() if not k.startswith("_")}
+        out["wall_s"] = wall
+        write_json(json_safe(out), Path(args.json))
+    return 0
+
+
+def cmd_fit(args) -> int:
+    from .diagnosis.diagnose import fit_effects
+    from .validation.validate import model_effects
+    import yaml
+
+    cfg = _load_cfg(args.model)
+    cases = _cases(args.bag, args.terrain)
+    base = model_effects(cfg)
+    effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, args.effect, base)
+    for k, v in params.items():
+        print(f"{k} = {v:.5g}  (95 % CI {ci[k][0]:.4g} .. {ci[k][1]:.4g})")
+    for v in vals:
+        m = v.metrics
+        print(f"{v.name}: E {m['E']:.2f} %, E_p {m['E_p']:.2f} %, E_psi {m['E_psi_deg']:.2f} deg"
+              + (f", torque {m['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in m else ""))
+    doc = cfg.to_yaml_dict()
+    keep = [e for e in base if e.name not in {x.name for x in effs}]
+    doc["effects"] = [e.as_dict() for e in keep + effs]
+    out = Path(args.save)
+    tmp = out.with_name(out.name + ".tmp")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    header = (f"# polibot_sim model config written by `polibot-sim fit` from {', '.join(args.bag)}\n"
+              f"# effects fitted: {', '.join(args.effect)}\n")
+    tmp.write_text(header + yaml.safe_dump(doc, sort_keys=False))
+    tmp.replace(out)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_effects(args) -> int:
     from .effects import catalog
     for name, cls in catalog().items():
@@ -231,6 +302,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
     s.add_argument("--json", default=None)
     s.set_defaults(func=cmd_validate)
+    s = sub.add_parser("diagnose", help="rank the catalog's effects by how much of the validation error each removes")
+    s.add_argument("bag", nargs="+")
+    s.add_argument("--model", default=None)
+    s.add_argument("--terrain", default=None)
+    s.add_argument("--effect", action="append", default=None, help="only these effects")
+    s.add_argument("--workers", type=int, default=2, help="parallel processes for the candidate fits")
+    s.add_argument("--report", default=None)
+    s.add_argument("--json", default=None)
+    s.set_defaults(func=cmd_diagnose)
+    s = sub.add_parser("fit", help="fit effects to bags and save a model config that includes them")
+    s.add_argument("bag", nargs="+")
+    s.add_argument("--effect", action="append", required=True)
+    s.add_argument("--model", default=None)
+    s.add_argument("--terrain", default=None)
+    s.add_argument("--save", required=True)
+    s.set_defaults(func=cmd_fit)
     s = sub.add_parser("effects", help="list the effects catalog")
     s.set_defaults(func=cmd_effects)
     s = sub.add_parser("terrain", help="build a terrain and print its facts (e.g. the ISO profile RMS)")

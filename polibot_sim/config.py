@@ -41,6 +41,7 @@ LIMITS: dict[str, tuple[float, float]] = {
     "inertia.mass": (10.0, 1000.0),
     "inertia.moments": (0.01, 1000.0),
     "inertia.cog": (-1.0, 1.0),
+    "inertia.hull_shift": (-0.5, 0.5),
     "inertia.part_masses.*": (0.01, 50.0),
     "geometry.track_gauge": (0.2, 2.0),
     "geometry.ground_depth": (0.1, 1.0),

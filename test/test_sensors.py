@@ -158,3 +158,27 @@ def test_ground_truth_twist_is_in_base_link():
     assert js.name[2:] == list(tw.info.suspension_joints)
     assert len(js.position) == len(js.velocity) == len(js.effort) == len(js.name)
     assert np.array_equal(js.effort[:2], tw.sprocket_torque())
+
+
+@pytest.mark.parametrize("origin", [tuple(CFG["sensors.geodetic_origin"]), (-33.8688, 151.2093, 58.0),
+                                    (0.0, 0.0, 0.0), (89.5, -179.9, 4000.0), (-71.0, 45.0, -20.0)])
+def test_gnss_fast_geodesy_is_pymap3d_to_the_bit_over_2_km(origin):
+    """The GNSS conversion (per-origin constants, scalar arithmetic) against pymap3d, the reference:
+    exact to far under 1 mm anywhere in +-2 km (in fact the same floating-point result)."""
+    from polibot_sim.sensors.gnss import LocalGeodesy
+    geo = LocalGeodesy(origin)
+    rng = np.random.default_rng(11)
+    enu = rng.uniform(-2000.0, 2000.0, (3000, 3)) * [1.0, 1.0, 0.1]
+    enu[:8] = [[0, 0, 0], [2000, 2000, 200], [-2000, -2000, -200], [2000, -2000, 0], [0, 0, 1e-9],
+               [1e-3, 0, 0], [-2000, 0, 50], [0, 2000, -50]]
+    ref = np.array(pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], *origin)).T
+    got = np.array([geo.enu2geodetic(*p) for p in enu.tolist()])
+    # the bound that matters: < 1 mm, in metres on the ground (1 deg latitude ~ 111 km)
+    back = np.array(pymap3d.geodetic2enu(got[:, 0], got[:, 1], got[:, 2], *origin)).T
+    assert np.abs(back - enu).max() < 1e-3
+    m_per_deg = 111_320.0
+    assert np.abs(got[:, 0] - ref[:, 0]).max() * m_per_deg < 1e-6
+    assert np.abs(got[:, 1] - ref[:, 1]).max() * m_per_deg < 1e-6
+    assert np.abs(got[:, 2] - ref[:, 2]).max() < 1e-6
+    # and it is pymap3d's own arithmetic: the same bits
+    assert np.array_equal(got, ref)

@@ -41,7 +41,7 @@ from ..validation.validate import model_effects, validate_data
 SIGMA_P = 0.05  # m: position residual scale (GNSS noise plus model tolerance)
 SIGMA_PSI = math.radians(1.0)  # rad
 SIGMA_T = 0.05  # N m, summed motor torque
-SIGMA_A = 0.02  # m/s^2, vertical acceleration RMS
+SIGMA_A = 0.1  # m/s^2, vertical acceleration (IMU noise 0.02 plus the unmodelled high-frequency content)
 SIGNIFICANT_IMPROVEMENT = 0.30
 SIGNIFICANT_SIGMA = 3.0
 METRIC_KEYS = {"E": "E", "E_p": "E_p", "E_psi": "E_psi_deg", "torque": "torque_rms_error_pct",
@@ -55,15 +55,22 @@ class BagCase:
     terrain: str | None = None
 
 
-def residual_vector(v) -> np.ndarray:
-    r = [v.residuals["dx"] / SIGMA_P, v.residuals["dy"] / SIGMA_P,
-         np.radians(v.residuals["head_err_deg"]) / SIGMA_PSI]
-    if "torque_err" in v.residuals and np.isfinite(v.residuals["torque_err"]):
-        n = max(1, len(v.t) // 4)  # weight: as many samples as a quarter of the positions
-        r.append(np.full(n, v.residuals["torque_err"] / SIGMA_T))
-    if "vertical_acc_rms_sim" in v.metrics:
-        n = max(1, len(v.t) // 4)
-        r.append(np.full(n, (v.metrics["vertical_acc_rms_sim"] - v.metrics["vertical_acc_rms_mea"]) / SIGMA_A))
+def residual_vector(v, metrics=("E", "E_p", "E_psi", "torque", "vertical_acceleration")) -> np.ndarray:
+    """Normalised residuals of the metrics given (an effect is fitted on the metric it drives: the
+    trajectory of a skid-steered robot on Coulomb friction is sensitive to small changes, so mixing in
+    the residuals an effect does not drive only adds noise to its fit)."""
+    m = set(metrics)
+    r = []
+    if m & {"E", "E_p"}:
+        r += [v.residuals["dx"] / SIGMA_P, v.residuals["dy"] / SIGMA_P]
+    if "E_psi" in m:
+        r.append(np.radians(v.residuals["head_err_deg"]) / SIGMA_PSI)
+    if "torque" in m and "torque_err_series" in v.residuals:
+        r.append(v.residuals["torque_err_series"] / SIGMA_T)
+    if "vertical_acceleration" in m and "az_err_series" in v.residuals:
+        r.append(v.residuals["az_err_series"] / SIGMA_A)
+    if not r:
+        return np.zeros(1)
     return np.concatenate([np.asarray(x, dtype=float).ravel() for x in r])
 
 
@@ -98,81 +105,133 @@ def applicable(effect_cls, cases) -> tuple[bool, str]:
     return True, ""
 
 
-def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces=None, max_nfev: int = 14):
-    """Jointly fit the named effects; returns (effects, params, ci, validations, cost, n_eval)."""
-    from scipy.optimize import least_squares
+def _search_1d(cost, lo: float, hi: float, off: float, x_other: float | None = None,
+               max_eval: int = 12) -> tuple[float, float, list]:
+    """Derivative-free bounded search: a coarse grid spreading out from "off" (geometric steps), then
+    Brent's method in the best bracket.  The simulation's cost is not smooth in the parameters (Coulomb
+    friction sticks and slips), so finite-difference gradients are unreliable here.  Returns
+    (x_best, cost_best, [(x, cost), ...])."""
+    from scipy.optimize import minimize_scalar
 
+    span = hi - lo
+    pts = {off}
+    for f in (0.04, 0.12, 0.35, 1.0):
+        for sgn in (-1.0, 1.0):
+            x = off + sgn * f * span
+            if lo <= x <= hi:
+                pts.add(x)
+    if len(pts) < 4:
+        pts |= {lo, hi}
+    seen: dict[float, float] = {}
+
+    def c(x):
+        x = float(min(max(x, lo), hi))
+        if x not in seen:
+            seen[x] = float(cost(x))
+        return seen[x]
+
+    for x in sorted(pts):
+        c(x)
+    xs = sorted(seen)
+    i = int(np.argmin([seen[x] for x in xs]))
+    a_, b_ = xs[max(i - 1, 0)], xs[min(i + 1, len(xs) - 1)]
+    left = max_eval - len(seen)
+    if left > 0 and b_ > a_:
+        minimize_scalar(c, bounds=(a_, b_), method="bounded",
+                        options={"maxiter": left, "xatol": 0.005 * span})
+    xb = min(seen, key=seen.get)
+    return xb, seen[xb], sorted(seen.items())
+
+
+def _curvature_se(samples: list, xb: float, s2: float) -> float:
+    """Standard error from a parabola through the three evaluations nearest the optimum:
+    SSR(x) ~ SSR* + (x - x*)^2 / (2 var) ... i.e. var = 2 s^2 / SSR''."""
+    if len(samples) < 3:
+        return float("inf")
+    xs = np.array([x for x, _ in samples])
+    cs = np.array([c for _, c in samples])
+    order = np.argsort(np.abs(xs - xb))[:3]
+    X, C = xs[order], cs[order]
+    if np.ptp(X) == 0:
+        return float("inf")
+    try:
+        a2 = np.polyfit(X, C, 2)[0]
+    except (np.linalg.LinAlgError, ValueError):
+        return float("inf")
+    ssr2 = 2.0 * a2 * 2.0  # cost = SSR / 2 -> SSR'' = 2 * cost'' = 2 * (2 a2)
+    if ssr2 <= 0:
+        return float("inf")
+    return float(math.sqrt(2.0 * s2 / ssr2))
+
+
+def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces=None, max_eval: int = 12):
+    """Fit the named effects (coordinate-wise bounded searches); returns
+    (effects, params, ci, sigmas, validations, cost, n_eval)."""
     base_effects = model_effects(cfg) if base_effects is None else base_effects
     cat = catalog()
     classes = [cat[n] for n in names]
     layout = [(cls, p) for cls in classes for p in cls.params]
-    lo = np.array([p.lo for _, p in layout])
-    hi = np.array([p.hi for _, p in layout])
-    off = np.array([p.off for _, p in layout])
-    span = hi - lo
-    # start a little away from "off" (finite differences need the effect switched on)
-    x0 = np.clip(off + 0.02 * span, lo, hi)
-    scale = span
+    x = np.array([p.off for _, p in layout], dtype=float)
     n_eval = [0]
+    last = {}
 
-    def build(x):
+    def build(xv):
         effs, k = [], 0
         for cls in classes:
             vals = {}
             for p in cls.params:
-                vals[p.name] = float(x[k])
+                vals[p.name] = float(xv[k])
                 k += 1
             effs.append(cls(**vals))
         return effs
 
-    def fun(x):
-        n_eval[0] += 1
-        effs = build(x)
-        vals = []
+    def validations(xv):
+        effs = build(xv)
+        phys = [e for e in effs if e.kind == "physical" and not e.is_off]
+        all_e = list(base_effects) + effs
+        out = []
         for i, c in enumerate(cases):
-            phys = [e for e in effs if e.kind == "physical"]
-            meas = [e for e in effs if e.kind == "measurement"]
-            all_e = list(base_effects) + effs
             if not phys and baseline_traces is not None:
                 sim = baseline_traces[i]
-                for e in meas:
+                for e in effs:
                     sim = _with_measurement(sim, e, base_effects)
-                v = validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain, sim=sim)
+                out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain, sim=sim))
             else:
-                v = validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain)
-            vals.append(residual_vector(v))
-        return np.concatenate(vals)
+                out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain))
+        return out
 
-    res = least_squares(fun, x0, bounds=(lo, hi), x_scale=scale, diff_step=0.05, max_nfev=max_nfev,
-                        method="trf")
-    x = res.x
-    J = res.jac
-    dof = max(1, len(res.fun) - len(x))
-    s2 = float(res.fun @ res.fun) / dof
-    try:
-        cov = np.linalg.pinv(J.T @ J) * s2
-        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    except np.linalg.LinAlgError:
-        se = np.full(len(x), np.inf)
-    effs = build(x)
-    all_e = list(base_effects) + effs
-    vals = []
-    for i, c in enumerate(cases):
-        phys = [e for e in effs if e.kind == "physical"]
-        if not phys and baseline_traces is not None:
-            sim = baseline_traces[i]
-            for e in effs:
-                sim = _with_measurement(sim, e, base_effects)
-            vals.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain, sim=sim))
-        else:
-            vals.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain))
+    drives = tuple({cls.metric for cls in classes})
+
+    def cost_of(xv):
+        n_eval[0] += 1
+        r = np.concatenate([residual_vector(v, drives) for v in validations(xv)])
+        last["n"] = len(r)
+        return 0.5 * float(r @ r)
+
+    samples_by = {}
+    passes = 1 if len(layout) == 1 else 2
+    for sweep in range(passes):
+        for j, (cls, p) in enumerate(layout):
+            def cj(val, j=j):
+                xv = x.copy()
+                xv[j] = val
+                return cost_of(xv)
+            budget = max_eval if sweep == 0 else max(4, max_eval // 2)
+            xb, cb, samples = _search_1d(cj, p.lo, p.hi, float(x[j]) if sweep else p.off, max_eval=budget)
+            x[j] = xb
+            samples_by[j] = samples
+    vals = validations(x)
+    r = np.concatenate([residual_vector(v, drives) for v in vals])
+    cost = 0.5 * float(r @ r)
+    s2 = 2 * cost / max(1, len(r) - len(x))
     params, ci, sig = {}, {}, {}
-    for (cls, p), xv, sv in zip(layout, x, se):
+    for j, ((cls, p), xv) in enumerate(zip(layout, x)):
+        se = _curvature_se(samples_by.get(j, []), xv, s2)
         key = f"{cls.name}.{p.name}" if len(classes) > 1 else p.name
         params[key] = float(xv)
-        ci[key] = [float(xv - 1.96 * sv), float(xv + 1.96 * sv)]
-        sig[key] = float(abs(xv - p.off) / sv) if sv > 0 else float("inf")
-    return effs, params, ci, sig, vals, float(res.cost), n_eval[0]
+        ci[key] = [float(xv - 1.96 * se), float(xv + 1.96 * se)]
+        sig[key] = float(abs(xv - p.off) / se) if se > 0 else float("inf")
+    return build(x), params, ci, sig, vals, cost, n_eval[0]
 
 
 def _mean_metric(vals, key):
@@ -181,20 +240,40 @@ def _mean_metric(vals, key):
     return float(np.mean(xs)) if xs else float("nan")
 
 
+def growth_by_phase(v, key: str) -> dict:
+    """Share of the error's growth (sum of |increments|) that happens in each manoeuvre phase."""
+    e = np.asarray(v.residuals[key], dtype=float)
+    ph = np.asarray(v.phases)
+    if len(e) < 3:
+        return {}
+    inc = np.abs(np.diff(e))
+    lab = ph[1:]
+    tot = float(inc.sum()) or 1.0
+    return {str(k): float(inc[lab == k].sum() / tot) for k in np.unique(lab)}
+
+
+PHASE_WORDS = {"pivot": "turning on the spot", "straight": "driving straight", "curve": "curving",
+               "stopped": "standing still"}
+
+
 def _evidence(eff_cls, base_vals, fit_vals, improvement) -> str:
     key = METRIC_KEYS[eff_cls.metric]
-    phase_src = "heading_deg" if eff_cls.metric == "E_psi" else "position_m"
-    ph = base_vals[0].metrics["phases"][phase_src]
-    where = max(ph.items(), key=lambda kv: kv[1].get("share", 0.0)) if ph else None
     what = {"E_psi": "heading error", "E": "final position error", "E_p": "position error",
-            "torque": "torque error", "vertical_acceleration": "vertical-acceleration RMS error"}[eff_cls.metric]
+            "torque": "torque error", "vertical_acceleration": "vertical-acceleration error"}[eff_cls.metric]
     s = ""
-    if where is not None and eff_cls.metric in ("E_psi", "E", "E_p"):
-        name = {"pivot": "turning on the spot", "straight": "driving straight", "curve": "curving",
-                "stopped": "standing"}.get(where[0], where[0])
-        s = f"{where[1].get('share', 0) * 100:.0f} % of the baseline {what} accrues while {name}; "
-    return s + f"{eff_cls.name} removes {improvement * 100:.0f} % of the {what} ({key} " \
-               f"{_mean_metric(base_vals, key):.3g} -> {_mean_metric(fit_vals, key):.3g})"
+    if eff_cls.metric in ("E_psi", "E", "E_p"):
+        g = growth_by_phase(base_vals[0], "head_err_deg" if eff_cls.metric == "E_psi" else "pos_err")
+        if g:
+            ph, share = max(g.items(), key=lambda kv: kv[1])
+            s = f"the {what} grows {share * 100:.0f} % while {PHASE_WORDS.get(ph, ph)}; "
+    elif eff_cls.metric == "torque":
+        m = base_vals[0].metrics
+        if "torque_mean_est_Nm" in m:
+            s = (f"on straight driving the Eq. (11) torque is {m['torque_mean_est_Nm']:.3f} N m against "
+                 f"{m['torque_mean_sim_Nm']:.3f} N m simulated; ")
+    b = _mean_metric(base_vals, key)
+    f = _mean_metric(fit_vals, key)
+    return s + f"{eff_cls.name} removes {improvement * 100:.0f} % of it ({key} {b:.3g} -> {f:.3g})"
 
 
 def _one(args):
@@ -203,7 +282,8 @@ def _one(args):
     ok, why = applicable(cls, cases)
     if not ok:
         return {"effect": name, "applicable": False, "reason": why}
-    effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, [name], base_effects, traces)
+    effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, [name], base_effects, traces,
+                                                            max_eval=10 if cls.kind == "physical" else 20)
     return {"effect": name, "applicable": True, "params": params, "ci": ci, "sigmas": sig,
             "metrics": [v.metrics for v in vals], "cost": cost, "n_eval": n_eval, "_vals": vals}
 

@@ -80,7 +80,7 @@ class TrackSlip(Effect):
     meaning = ("longitudinal slip of the tracks growing with traction: the belt moves over the ground at "
                "r omega (1 - i), i = k F_x sign(omega) / (W/2) per track (slip ratio grows with the traction ratio)")
     metric = "E"
-    params = (Param("k", "-", 0.0, 1.0, 0.0, "slip ratio per unit traction ratio"),)
+    params = (Param("k", "-", 0.0, 0.5, 0.0, "slip ratio per unit traction ratio"),)
 
     def on_control(self, twin) -> None:
         k = self.values["k"]
@@ -105,7 +105,7 @@ class SkidResistance(Effect):
     meaning = ("lateral resistance to skid steering (Wong's turning resistance moment M = mu_t W l / 4): the "
                "yaw rate falls short of the kinematic one, the tracks' centres of rotation spread outwards")
     metric = "E_psi"
-    params = (Param("mu_t", "-", 0.0, 1.0, 0.0, "lateral resistance coefficient"),)
+    params = (Param("mu_t", "-", 0.0, 0.5, 0.0, "lateral resistance coefficient"),)
 
     def on_control(self, twin) -> None:
         mu_t = self.values["mu_t"]
@@ -122,7 +122,7 @@ class TrackRadiusAsymmetry(Effect):
     name = "track_radius_asymmetry"
     meaning = "left and right effective sprocket radii differ (wear, tension): r_l = r (1 - d/2), r_r = r (1 + d/2)"
     metric = "E_psi"
-    params = (Param("d", "-", -0.1, 0.1, 0.0, "relative radius difference (right - left) / r"),)
+    params = (Param("d", "-", -0.03, 0.03, 0.0, "relative radius difference (right - left) / r"),)
 
     def on_control(self, twin) -> None:
         d = self.values["d"]
@@ -135,7 +135,7 @@ class RollingResistance(Effect):
     name = "rolling_resistance"
     meaning = "internal (track, wheels) and terrain rolling resistance F = c_rr W opposing motion: seen in torque and current"
     metric = "torque"
-    params = (Param("c_rr", "-", 0.0, 0.3, 0.0, "rolling resistance coefficient"),)
+    params = (Param("c_rr", "-", 0.0, 0.15, 0.0, "rolling resistance coefficient"),)
 
     def on_control(self, twin) -> None:
         c = self.values["c_rr"]
@@ -154,14 +154,20 @@ class CogOffset(Effect):
     name = "cog_offset"
     meaning = "the centre of gravity away from its nominal place (payload, battery position)"
     metric = "torque"
-    params = (Param("dx", "m", -0.2, 0.2, 0.0, "forward offset"), Param("dz", "m", -0.1, 0.1, 0.0, "upward offset"))
+    params = (Param("dx", "m", -0.15, 0.15, 0.0, "forward offset"), Param("dz", "m", -0.08, 0.08, 0.0, "upward offset"))
 
     def modify_config(self, cfg):
+        """Move the hull's mass (payload, battery) so the robot's CoG moves by (dx, 0, dz); the hull keeps
+        its own inertia (config ``inertia.hull_shift``), so the robot's moments change by parallel-axis terms."""
         if self.is_off:
             return cfg
-        c = list(cfg["inertia.cog"])
+        from ..model import templates as T
+        m_h = T.hull_inertial(cfg).mass
+        k = cfg["inertia.mass"] / m_h
+        old = np.array(cfg["inertia.hull_shift"])
         new = cfg.copy()
-        new.set("inertia.cog", [c[0] + self.values["dx"], c[1], c[2] + self.values["dz"]], source="effect cog_offset")
+        new.set("inertia.hull_shift", (old + k * np.array([self.values["dx"], 0.0, self.values["dz"]])).tolist(),
+                source="effect cog_offset")
         return new
 
 
@@ -169,7 +175,7 @@ class TerrainSlope(Effect):
     name = "terrain_slope"
     meaning = "the ground has a grade (along +x of the world)"
     metric = "torque"
-    params = (Param("grade_deg", "deg", -20.0, 20.0, 0.0, "grade"),)
+    params = (Param("grade_deg", "deg", -10.0, 10.0, 0.0, "grade"),)
 
     def modify_terrain(self, name, params):
         if self.values["grade_deg"] == 0.0 or name != "flat":
@@ -183,8 +189,8 @@ class SuspensionMismatch(Effect):
     name = "suspension_mismatch"
     meaning = "shock-absorber stiffness and damping differ from nominal (seen in vertical acceleration)"
     metric = "vertical_acceleration"
-    params = (Param("k_factor", "-", 0.2, 5.0, 1.0, "stiffness / nominal"),
-              Param("c_factor", "-", 0.2, 5.0, 1.0, "damping / nominal"))
+    params = (Param("k_factor", "-", 0.3, 3.0, 1.0, "stiffness / nominal"),
+              Param("c_factor", "-", 0.3, 3.0, 1.0, "damping / nominal"))
 
     def modify_config(self, cfg):
         if self.is_off:
@@ -203,7 +209,7 @@ class GpsLatency(Effect):
     kind = "measurement"
     meaning = "GNSS fixes report the position of delay seconds earlier (receiver and link latency)"
     metric = "E_p"
-    params = (Param("delay", "s", 0.0, 1.0, 0.0, "latency"),)
+    params = (Param("delay", "s", 0.0, 0.5, 0.0, "latency"),)
 
     def measure(self, kind, t, value, extra):
         if kind != "gps" or self.values["delay"] == 0.0:
@@ -218,7 +224,7 @@ class GpsAntennaOffset(Effect):
     kind = "measurement"
     meaning = "the primary antenna sits away from its nominal place on the hull (lever arm)"
     metric = "E_p"
-    params = (Param("dx", "m", -0.5, 0.5, 0.0, "forward offset"), Param("dy", "m", -0.5, 0.5, 0.0, "leftward offset"))
+    params = (Param("dx", "m", -0.4, 0.4, 0.0, "forward offset"), Param("dy", "m", -0.4, 0.4, 0.0, "leftward offset"))
 
     def measure(self, kind, t, value, extra):
         if kind != "gps" or self.is_off:
@@ -234,14 +240,26 @@ class GpsAntennaOffset(Effect):
 class ImuHeadingBias(Effect):
     name = "imu_heading_bias"
     kind = "measurement"
-    meaning = "the IMU's absolute heading is offset by a constant bias (magnetometer, mounting)"
-    metric = "E_psi"
-    params = (Param("bias_deg", "deg", -30.0, 30.0, 0.0, "heading bias"),)
+    meaning = ("the IMU's absolute heading is offset by a constant bias (magnetometer, mounting); since the "
+               "simulation takes its initial heading from the IMU, the simulated path comes out rotated")
+    metric = "E_p"
+    params = (Param("bias_deg", "deg", -15.0, 15.0, 0.0, "heading bias"),)
 
     def measure(self, kind, t, value, extra):
-        if kind != "yaw" or self.values["bias_deg"] == 0.0:
+        b = math.radians(self.values["bias_deg"])
+        if b == 0.0:
             return t, value
-        return t, value + math.radians(self.values["bias_deg"])
+        if extra.get("role", "model") == "field":  # the sensor reads the true heading plus the bias
+            return (t, value + b) if kind == "yaw" else (t, value)
+        # the model started at the IMU's (biased) heading: its true path is the simulated one rotated by -b
+        # about the start; its IMU prediction (true + b) is the simulated heading itself
+        if kind == "gps":
+            c, s_ = math.cos(-b), math.sin(-b)
+            out = value.copy()
+            out[:, 0] = c * value[:, 0] - s_ * value[:, 1]
+            out[:, 1] = s_ * value[:, 0] + c * value[:, 1]
+            return t, out
+        return t, value
 
 
 CATALOG: dict[str, type[Effect]] = {c.name: c for c in (

@@ -186,4 +186,5 @@ def hull_inertial(cfg) -> Part:
         raise ConfigError(f"inertia.moments {list(cfg['inertia.moments'])} cannot be met: the hull would need "
                           f"principal moments {np.round(w, 3).tolist()} kg m^2 (must be positive and satisfy the "
                           f"triangle inequality)")
-    return Part("hull", m_h, c_h, I_h)  # inertia here is a full 3x3 matrix about c_h
+    shift = np.array(cfg["inertia.hull_shift"]) if "inertia.hull_shift" in cfg else np.zeros(3)
+    return Part("hull", m_h, c_h + shift, I_h)  # inertia here is a full 3x3 matrix about its COM

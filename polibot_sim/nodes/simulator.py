@@ -11,7 +11,28 @@ real-time factor.
 Simulation time: starts at 0, advances one control period per step, keeps running through ``~/reset``
 (the twin restarts, the clock does not jump back, so ``use_sim_time`` clients keep their buffers).
 
-Run: ``python -m polibot_sim.nodes.simulator --ros-args --params-file config/simulator.yaml``.
+Replay-driven mode (``drive_source:=joint_states``, the live form of the paper's validation, 3.2): the
+sprockets turn as a replayed bag's encoders did: the speed over each control period is the increment of
+the encoder *angles* on ``drive_topic`` (default ``/field/joint_states``) over that period, interpolated
+at its ends (velocities when a message has no positions), exactly as the offline
+:mod:`polibot_sim.validation.replay_sim`; /cmd_vel and /motors/pwm are not subscribed.  The node waits for
+the first valid fix (status >= 0) on ``init_fix_topic`` and the IMU heading at it on ``init_imu_topic``,
+then builds the twin at that heading with its primary antenna exactly at that fix (the world frame's
+geodetic origin is set so; ``initial_pose.*`` and ``origin.*`` are not used), so simulated and measured
+fixes share the ENU origin of the first field fix.  Time is the replayed /clock (sim time = bag time, the
+header stamps' base): a period is stepped only when the clock has reached its end and the encoder sample
+at or after its end has arrived, so the twin never runs ahead of the replay (``real_time_factor`` is not
+used; the node publishes no /clock of its own).  Encoders silent for ``drive_timeout`` s of replayed clock
+stop the sprockets until samples come again.  The twin's topics are published as usual, unprefixed.  The
+terrain is the ``terrain`` parameter (set it as the bag needs: the offline validation takes it from the
+bag's name); a fitted model's physical effects (its config's ``effects:``) are built in, its measurement
+effects are not applied.
+``~/reset`` re-arms the start at the next valid fix; so does the replayed clock going back (a looped
+replay).  The non-ROS logic is in :mod:`polibot_sim.validation.live`.
+
+Run: ``python -m polibot_sim.nodes.simulator --ros-args --params-file config/simulator.yaml``;
+replay-driven: ``... --ros-args -p drive_source:=joint_states -p noise:=false`` beside
+``replay --ros-args -p bag:=bags/asphalt_turns -p prefix:=/field``.
 """
 from __future__ import annotations
 
@@ -33,7 +54,7 @@ try:  # a C++ event queue: spin_once(0) costs ~60 us here against ~450 us for th
 except ImportError:  # pragma: no cover - older rclpy
     _Executor = SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix, NavSatStatus
 from std_msgs.msg import Float32MultiArray, Header
@@ -45,6 +66,7 @@ from ..physics.core import Twin
 from ..physics.drive import SPEED_CONTROLS, DriveController
 from ..sensors import SensorSuite
 from ..terrain.terrains import TRACK_START
+from ..validation.live import FixInitialiser, SprocketSpeedEstimator, stamp_seconds, world_origin_for
 
 RELIABLE = QoSProfile(depth=10)  # reliable, volatile, keep last 10
 
@@ -77,9 +99,22 @@ PARAMS: dict[str, tuple] = {
                                "through the DC motor model; 'servo' = the twin's ideal sprocket speed servo"),
     "real_time_factor": (1.0, "simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible"),
     "diagnostics_period": (5.0, "wall-clock seconds between real-time-factor log lines and /diagnostics messages"),
+    "drive_source": ("commands", "what drives the sprockets: 'commands' (/cmd_vel, /motors/pwm) or 'joint_states' "
+                                 "(a replayed bag's encoder angles on drive_topic, following the replayed /clock)"),
+    "drive_topic": ("/field/joint_states", "joint_states mode: the replayed sensor_msgs/JointState to follow"),
+    "init_fix_topic": ("/field/gps/fix", "joint_states mode: the replayed fixes; the first valid one (status >= 0) "
+                                         "is the initial position and the geodetic origin"),
+    "init_imu_topic": ("/field/imu/data", "joint_states mode: the replayed IMU; its heading at the first valid fix "
+                                          "is the initial heading"),
+    "drive_timeout": (0.25, "joint_states mode: s of replayed clock past the newest encoder sample after which the "
+                            "sprockets are stopped rather than waited for"),
 }
+DRIVE_SOURCES = ("commands", "joint_states")
 POLL_INTERVAL = 0.002  # s wall: at real_time_factor 0, serve callbacks this often (a poll costs ~0.07 ms)
 MAX_CALLBACKS_PER_PERIOD = 20
+MAX_CALLBACKS_REPLAY = 400  # joint_states mode: callbacks served before each burst of steps
+MAX_STEPS_REPLAY = 20  # joint_states mode: control periods stepped between two services of the callbacks
+SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 ORIGIN_PARAMS = ("origin.latitude", "origin.longitude", "origin.altitude")
 RUNTIME_PARAMS = {"real_time_factor", "cmd_timeout", "diagnostics_period"}
 
@@ -128,6 +163,12 @@ class Simulator(Node):
             raise UserError(f"parameter suspension = {p['suspension']!r}; expected 'locked' or 'unlocked'")
         if not p["real_time_factor"] >= 0.0:
             raise UserError(f"parameter real_time_factor = {p['real_time_factor']}; expected >= 0")
+        if p["drive_source"] not in DRIVE_SOURCES:
+            raise UserError(f"parameter drive_source = {p['drive_source']!r}; expected one of {DRIVE_SOURCES}")
+        if not p["drive_timeout"] > 0.0:
+            raise UserError(f"parameter drive_timeout = {p['drive_timeout']}; expected > 0")
+        self.cfg, self.p = cfg, p
+        self.replay_mode = p["drive_source"] == "joint_states"
         self.twin = Twin(cfg, terrain=p["terrain"], suspension=p["suspension"],
                          start=(float(p["initial_pose.x"]), float(p["initial_pose.yaw"]), None))
         # The core's start has no y (the terrains are extruded along y): shift the initial state.
@@ -147,6 +188,9 @@ class Simulator(Node):
         self._pace_reset = True
 
         r = {k.split(".", 1)[1]: float(v) for k, v in p.items() if k.startswith("rates.")}
+        if self.replay_mode:
+            r["clock"] = 0.0  # the replay owns /clock
+        self.rates = r
         self.sched = {k: Schedule(v, self.period) for k, v in r.items()}
         sd = qos_profile_sensor_data
         self.pub_imu = self.create_publisher(Imu, "/imu/data", sd)
@@ -158,19 +202,27 @@ class Simulator(Node):
         self.pub_gt = self.create_publisher(Odometry, "/ground_truth/odom", RELIABLE)
         self.pub_clock = self.create_publisher(Clock, "/clock", RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        if p["cmd_vel_stamped"]:
+        if self.replay_mode:
+            self._init_replay_mode()
+        elif p["cmd_vel_stamped"]:
             self.create_subscription(TwistStamped, "/cmd_vel", lambda m: self._guard(self._on_twist, m.twist),
                                      RELIABLE)
         else:
             self.create_subscription(Twist, "/cmd_vel", lambda m: self._guard(self._on_twist, m), RELIABLE)
-        self.create_subscription(Float32MultiArray, "/motors/pwm", lambda m: self._guard(self._on_pwm, m), RELIABLE)
+        if not self.replay_mode:
+            self.create_subscription(Float32MultiArray, "/motors/pwm", lambda m: self._guard(self._on_pwm, m),
+                                     RELIABLE)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_params)
         self._init_messages()
+        drive = (f"driven by the encoder angles on {p['drive_topic']} (ignoring /cmd_vel and /motors/pwm), following "
+                 f"the replayed /clock; waiting for the first valid fix on {p['init_fix_topic']} and the heading on "
+                 f"{p['init_imu_topic']}" if self.replay_mode else
+                 f"speed control {p['speed_control']}, real-time factor "
+                 f"{'max' if self.rtf_target == 0 else self.rtf_target}")
         self.get_logger().info(
             f"simulator: terrain {self.twin.terrain.name} ({self.twin.terrain.description}), suspension "
-            f"{p['suspension']}, speed control {p['speed_control']}, noise {p['noise']}, real-time factor "
-            f"{'max' if self.rtf_target == 0 else self.rtf_target}, control period {self.period * 1e3:g} ms")
+            f"{p['suspension']}, noise {p['noise']}, {drive}, control period {self.period * 1e3:g} ms")
 
     def _declare(self, name: str, default) -> None:
         # floats accept integers too (``-p rates.imu:=100``)
@@ -218,6 +270,13 @@ class Simulator(Node):
 
     def _on_reset(self, request, response):
         self.callbacks += 1
+        if self.replay_mode:
+            self._rearm = True
+            response.success = True
+            response.message = ("joint_states mode: re-armed; the twin restarts at the next valid fix on "
+                                f"{self.p['init_fix_topic']}")
+            self.get_logger().info(response.message)
+            return response
         try:
             self.t_offset = self.now
             self.twin.reset()
@@ -250,6 +309,165 @@ class Simulator(Node):
                     return SetParametersResult(successful=False, reason="diagnostics_period must be > 0")
                 self.diag_period = float(prm.value)
         return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ joint_states (replay-driven) mode
+    def _init_replay_mode(self) -> None:
+        """Subscriptions and state of ``drive_source:=joint_states`` (the logic lives in validation.live)."""
+        p = self.p
+        self.estimator = SprocketSpeedEstimator()
+        self.clock_latest = -math.inf  # newest replayed /clock, s
+        self.t0 = None  # bag time of the twin's start (the first valid fix); None until initialised
+        self.k_replay = 0  # control periods stepped since t0
+        self.replay_counts = {"joint_states": 0, "joint_states_unusable": 0, "drive_stopped_periods": 0,
+                              "clock_jumps_back": 0, "starts": 0}
+        self._js_wall = -math.inf  # wall time of the newest usable encoder sample
+        self._stopped = False
+        self._rearm, self._pending_init, self._init_subs = False, None, []
+        # deep: the burst that queues while the twin is built at the first fix must not be lost
+        deep_be = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.create_subscription(JointState, p["drive_topic"], lambda m: self._guard(self._on_joint_state, m), deep_be)
+        self.create_subscription(Clock, "/clock", lambda m: self._guard(self._on_clock, m), QoSProfile(depth=100))
+        self._arm_init()
+
+    def _arm_init(self) -> None:
+        """(Re)start waiting for the first valid fix and the IMU heading at it."""
+        for sub in self._init_subs:
+            self.destroy_subscription(sub)
+        self.initialiser = FixInitialiser()
+        self.t0, self._pending_init, self._rearm = None, None, False
+        be = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._init_subs = [
+            self.create_subscription(NavSatFix, self.p["init_fix_topic"], lambda m: self._guard(self._on_init_fix, m),
+                                     be),
+            self.create_subscription(Imu, self.p["init_imu_topic"], lambda m: self._guard(self._on_init_imu, m), be)]
+
+    @staticmethod
+    def _stamp_s(stamp) -> float:
+        return stamp_seconds(stamp.sec, stamp.nanosec)
+
+    def _on_init_fix(self, m: NavSatFix) -> None:
+        if self._pending_init is None and self.t0 is None:
+            self._pending_init = self.initialiser.add_fix(self._stamp_s(m.header.stamp), m.latitude, m.longitude,
+                                                          m.altitude, int(m.status.status))
+
+    def _on_init_imu(self, m: Imu) -> None:
+        if self._pending_init is None and self.t0 is None:
+            o = m.orientation
+            self._pending_init = self.initialiser.add_imu(self._stamp_s(m.header.stamp), (o.w, o.x, o.y, o.z),
+                                                          float(m.orientation_covariance[0]))
+
+    def _on_joint_state(self, m: JointState) -> None:
+        self.replay_counts["joint_states"] += 1
+        names = list(m.name)
+        try:
+            il, ir = (names.index(j) for j in SPROCKET_JOINTS)
+        except ValueError:
+            self.replay_counts["joint_states_unusable"] += 1
+            return
+        pos = (m.position[il], m.position[ir]) if len(m.position) == len(names) else None
+        vel = (m.velocity[il], m.velocity[ir]) if len(m.velocity) == len(names) else None
+        if self.estimator.add(self._stamp_s(m.header.stamp), pos, vel):
+            self._js_wall = time.monotonic()
+        else:
+            self.replay_counts["joint_states_unusable"] += 1
+
+    def _on_clock(self, m: Clock) -> None:
+        t = self._stamp_s(m.clock)
+        if t < self.clock_latest - 1.0:  # the replay started again (loop): so does the validation run
+            self.replay_counts["clock_jumps_back"] += 1
+            self.get_logger().warning(f"the replayed clock went back from {self.clock_latest:.2f} s to {t:.2f} s: "
+                                      "restarting at the next valid fix")
+            self.estimator = SprocketSpeedEstimator()
+            self._rearm = True
+            self.clock_latest = t
+        self.clock_latest = max(self.clock_latest, t)
+
+    def _start_from(self, st) -> None:
+        """The paper's initial state: the twin at the IMU heading, its antenna at the first valid fix."""
+        from ..validation.validate import model_effects  # a fitted model's effects, as the offline validation
+
+        p = self.p
+        effects = model_effects(self.cfg)
+        if any(e.kind != "physical" for e in effects):
+            self.get_logger().warning("the model's measurement effects are applied by the offline validation only; "
+                                      "the published sensors here do not include them")
+        self.twin = Twin(self.cfg, terrain=p["terrain"], suspension=p["suspension"], start=(None, st.yaw0, None),
+                         effects=[e for e in effects if e.kind == "physical"])
+        origin = world_origin_for(st.fix, self.twin.sensor("gps_pos"))
+        self.sensors = SensorSuite(self.twin, self.cfg, noise=p["noise"], seed=p["seed"], origin=origin)
+        self._init_messages()
+        self.t0 = self.t_offset = st.t0
+        self.k = self.k_replay = 0
+        self.sched = {k: Schedule(v, self.period) for k, v in self.rates.items()}
+        self.replay_counts["starts"] += 1
+        for sub in self._init_subs:  # no more need of the replayed fixes and IMU
+            self.destroy_subscription(sub)
+        self._init_subs = []
+        self._publish()  # the sensors at t0 (every schedule is due at k = 0)
+        self.get_logger().info(
+            f"started at the first valid fix: bag time {st.t0:.3f} s, lat {st.fix[0]:.8f} lon {st.fix[1]:.8f} "
+            f"alt {st.fix[2]:.2f}, IMU heading {math.degrees(st.yaw0):.2f} deg")
+
+    def _replay_speeds(self):
+        """The sprocket speeds of the next control period, or None when it cannot be stepped yet."""
+        ta = self.t0 + self.period * float(self.k_replay)
+        tb = self.t0 + self.period * float(self.k_replay + 1)
+        if tb > self.clock_latest + 1e-9:  # never ahead of the replayed clock
+            return None
+        sp = self.estimator.period_speed(self.t0, self.period, self.k_replay)  # the offline's arithmetic
+        if sp is not None:
+            if self._stopped:
+                self._stopped = False
+                self.get_logger().info(f"encoder samples again at bag time {ta:.2f} s")
+            return sp
+        # the encoders are behind the clock: wait for them, unless they have been silent too long
+        if (self.clock_latest - max(self.estimator.latest, ta) > self.p["drive_timeout"]
+                and time.monotonic() - self._js_wall > 0.05):
+            if not self._stopped:
+                self._stopped = True
+                self.get_logger().warning(
+                    f"no encoder sample on {self.p['drive_topic']} after bag time {self.estimator.latest:.2f} s "
+                    f"(clock {self.clock_latest:.2f} s): sprockets stopped until samples come again")
+            self.replay_counts["drive_stopped_periods"] += 1
+            return (0.0, 0.0)
+        return None
+
+    def step_replay(self, speeds) -> None:
+        """One control period driven by the replayed encoder speeds, then the sensors that are due."""
+        tw = self.twin
+        tw.set_sprocket_speed(float(speeds[0]), float(speeds[1]))
+        tw.step()
+        self.k += 1
+        self.k_replay += 1
+        self._publish()
+
+    def run_replay(self, executor) -> None:
+        """joint_states mode: serve the callbacks, then step as far as the replayed clock and encoders allow."""
+        diag_wall, diag_k = time.monotonic(), self.k
+        while rclpy.ok():
+            for _ in range(MAX_CALLBACKS_REPLAY):
+                seen = self.callbacks
+                executor.spin_once(timeout_sec=0.0)
+                if self.callbacks == seen:
+                    break
+            if self._rearm:
+                self._arm_init()
+            if self._pending_init is not None and self.t0 is None:
+                self._start_from(self._pending_init)
+                diag_wall, diag_k = time.monotonic(), self.k
+            n = 0
+            while self.t0 is not None and n < MAX_STEPS_REPLAY:
+                sp = self._replay_speeds()
+                if sp is None:
+                    break
+                self.step_replay(sp)
+                n += 1
+            if n == 0:
+                executor.spin_once(timeout_sec=0.01)  # nothing to step: wait for data
+            now = time.monotonic()
+            if now - diag_wall >= self.diag_period:
+                self.diagnostics((self.k - diag_k) * self.period / (now - diag_wall))
+                diag_wall, diag_k = now, self.k
 
     # ------------------------------------------------------------------ outputs
     def _init_messages(self) -> None:
@@ -345,8 +563,20 @@ class Simulator(Node):
     def diagnostics(self, rtf: float) -> None:
         tgt = self.rtf_target
         level = DiagnosticStatus.OK
-        msg = f"real-time factor {rtf:.2f}x (target {'max' if tgt == 0 else f'{tgt:g}x'})"
-        if tgt > 0 and rtf < 0.9 * tgt:
+        extra = {}
+        if self.replay_mode:
+            msg = f"real-time factor {rtf:.2f}x (following the replayed clock"
+            if self.t0 is None:
+                msg += f"; waiting for the first valid fix on {self.p['init_fix_topic']})"
+            else:
+                lag = self.clock_latest - self.now
+                msg += (f", {lag:.2f} s behind it; {self.replay_counts['joint_states']} encoder messages, "
+                        f"{self.replay_counts['joint_states_unusable']} unusable)")
+                extra["clock_lag_s"] = f"{lag:.3f}"
+            extra.update({"drive_source": "joint_states", **{k: str(v) for k, v in self.replay_counts.items()}})
+        else:
+            msg = f"real-time factor {rtf:.2f}x (target {'max' if tgt == 0 else f'{tgt:g}x'})"
+        if tgt > 0 and rtf < 0.9 * tgt and not self.replay_mode:
             level, msg = DiagnosticStatus.WARN, msg + ": falling behind"
         if not self.twin.is_finite():
             level, msg = DiagnosticStatus.ERROR, msg + "; physics state is not finite (call ~/reset)"
@@ -354,13 +584,16 @@ class Simulator(Node):
         st = DiagnosticStatus(level=level, name="simulator: physics", message=msg, hardware_id="polibot_twin")
         vals = {"real_time_factor": f"{rtf:.3f}", "target_real_time_factor": f"{tgt:g}",
                 "sim_time": f"{self.now:.3f}", "command_source": self.drive.source,
-                "watchdog_stopped": str(self.drive.watchdog.expired(self.now)), **{k: str(v) for k, v in self.counts.items()}}
+                "watchdog_stopped": str(self.drive.watchdog.expired(self.now)), **{k: str(v) for k, v in self.counts.items()},
+                **extra}
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         self.pub_diag.publish(DiagnosticArray(header=Header(stamp=to_stamp(self.now)),
                                               status=[st]))
 
     def run(self, executor) -> None:
         """The main loop: step, serve callbacks, pace to the wall clock when asked."""
+        if self.replay_mode:
+            return self.run_replay(executor)
         diag_wall, diag_k = time.monotonic(), self.k
         last_poll = 0.0
         while rclpy.ok():

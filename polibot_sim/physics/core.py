@@ -173,7 +173,12 @@ class Twin:
     def traction_now(self) -> np.ndarray:
         """Ground friction along each belt now (N, positive pushes the robot forward)."""
         if self._mode != "voltage" and self._traction_stale:
-            self.traction[:] = self._traction(self.data.geom_xmat[self._belt_ids][:, 2::3])
+            c = self.__dict__.get("_belt_cache")  # _belt_update's views and indices, when current
+            if c is not None and c[1] is self.data and c[2] is self._belt_ids:
+                zax = c[7][c[8]].tolist()
+            else:
+                zax = self.data.geom_xmat[self._belt_ids][:, 2::3].tolist()
+            self.traction[:] = self._traction(zax)
             self._traction_stale = False
         return self.traction.copy()
 
@@ -188,20 +193,51 @@ class Twin:
         return self.data.actuator_force[self._servo_act] + self.traction_now() * self.r_s
 
     def _belt_update(self) -> None:
+        # Hot path (every control period, 14 belt geoms): plain Python floats over lists read once from
+        # MuJoCo's arrays, two writes back.  A numpy expression per quantity costs more here than the
+        # arithmetic; the operations and their order are those of the vectorised form (omega * scale * r
+        # per side, v0 + w x r + z sv, the cubic STEP of _friction_law), so the results are the same to
+        # the bit (checked against it).
         m, d = self.model, self.data
-        ids = self._belt_ids
-        omega = d.qvel[self._dof].copy()
-        sv = self._belt_sign * (omega * self.belt_scale * self.r_s)[self._belt_side]  # surfacevel z per belt geom
-        m.geom_surfacevel[ids, 2] = sv
-        zax = d.geom_xmat[ids][:, 2::3]  # geom z axes (third column of each 3x3)
-        # slip speed of each belt geom's surface at its centre, from the hull's motion
-        sd = d.sensordata
-        v0 = sd[self._linvel_adr:self._linvel_adr + 3]
-        w = sd[self._angvel_adr:self._angvel_adr + 3]
-        r = d.geom_xpos[ids] - sd[self._pos_adr:self._pos_adr + 3]
-        vx = v0[0] + w[1] * r[:, 2] - w[2] * r[:, 1] + zax[:, 0] * sv
-        vy = v0[1] + w[2] * r[:, 0] - w[0] * r[:, 2] + zax[:, 1] * sv
-        m.geom_friction[ids, 0] = self._friction_law(np.sqrt(vx * vx + vy * vy))
+        c = self.__dict__.get("_belt_cache")
+        if c is None or c[0] is not m or c[1] is not d or c[2] is not self._belt_ids:
+            # flat views of MuJoCo's arrays (fixed for the life of model and data) and indices into them
+            ids = self._belt_ids
+            sens = [self._linvel_adr + i for i in range(3)] + [self._angvel_adr + i for i in range(3)] \
+                + [self._pos_adr + i for i in range(3)]
+            flat = []
+            for a in (m.geom_surfacevel, m.geom_friction, d.geom_xmat, d.geom_xpos):
+                v = a.view()
+                v.shape = (-1,)  # raises rather than copy
+                flat.append(v)
+            c = self._belt_cache = (
+                m, d, ids,
+                flat[0], ids * m.geom_surfacevel.shape[1] + 2,  # surfacevel z
+                flat[1], ids * m.geom_friction.shape[1],  # sliding friction
+                flat[2], ids[:, None] * d.geom_xmat.shape[1] + np.array([2, 5, 8]),  # z axes (third columns)
+                flat[3], ids[:, None] * d.geom_xpos.shape[1] + np.arange(3),  # centres
+                d.sensordata, np.array(sens), d.qvel, self._dof.copy(),
+                list(zip(self._belt_side.tolist(), self._belt_sign.tolist())))
+        (_, _, ids, surf, surf_idx, fric, fric_idx, xmat, zax_idx, xpos, xpos_idx, sd, sens, qvel, dof,
+         side_sign) = c
+        wl, wr = (qvel[dof] * self.belt_scale * self.r_s).tolist()  # belt speed per side, m/s
+        v0x, v0y, _, w0, w1, w2, px, py, pz = sd[sens].tolist()  # hull velocity, rate, position
+        zax = xmat[zax_idx].tolist()  # belt geom z axes (third column of each 3x3)
+        mu_s, mu_d, v_s, v_d = self._mu
+        dv, dmu = v_d - v_s, mu_d - mu_s
+        mu_hi = mu_s + dmu * 1.0 * 1.0 * (3.0 - 2.0 * 1.0)  # the law at u = 1
+        svs, mus = [], []
+        for (side, sign), (zx, zy, _), (gx, gy, gz) in zip(side_sign, zax, xpos[xpos_idx].tolist()):
+            sv = sign * (wr if side else wl)  # surfacevel z of the geom
+            # slip speed of the geom's surface at its centre, from the hull's motion
+            rx, ry, rz = gx - px, gy - py, gz - pz
+            vx = v0x + w1 * rz - w2 * ry + zx * sv
+            vy = v0y + w2 * rx - w0 * rz + zy * sv
+            u = (math.sqrt(vx * vx + vy * vy) - v_s) / dv  # _friction_law, inlined (NaN stays NaN)
+            svs.append(sv)
+            mus.append(mu_s if u <= 0.0 else mu_hi if u >= 1.0 else mu_s + dmu * u * u * (3.0 - 2.0 * u))
+        surf[surf_idx] = svs
+        fric[fric_idx] = mus
         # torque mode: the belt's traction loads the sprocket (the motor must supply it).  Speed mode:
         # the speed is prescribed (the paper's kinematic input), so the load only sets the torque the
         # servo supplies; it is computed when asked (sprocket_torque), not every period.
@@ -218,37 +254,51 @@ class Twin:
         u = np.minimum(np.maximum((v - v_s) / (v_d - v_s), 0.0), 1.0)
         return mu_s + (mu_d - mu_s) * u * u * (3.0 - 2.0 * u)
 
-    def _traction(self, zax: np.ndarray) -> np.ndarray:
+    def _traction(self, zax) -> np.ndarray:
         """Friction force of the ground along the belt on each side (N, positive pushes the robot forward).
 
         Only the tangential (friction) part of each contact force counts: a normal force on a tilted pad
-        is not traction.  Vectorised over MuJoCo's contact list (elliptic cones: efc rows are the
-        normal and the two tangential forces in the contact frame).
+        is not traction.  One pass over MuJoCo's contact list, its fields read once as Python lists
+        (elliptic cones: efc rows are the normal and the two tangential forces in the contact frame).
+        *zax*: the belt geoms' z axes, shape (n_belt, 3), array or nested sequence.
         """
         d = self.data
         n = d.ncon
         if n == 0:
             return np.zeros(2)
+        c = self.__dict__.get("_traction_cache")
+        if c is None or c[0] is not self._geom_to_belt or c[1] is not self._belt_side or c[2] is not self._belt_sign:
+            c = self._traction_cache = (self._geom_to_belt, self._belt_side, self._belt_sign,
+                                        self._geom_to_belt.tolist(), self._belt_side.tolist(),
+                                        self._belt_sign.tolist())
+        _, _, _, g2b, bside, bsign = c
+        if isinstance(zax, np.ndarray):
+            zax = zax.tolist()
         con = d.contact
-        g = con.geom[:n]
-        k = np.maximum(self._geom_to_belt[g[:, 0]], self._geom_to_belt[g[:, 1]])
-        adr = con.efc_address[:n]
-        use = (adr >= 0) & (k >= 0)
-        if not use.any():
+        ef = d.efc_force.tolist()
+        mus = con.friction[:n, 0].tolist() if self._pyramidal else (None,) * n
+        out = [0.0, 0.0]
+        used = False
+        # frame rows 1, 2 (elements 3..8) are the contact's tangent directions
+        for (g1, g2), a, (t1x, t1y, t1z, t2x, t2y, t2z), mu in zip(
+                con.geom[:n].tolist(), con.efc_address[:n].tolist(), con.frame[:n, 3:].tolist(), mus):
+            k1, k2 = g2b[g1], g2b[g2]
+            k = k1 if k1 > k2 else k2
+            if a < 0 or k < 0:
+                continue
+            used = True
+            if mu is not None:  # pyramidal, 4 pyramid edges per contact: tangential = mu (f0 - f1), mu (f2 - f3)
+                f1 = mu * (ef[a] - ef[a + 1])
+                f2 = mu * (ef[a + 2] - ef[a + 3])
+            else:  # elliptic: rows are normal, t1, t2
+                f1, f2 = ef[a + 1], ef[a + 2]
+            zx, zy, zz = zax[k]
+            # the tangential force on geom2 along the belt geom's z axis, signed for the belt's forward motion
+            push = (t1x * f1 + t2x * f2) * zx + (t1y * f1 + t2y * f2) * zy + (t1z * f1 + t2z * f2) * zz
+            out[bside[k]] += push * (-bsign[k] if k2 >= 0 else bsign[k])
+        if not used:
             return np.zeros(2)
-        k, adr = k[use], adr[use]
-        fr = con.frame[:n][use]
-        ef = d.efc_force
-        if self._pyramidal:  # 4 pyramid edges per contact: tangential = mu (f0 - f1), mu (f2 - f3)
-            mu = con.friction[:n][use][:, 0]
-            f1 = mu * (ef[adr] - ef[adr + 1])
-            f2 = mu * (ef[adr + 2] - ef[adr + 3])
-        else:  # elliptic: rows are normal, t1, t2
-            f1, f2 = ef[adr + 1], ef[adr + 2]
-        ft = fr[:, 3:6] * f1[:, None] + fr[:, 6:9] * f2[:, None]  # on geom2
-        sgn = np.where(self._geom_to_belt[g[use, 1]] >= 0, -1.0, 1.0) * self._belt_sign[k]
-        push = (ft * zax[k]).sum(axis=1) * sgn
-        return np.bincount(self._belt_side[k], weights=push, minlength=2)
+        return np.array(out)
 
     def traction_from_contacts(self) -> np.ndarray:
         """The same friction traction summed over MuJoCo's contact list (slow; the reference for tests)."""

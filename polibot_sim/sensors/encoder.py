@@ -31,7 +31,7 @@ class Encoders:
         self.reset()
 
     def reset(self) -> None:
-        self._prev: tuple[float, np.ndarray] | None = None
+        self._prev: tuple[float, np.ndarray, tuple[int, int]] | None = None  # time, counts (array, ints)
 
     def quantise(self, angle) -> np.ndarray:
         return np.floor(np.asarray(angle, dtype=float) / self.step).astype(np.int64)
@@ -39,10 +39,29 @@ class Encoders:
     def read(self) -> EncoderReading:
         tw = self.twin
         t = tw.time
+        step = self.step
+        a0, a1 = tw.sprocket_angle().tolist()
+        if not (math.isfinite(a0) and math.isfinite(a1)):  # a diverged state: numpy's (garbage) integers
+            return self._read_numpy(t)
+        # on Python numbers (exact integers; the same floating-point operations as the array form)
+        c0, c1 = math.floor(a0 / step), math.floor(a1 / step)
+        prev = self._prev
+        if prev is not None and t > prev[0]:
+            dt = t - prev[0]
+            p0, p1 = prev[2]
+            vel = np.array([(c0 - p0) * step / dt, (c1 - p1) * step / dt])
+        else:
+            vel = tw.sprocket_speed()
+        counts = np.array([c0, c1], dtype=np.int64)
+        self._prev = (t, counts, (c0, c1))
+        return EncoderReading(t, counts, np.array([c0 * step, c1 * step]), vel)
+
+    def _read_numpy(self, t: float) -> EncoderReading:
+        tw = self.twin
         counts = self.quantise(tw.sprocket_angle())
         if self._prev is not None and t > self._prev[0]:
             vel = (counts - self._prev[1]) * self.step / (t - self._prev[0])
         else:
             vel = tw.sprocket_speed()
-        self._prev = (t, counts)
+        self._prev = (t, counts, tuple(counts.tolist()))
         return EncoderReading(t, counts, counts * self.step, vel)

@@ -1,6 +1,7 @@
 """IMU: attitude (ENU, heading included), angular rate and specific force (gravity included, REP-145)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,18 +60,31 @@ class Imu:
         self.angular_velocity_covariance = _frozen(np.eye(3) * self.sigma_g ** 2)
         self.linear_acceleration_covariance = _frozen(np.eye(3) * self.sigma_a ** 2)
         self._sigmas = np.repeat([0.5 * self.sigma_o, self.sigma_g, self.sigma_a], 3)
+        self._sigma_list = self._sigmas.tolist()
+        # sensordata indices of imu_quat (4), imu_gyro (3), imu_acc (3): read at once
+        sensors = twin.info.sensors
+        self._idx = np.concatenate([np.arange(sensors[n][0], sensors[n][0] + sensors[n][1])
+                                    for n in ("imu_quat", "imu_gyro", "imu_acc")])
 
     def read(self) -> ImuReading:
         tw = self.twin
-        q = tw.sensor("imu_quat")
-        gyro = tw.sensor("imu_gyro")
-        acc = tw.sensor("imu_acc")
-        if self.rng is not None:
-            z = self.rng.standard_normal(9) * self._sigmas  # one draw per reading: half-angles, rates, forces
-            q = quat_mul(q, np.array([1.0, z[0], z[1], z[2]]))
-            q /= np.sqrt(q @ q)
-            gyro += z[3:6]
-            acc += z[6:9]
+        v = tw.data.sensordata[self._idx]  # a copy: quaternion, rates, forces
+        if self.rng is None:
+            q, gyro, acc = v[:4], v[4:7], v[7:10]
+        else:
+            # one draw per reading: half-angles, rates, forces.  On Python floats: the same operations as
+            # quat_mul(q, [1, z0, z1, z2]), q / |q| and the additions, without numpy's per-scalar cost
+            s = self._sigma_list
+            z0, z1, z2, z3, z4, z5, z6, z7, z8 = (a * b for a, b in zip(self.rng.standard_normal(9).tolist(), s))
+            w1, x1, y1, k1, g0, g1, g2, a0, a1, a2 = v.tolist()
+            qw = w1 * 1.0 - x1 * z0 - y1 * z1 - k1 * z2
+            qx = w1 * z0 + x1 * 1.0 + y1 * z2 - k1 * z1
+            qy = w1 * z1 - x1 * z2 + y1 * 1.0 + k1 * z0
+            qz = w1 * z2 + x1 * z1 - y1 * z0 + k1 * 1.0
+            n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            q = np.array([qw / n, qx / n, qy / n, qz / n])
+            gyro = np.array([g0 + z3, g1 + z4, g2 + z5])
+            acc = np.array([a0 + z6, a1 + z7, a2 + z8])
         return ImuReading(tw.time, q, gyro, acc, self.orientation_covariance, self.angular_velocity_covariance,
                           self.linear_acceleration_covariance)
 

@@ -59,6 +59,10 @@ class SensorSuite:
         self._susp_v = np.array([m.jnt_dofadr[j] for j in jid], dtype=int)
         self.joint_names = list(SPROCKET_JOINTS) + names
         self._base_site = twin.info.sites["base_link"]
+        # sensordata indices of base_pos (3), base_quat (4), base_linvel (3), base_angvel (3): read at once
+        sensors = twin.info.sensors
+        self._gt_idx = np.concatenate([np.arange(sensors[n][0], sensors[n][0] + sensors[n][1])
+                                       for n in ("base_pos", "base_quat", "base_linvel", "base_angvel")])
 
     def _rngs(self) -> list[np.random.Generator | None]:
         if not self.noise:
@@ -101,6 +105,7 @@ class SensorSuite:
 
     def ground_truth(self) -> GroundTruth:
         tw = self.twin
-        Rt = tw.data.site_xmat[self._base_site].reshape(3, 3).T  # world to base_link
-        return GroundTruth(tw.time, tw.sensor("base_pos"), tw.sensor("base_quat"), Rt @ tw.sensor("base_linvel"),
-                           Rt @ tw.sensor("base_angvel"))
+        d = tw.data
+        v = d.sensordata[self._gt_idx]
+        Rt = d.site_xmat[self._base_site].reshape(3, 3).T  # world to base_link
+        return GroundTruth(tw.time, v[0:3], v[3:7], Rt @ v[7:10], Rt @ v[10:13])

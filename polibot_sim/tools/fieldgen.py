@@ -176,7 +176,7 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
             if k % k_imu == 0:
                 r = suite.read_imu()
                 q = np.asarray(r.orientation, dtype=float)
-                _, yb = apply_measurement(meas, "yaw", np.array([t]), np.array([0.0]))
+                _, yb = apply_measurement(meas, "yaw", np.array([t]), np.array([0.0]), {"role": "field"})
                 if yb[0] != 0.0:
                     dq = np.array([math.cos(yb[0] / 2), 0.0, 0.0, math.sin(yb[0] / 2)])
                     q = _qmul(dq, q)
@@ -197,7 +197,7 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
                     enu = hist_ant[frame][j].copy()
                     if frame == "gps_link":
                         _, xy = apply_measurement([e for e in meas if e.name != "gps_latency"], "gps",
-                                                  np.array([t]), enu[None, :2], {"yaw": np.array([hist_yaw[j]])})
+                                                  np.array([t]), enu[None, :2], {"yaw": np.array([hist_yaw[j]]), "role": "field"})
                         enu[:2] = xy[0]
                     enu = enu + np.array([rng.normal(0, sig_h), rng.normal(0, sig_h), rng.normal(0, sig_v)])
                     lat, lon, alt = suite.gnss.to_geodetic(enu)

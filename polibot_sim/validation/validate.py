@@ -125,6 +125,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
             metrics["torque_mean_est_Nm"] = float(np.nanmean(T_est[straight]))
             metrics["torque_mean_sim_Nm"] = float(np.nanmean(T_sim[straight]))
             v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
+            err_t = (T_est - T_sim)[straight]
+            v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
         v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
     # vertical acceleration where the run is about it (strips, bump)
     terr = terrain or terrain_for_bag(name)[0]
@@ -141,6 +143,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"] - metrics["vertical_acc_rms_mea"]) \
             / metrics["vertical_acc_rms_mea"]
         v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
+        step = max(1, int(round(fs / 20.0)))  # 20 Hz is enough for a 30 Hz-filtered signal's envelope
+        v.residuals["az_err_series"] = (az_mea_f - az_sim_f)[moving][::step]
     return v
 
 

@@ -1,0 +1,88 @@
+"""The diagnosis report: ranking, fitted values and the residual signatures it relies on."""
+from __future__ import annotations
+
+import base64
+import html
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def signatures_figure(res, cases):
+    """Residual signatures of the baseline: error against phase, speed, yaw rate and traction proxy."""
+    from matplotlib.figure import Figure
+    v = res["_base_vals"][0]
+    r = v.residuals
+    fig = Figure(figsize=(10, 6.5))
+    axs = fig.subplots(2, 2)
+    ph = np.asarray(v.phases)
+    for lab, col in (("straight", "tab:blue"), ("pivot", "tab:red"), ("curve", "tab:green"), ("stopped", "0.6")):
+        k = ph == lab
+        if k.any():
+            axs[0, 0].plot(r["t"][k], r["head_err_deg"][k], ".", ms=2, color=col, label=lab)
+            axs[0, 1].plot(np.abs(r["speed"][k]), r["pos_err"][k], ".", ms=2, color=col, label=lab)
+            axs[1, 0].plot(np.abs(r["yaw_rate"][k]), r["head_err_deg"][k], ".", ms=2, color=col, label=lab)
+    axs[0, 0].set(xlabel="time (s)", ylabel="heading error (deg)", title="heading error by manoeuvre phase")
+    axs[0, 1].set(xlabel="speed (m/s)", ylabel="position error (m)", title="position error vs speed")
+    axs[1, 0].set(xlabel="|yaw rate| (rad/s)", ylabel="heading error (deg)", title="heading error vs yaw rate")
+    if v.T_est is not None:
+        axs[1, 1].plot(v.t_T, v.T_est - v.T_sim, lw=0.8)
+        axs[1, 1].set(xlabel="time (s)", ylabel="torque residual (N m)", title="Eq. (11) torque residual (traction)")
+    for a in axs.ravel():
+        a.grid(alpha=0.3)
+    axs[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def ranking_figure(res):
+    from matplotlib.figure import Figure
+    rk = res["ranking"]
+    fig = Figure(figsize=(8, 0.4 * max(3, len(rk)) + 1))
+    ax = fig.subplots()
+    names = [e["effect"] for e in rk][::-1]
+    vals = [100 * e["improvement"] for e in rk][::-1]
+    cols = ["tab:green" if e["significant"] else "0.6" for e in rk][::-1]
+    ax.barh(names, vals, color=cols)
+    ax.axvline(100 * res["threshold"]["improvement"], color="k", ls=":", lw=1)
+    ax.set_xlabel("share of the baseline error removed on the effect's metric (%)")
+    ax.set_title("effects ranked (green: significant)")
+    fig.tight_layout()
+    return fig
+
+
+def write_diagnosis_report(out_dir: Path, res: dict, cases) -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figs = {"signatures.png": signatures_figure(res, cases), "ranking.png": ranking_figure(res)}
+    parts = ["<html><head><meta charset='utf-8'><title>polibot_sim diagnosis</title></head><body>",
+             "<h1>Which physical effect is missing?</h1>",
+             f"<p>bags: {html.escape(', '.join(c.name for c in cases))}</p><table border=1 cellpadding=4>",
+             "<tr><th>rank</th><th>effect</th><th>metric</th><th>improvement</th><th>significant</th>"
+             "<th>fitted (95 % CI)</th><th>evidence</th></tr>"]
+    for i, e in enumerate(res["ranking"], 1):
+        ps = "<br>".join(f"{html.escape(k)} = {v:.4g} [{e['ci'][k][0]:.3g}, {e['ci'][k][1]:.3g}]"
+                         for k, v in e["params"].items())
+        parts.append(f"<tr><td>{i}</td><td>{e['effect']}</td><td>{e['metric']}</td>"
+                     f"<td>{100 * e['improvement']:.0f} %</td><td>{'yes' if e['significant'] else 'no'}</td>"
+                     f"<td>{ps}</td><td>{html.escape(e['evidence'])}</td></tr>")
+    parts.append("</table>")
+    for name, fig in figs.items():
+        data = _png(fig)
+        tmp = out_dir / (name + ".tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, out_dir / name)
+        parts.append(f"<h2>{name[:-4]}</h2><img src='data:image/png;base64,{base64.b64encode(data).decode()}'>")
+    parts.append("</body></html>")
+    p = out_dir / "diagnosis.html"
+    tmp = out_dir / "diagnosis.html.tmp"
+    tmp.write_text("\n".join(parts))
+    os.replace(tmp, p)
+    return p

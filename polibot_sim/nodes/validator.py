@@ -1,0 +1,284 @@
+"""The ``validator`` node: the paper's validation metrics (E, E_p, E_psi; Section 3.2.2) live, measured vs simulated.
+
+    ros2 run polibot_sim validator --ros-args -p output:=/tmp/metrics.json
+    python -m polibot_sim.nodes.validator --ros-args -p end_timeout:=3.0
+
+Beside ``replay`` (a field bag under ``/field``) and ``simulator`` (``drive_source:=joint_states``, driven by
+the replayed encoders), it subscribes to the measured ``/field/gps/fix`` and ``/field/imu/data`` and the
+simulated ``/gps/fix`` and ``/imu/data`` (all four are parameters) and pairs them by header stamp: the
+simulation is sampled at the measured stamps inside the simulated span, by linear interpolation (ENU
+positions; unwrapped heading).  Positions are local ENU around the first valid measured fix (status >= 0),
+for both sides.  E_p leaves out the samples nearer the origin than
+:data:`polibot_sim.validation.validate.EP_MIN_RADIUS`, and d_mea is the length of the measured path
+smoothed as the offline validation does (:func:`polibot_sim.validation.validate._smooth`, 1 s), so the
+numbers are those of ``polibot-sim validate`` when the simulated topics are the twin driven by the bag.
+The computation is :class:`polibot_sim.validation.live.LiveMetrics` (no ROS there).
+
+Output ``/validation/metrics`` (``diagnostic_msgs/msg/DiagnosticArray``, reliable, every
+``publish_period`` s of wall time, default 1 Hz, and once more at the end): one ``DiagnosticStatus``
+
+* ``name`` ``"polibot_sim validator"``, ``hardware_id`` ``"polibot_twin"``;
+* ``level`` OK once there are paired samples, WARN while there are none (``message`` says why);
+* ``message`` e.g. ``"E 5.32 %, E_p 4.82 %, E_psi 4.96 deg (548 samples)"`` (``"final: ..."`` at the end);
+* ``values`` (``KeyValue``, numbers as text, ``nan`` while undefined), in this order:
+  ``E`` (%), ``E_p`` (%), ``E_psi_deg`` (deg), ``samples_used``, ``samples_excluded`` (E_p's samples used and
+  left out near the origin), then ``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last`` (bag
+  time span of the paired fixes, s) and ``state`` (``waiting``, ``running`` or ``done``).
+
+The run ends when no measured message arrived for ``end_timeout`` s (wall; default 3), or when the node
+named ``replay_node`` (default ``replay``; empty = not watched) was seen and has left the graph; the node
+then waits up to ``settle`` s (wall) for the simulation to reach the last measured fix, prints the final
+values, and writes them to the JSON file ``output`` when given (atomically: a temporary file in the same
+folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used``, ``samples_excluded``,
+``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last``, ``ep_min_radius_m``, the message counts
+and ``end_reason`` (null for undefined numbers).  With ``exit_when_done`` (default true) it then exits: 0
+when there were paired samples, 1 when there were none (nothing was validated).  ``start_timeout`` > 0:
+give up (same exit) when no measured message came within that many seconds.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, NavSatFix
+
+try:  # the C++ event queue: the IMU topics come at 100 Hz times the replay rate, twice
+    from rclpy.experimental import EventsExecutor as _Executor
+except ImportError:  # pragma: no cover - older rclpy
+    _Executor = SingleThreadedExecutor
+
+from ..validation.live import LiveMetrics, stamp_seconds
+from ..validation.validate import json_safe
+
+STATUS_NAME = "polibot_sim validator"
+KEYS = ("E", "E_p", "E_psi_deg", "samples_used", "samples_excluded", "d_mea_m", "gps_pairs", "imu_pairs",
+        "t_first", "t_last")
+PARAMS: dict[str, tuple] = {
+    "measured_fix_topic": ("/field/gps/fix", "measured primary-antenna fixes (sensor_msgs/NavSatFix)"),
+    "measured_imu_topic": ("/field/imu/data", "measured IMU (sensor_msgs/Imu): the heading"),
+    "sim_fix_topic": ("/gps/fix", "simulated primary-antenna fixes"),
+    "sim_imu_topic": ("/imu/data", "simulated IMU"),
+    "output": ("", "JSON file for the final values (written atomically); empty = none"),
+    "end_timeout": (3.0, "wall s without a measured message after which the run is over"),
+    "replay_node": ("replay", "name of the replay node: its leaving the graph ends the run (empty = not watched)"),
+    "settle": (5.0, "wall s to wait, once the run is over, for the simulation to reach the last measured fix"),
+    "start_timeout": (0.0, "wall s to wait for the first measured message (0 = for ever)"),
+    "publish_period": (1.0, "wall s between /validation/metrics messages"),
+    "exit_when_done": (True, "exit when the run is over (false: stay up, publishing the final values)"),
+}
+
+
+def _t(stamp) -> float:
+    return stamp_seconds(stamp.sec, stamp.nanosec)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if not math.isfinite(v) else f"{v:.6g}"
+    return str(v)
+
+
+def write_json_atomic(path: str | Path, data: dict) -> None:
+    """Write *data* as JSON to *path* via a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(json_safe(data), f, indent=2, sort_keys=True)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+class Validator(Node):
+    def __init__(self):
+        super().__init__("validator")
+        for name, (default, desc) in PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=desc, read_only=True, dynamic_typing=isinstance(default, float)))
+        p = {n: self.get_parameter(n).value for n in PARAMS}
+        for n, (default, _) in PARAMS.items():
+            if isinstance(default, float):
+                p[n] = float(p[n])
+        if not p["publish_period"] > 0 or not p["end_timeout"] > 0:
+            raise ValueError("publish_period and end_timeout must be > 0")
+        self.p = p
+        self.lm = LiveMetrics()
+        self.counts = {"measured_fix": 0, "measured_imu": 0, "sim_fix": 0, "sim_imu": 0}
+        self.t_start = time.monotonic()
+        self.last_measured = None  # wall time of the newest measured message
+        self.last_sim = None
+        self.replay_seen = False
+        self.over_since = None  # wall time the run was found over
+        self.end_reason = ""
+        self.done = False
+        self.result: dict = self.lm.compute()
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)  # matches sensor-data publishers
+        self.create_subscription(NavSatFix, p["measured_fix_topic"], self._on_fix(True), deep)
+        self.create_subscription(Imu, p["measured_imu_topic"], self._on_imu(True), deep)
+        self.create_subscription(NavSatFix, p["sim_fix_topic"], self._on_fix(False), deep)
+        self.create_subscription(Imu, p["sim_imu_topic"], self._on_imu(False), deep)
+        self.pub = self.create_publisher(DiagnosticArray, "/validation/metrics", QoSProfile(depth=10))
+        self.create_timer(p["publish_period"], self._publish_tick)
+        self.create_timer(0.2, self._check_end)
+        self.get_logger().info(
+            f"validator: measured {p['measured_fix_topic']}, {p['measured_imu_topic']}; simulated "
+            f"{p['sim_fix_topic']}, {p['sim_imu_topic']}; end after {p['end_timeout']:g} s without measured data"
+            + (f" or when '{p['replay_node']}' exits" if p["replay_node"] else "")
+            + (f"; output {p['output']}" if p["output"] else ""))
+
+    # ------------------------------------------------------------------ inputs
+    def _on_fix(self, measured: bool):
+        add = self.lm.add_measured_fix if measured else self.lm.add_sim_fix
+        key = "measured_fix" if measured else "sim_fix"
+
+        def cb(m: NavSatFix):
+            self.counts[key] += 1
+            self._seen(measured)
+            add(_t(m.header.stamp), m.latitude, m.longitude, m.altitude, int(m.status.status))
+        return cb
+
+    def _on_imu(self, measured: bool):
+        add = self.lm.add_measured_imu if measured else self.lm.add_sim_imu
+        key = "measured_imu" if measured else "sim_imu"
+
+        def cb(m: Imu):
+            self.counts[key] += 1
+            self._seen(measured)
+            o = m.orientation
+            add(_t(m.header.stamp), (o.w, o.x, o.y, o.z), float(m.orientation_covariance[0]))
+        return cb
+
+    def _seen(self, measured: bool) -> None:
+        now = time.monotonic()
+        if measured:
+            self.last_measured = now
+        else:
+            self.last_sim = now
+
+    # ------------------------------------------------------------------ outputs
+    def _status(self, state: str) -> DiagnosticStatus:
+        r = self.result
+        if r["gps_pairs"] or r["imu_pairs"]:
+            level = DiagnosticStatus.OK
+            msg = (f"E {r['E']:.2f} %, E_p {r['E_p']:.2f} %, E_psi {r['E_psi_deg']:.2f} deg "
+                   f"({r['samples_used']} samples)")
+            if state == "done":
+                msg = "final: " + msg
+        else:
+            level = DiagnosticStatus.WARN
+            msg = ("no paired samples: " + ("no measured data yet" if self.last_measured is None else
+                                            "no simulated data in the measured span yet"))
+        st = DiagnosticStatus(level=level, name=STATUS_NAME, message=msg, hardware_id="polibot_twin")
+        st.values = [KeyValue(key=k, value=_fmt(r[k])) for k in KEYS] + [KeyValue(key="state", value=state)]
+        return st
+
+    def publish(self, state: str) -> None:
+        arr = DiagnosticArray(status=[self._status(state)])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub.publish(arr)
+
+    def _publish_tick(self) -> None:
+        if self.done:
+            self.publish("done")
+            return
+        self.result = self.lm.compute()
+        self.publish("running" if self.last_measured is not None else "waiting")
+
+    # ------------------------------------------------------------------ end of the run
+    def _check_end(self) -> None:
+        if self.done:
+            return
+        now = time.monotonic()
+        if self.last_measured is None:
+            if self.p["start_timeout"] > 0 and now - self.t_start > self.p["start_timeout"]:
+                self.finish(f"no measured message within {self.p['start_timeout']:g} s")
+            return
+        if self.over_since is None:
+            if self.p["replay_node"]:
+                if self.p["replay_node"] in self.get_node_names():
+                    self.replay_seen = True
+                elif self.replay_seen:
+                    self.over_since, self.end_reason = now, f"the '{self.p['replay_node']}' node exited"
+            if self.over_since is None and now - self.last_measured >= self.p["end_timeout"]:
+                self.over_since = now
+                self.end_reason = f"no measured message for {self.p['end_timeout']:g} s"
+            if self.over_since is None:
+                return
+        # over: give the simulation time to reach the last measured fix
+        mea_t, sim_t = self.lm.mea_fix.t, self.lm.sim_fix.t
+        caught_up = bool(mea_t) and bool(sim_t) and sim_t[-1] >= mea_t[-1] - 1e-6
+        sim_quiet = self.last_sim is None or now - self.last_sim >= 1.0
+        if caught_up or sim_quiet or now - self.over_since >= self.p["settle"]:
+            self.finish(self.end_reason)
+
+    def finish(self, reason: str) -> None:
+        self.done = True
+        self.result = self.lm.compute()
+        r = self.result
+        out = {**r, **{f"{k}_messages": v for k, v in self.counts.items()}, "end_reason": reason}
+        line = (f"validator: final (run over: {reason}): E = {_fmt(r['E'])} %, E_p = {_fmt(r['E_p'])} %, "
+                f"E_psi = {_fmt(r['E_psi_deg'])} deg (d_mea {_fmt(r['d_mea_m'])} m; {r['samples_used']} samples "
+                f"used, {r['samples_excluded']} within {r['ep_min_radius_m']:g} m of the origin left out; "
+                f"{r['gps_pairs']} fix and {r['imu_pairs']} IMU pairs)")
+        print(line, flush=True)
+        self.get_logger().info(line)
+        if self.p["output"]:
+            write_json_atomic(self.p["output"], out)
+            self.get_logger().info(f"wrote {self.p['output']}")
+        self.publish("done")
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.result["gps_pairs"] or self.result["imu_pairs"])
+
+
+def main(argv=None) -> int:
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
+    rc = 0
+    try:
+        node = Validator()
+        executor = _Executor()
+        executor.add_node(node)
+        while rclpy.ok() and not (node.done and node.p["exit_when_done"]):
+            executor.spin_once(timeout_sec=0.1)
+        if node.done:
+            rc = 0 if node.ok else 1
+            t_end = time.monotonic() + 0.3  # let the final /validation/metrics leave
+            while rclpy.ok() and time.monotonic() < t_end:
+                executor.spin_once(timeout_sec=0.05)
+    except ValueError as exc:
+        print(f"validator: {exc}", file=sys.stderr)
+        rc = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""The live validation chain over real DDS: replay (a field bag under /field) -> simulator
+(drive_source:=joint_states) -> validator, in one ROS domain; the validator's final E, E_p, E_psi must agree
+with the offline ``validate_bag`` on the same bag.
+
+The simulator follows the replayed /clock, so the replay's rate sets the pace (3x: the 58 s bag takes
+about 20 s).  With every encoder message delivered the live twin gets the offline speeds to the bit, so
+the numbers agree to a few 1e-4 (the live side also pairs the IMU samples of the last 0.08 s); the 10 %
+tolerance is there because the twin's contact dynamics amplify any lost encoder message into percent-level
+differences of the metrics after a minute of driving.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+DOMAIN_ID = 211
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / "bags" / "asphalt_turns"
+RATE = 3.0
+START_DELAY = 3.0  # s wall after the replay's publishers exist (discovery)
+WALL_LIMIT = 100.0  # s for the whole chain
+REL_TOL = 0.10
+
+pytest.importorskip("rclpy")
+
+
+def _env():
+    return dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                RCUTILS_LOGGING_BUFFERED_STREAM="0", PYTHONUNBUFFERED="1",
+                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+
+
+def _start(name: str, log: Path, *params: str) -> subprocess.Popen:
+    args = [a for p in params for a in ("-p", p)]
+    fh = open(log, "w")
+    proc = subprocess.Popen([sys.executable, "-m", f"polibot_sim.nodes.{name}", "--ros-args", *args], cwd=ROOT,
+                            env=_env(), stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+    proc.log_handle, proc.log_path, proc.node_name = fh, log, name
+    return proc
+
+
+def _wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if text in proc.log_path.read_text():
+            return
+        if proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    raise AssertionError(f"{proc.node_name} did not log {text!r} (rc {proc.poll()}):\n"
+                         + proc.log_path.read_text()[-3000:])
+
+
+def _stop(procs) -> None:
+    """SIGINT, then SIGKILL, every process still running (their own process groups)."""
+    for p in procs:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    end = time.monotonic() + 10.0
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=5)
+        p.log_handle.close()
+
+
+def test_live_chain_agrees_with_offline_validation(tmp_path):
+    out = tmp_path / "live_metrics.json"
+    procs = []
+    t_start = time.monotonic()
+    try:
+        validator = _start("validator", tmp_path / "validator.log", f"output:={out}", "end_timeout:=3.0")
+        procs.append(validator)
+        simulator = _start("simulator", tmp_path / "simulator.log", "drive_source:=joint_states", "noise:=false",
+                           "diagnostics_period:=2.0")
+        procs.append(simulator)
+        _wait_for_line(validator, "validator: measured", 30.0)
+        _wait_for_line(simulator, "waiting for the first valid fix", 30.0)
+        replay = _start("replay", tmp_path / "replay.log", f"bag:={BAG}", "prefix:=/field", f"rate:={RATE}",
+                        f"start_delay:={START_DELAY}")
+        procs.append(replay)
+        try:
+            rc = validator.wait(timeout=WALL_LIMIT - (time.monotonic() - t_start))
+        except subprocess.TimeoutExpired:
+            rc = None
+        wall = time.monotonic() - t_start
+        logs = "\n".join(f"--- {p.node_name}\n{p.log_path.read_text()[-2500:]}" for p in procs)
+        assert rc == 0, f"validator rc {rc} after {wall:.1f} s\n{logs}"
+        assert replay.wait(timeout=10) == 0, logs
+        assert out.exists(), logs
+        live = json.loads(out.read_text())
+    finally:
+        _stop(procs)
+    sim_log = simulator.log_path.read_text()
+    assert "started at the first valid fix" in sim_log
+    assert "Traceback" not in sim_log, sim_log[-3000:]
+
+    from polibot_sim.validation.validate import validate_bag
+    offline = validate_bag(BAG).metrics
+    print(f"chain wall {wall:.1f} s (replay rate {RATE:g}); live {live}")
+    print(f"offline E {offline['E']:.4f} %, E_p {offline['E_p']:.4f} %, E_psi {offline['E_psi_deg']:.4f} deg")
+    assert live["gps_pairs"] == offline["gps_samples"], (live, offline["gps_samples"])
+    assert live["samples_used"] == offline["samples_used"]
+    assert live["samples_excluded"] == offline["samples_excluded_near_origin"]
+    assert abs(live["imu_pairs"] - offline["imu_samples"]) <= 20
+    for key in ("E", "E_p", "E_psi_deg"):
+        assert abs(live[key] - offline[key]) <= REL_TOL * abs(offline[key]), \
+            f"{key}: live {live[key]:.4f} vs offline {offline[key]:.4f} (more than {REL_TOL:.0%} apart)"
+    assert wall < WALL_LIMIT
