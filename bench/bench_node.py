@@ -141,6 +141,10 @@ def main(argv=None) -> int:
         who = "every topic subscribed" if sub else "only /clock and /ground_truth/odom subscribed"
         print(f"real_time_factor:=0  achieved real-time factor {r['rtf']:.1f}x over {r['wall_s']:.1f} s wall, "
               f"every publisher active, {who} (node CPU {r['cores']:.2f} cores; target >= 10x)", flush=True)
+        # the node is one busy thread: on a shared machine it may get less than a core, and this figure,
+        # simulated seconds per second of the node's CPU time, is the factor it would reach on a whole core
+        print(f"  per node CPU second: {r['rtf'] / max(r['cores'], 1e-9):.1f} simulated s "
+              f"({1e3 * r['cores'] / max(r['rtf'], 1e-9) / 100:.3f} ms CPU per 10 ms control period)", flush=True)
         print("  messages received per simulated second: "
               + ", ".join(f"{t} {v:.0f}" for t, v in r["rates_per_sim_s"].items()), flush=True)
     paced = run(1.0, a.cpu_seconds)

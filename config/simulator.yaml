@@ -28,3 +28,8 @@ simulator:
     speed_control: servo  # how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM duty through the DC motor model; 'servo' = the twin's ideal sprocket speed servo
     real_time_factor: 1.0  # simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible
     diagnostics_period: 5.0  # wall-clock seconds between real-time-factor log lines and /diagnostics messages
+    drive_source: commands  # what drives the sprockets: 'commands' (/cmd_vel, /motors/pwm) or 'joint_states' (a replayed field run, paper 3.2)
+    drive_topic: /field/joint_states  # joint_states mode: the replayed sensor_msgs/JointState to follow
+    init_fix_topic: /field/gps/fix  # joint_states mode: the replayed fixes; the first valid one sets the start and the origin
+    init_imu_topic: /field/imu/data  # joint_states mode: the replayed IMU; its heading at the first valid fix is the start heading
+    drive_timeout: 0.25  # joint_states mode: s of replayed clock past the newest encoder sample after which the tracks stop

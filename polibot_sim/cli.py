@@ -220,8 +220,9 @@ def cmd_diagnose(args) -> int:
         print(f"     {e['evidence']}")
     for e in res["not_applicable"]:
         print(f"  -  {e['effect']:<24} not applicable: {e['reason']}")
-    print(f"(threshold: improvement >= {res['threshold']['improvement'] * 100:.0f} % on the effect's metric and the "
-          f"parameter > {res['threshold']['param_sigma']:g} standard errors from off; {wall:.0f} s)")
+    print(f"(significant: improvement >= {res['threshold']['improvement'] * 100:.0f} % on the effect's metric, the "
+          f"parameter > {res['threshold']['param_sigma']:g} standard errors from off, and the baseline error above "
+          f"the noise floor {res['threshold']['noise_floor']}; {wall:.0f} s)")
     if args.report:
         write_diagnosis_report(Path(args.report), res, cases)
         print(f"wrote {Path(args.report) / 'diagnosis.html'}", file=sys.stderr)

@@ -21,8 +21,10 @@ an effect is ``significant`` only if (1) it removes at least
 errors from its "off" value (standard errors from the fit's Jacobian,
 sigma^2 (J^T J)^-1).  Noise alone moves a fit a little on every effect; (1)
 asks for an improvement a 1.5 cm GNSS noise and the IMU's noise cannot give on
-a correct model (E_p and E_psi of a noise-only bag are already near their
-noise floor), (2) asks that the parameter be resolved.
+a correct model, (2) asks that the parameter be resolved, and (3) the baseline
+error on that metric must stand above the noise floor (``NOISE_FLOOR``: about
+three times what the nominal model scores on a noise-only bag of itself), since
+removing 80 % of an error that is itself noise is no discovery.
 """
 from __future__ import annotations
 
@@ -44,6 +46,9 @@ SIGMA_T = 0.05  # N m, summed motor torque
 SIGMA_A = 0.1  # m/s^2, vertical acceleration (IMU noise 0.02 plus the unmodelled high-frequency content)
 SIGNIFICANT_IMPROVEMENT = 0.30
 SIGNIFICANT_SIGMA = 3.0
+# (3) the baseline error on the effect's metric must stand above the noise floor: about 3x what the
+# nominal model scores on a noise-only bag of itself (E 0.3 %, E_p 0.3 %, E_psi 0.5 deg, torque 15 %)
+NOISE_FLOOR = {"E": 1.0, "E_p": 1.0, "E_psi": 1.5, "torque": 30.0, "vertical_acceleration": 20.0}
 METRIC_KEYS = {"E": "E", "E_p": "E_p", "E_psi": "E_psi_deg", "torque": "torque_rms_error_pct",
                "vertical_acceleration": "vertical_acc_rms_error_pct"}
 
@@ -312,7 +317,8 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         f = _mean_metric(r["_vals"], key)
         imp = float(1.0 - f / b) if b and np.isfinite(b) and np.isfinite(f) and b > 0 else 0.0
         resolved = all(s > SIGNIFICANT_SIGMA for s in r["sigmas"].values())
-        sig = bool(imp >= SIGNIFICANT_IMPROVEMENT and resolved)
+        above_noise = bool(np.isfinite(b) and b > NOISE_FLOOR[cls.metric])
+        sig = bool(imp >= SIGNIFICANT_IMPROVEMENT and resolved and above_noise)
         ranking.append({"effect": r["effect"], "params": r["params"], "ci": r["ci"],
                         "metrics": r["metrics"][0] if len(r["metrics"]) == 1 else r["metrics"],
                         "metric": cls.metric, "improvement": imp, "significant": sig,
@@ -323,7 +329,8 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         e["metrics"] = _strip(e["metrics"])
     return {"baseline": _strip(base_vals[0].metrics if len(base_vals) == 1 else [v.metrics for v in base_vals]),
             "ranking": ranking, "not_applicable": skipped,
-            "threshold": {"improvement": SIGNIFICANT_IMPROVEMENT, "param_sigma": SIGNIFICANT_SIGMA},
+            "threshold": {"improvement": SIGNIFICANT_IMPROVEMENT, "param_sigma": SIGNIFICANT_SIGMA,
+                          "noise_floor": NOISE_FLOOR},
             "_base_vals": base_vals}
 
 

@@ -34,7 +34,7 @@ _sin, _cos, _tan, _atan, _atan2, _hypot = _fast_functions()
 
 
 class LocalGeodesy:
-    """``pymap3d.enu2geodetic`` (WGS84, degrees) for one fixed ENU origin, about 20x faster.
+    """``pymap3d.enu2geodetic`` (WGS84, degrees) for one fixed ENU origin, some 30x faster (6 us a point).
 
     The same arithmetic as pymap3d 3.x in the same order -- enu2uvw plus the origin's ECEF position, then
     You (2000)'s ecef2geodetic -- on Python floats, with the per-origin constants computed once by pymap3d

@@ -67,6 +67,12 @@ RUNS = {
                                                Segment("stop", 1.0)], "rough", imu_rate=100.0),
     "strips_0.2": Run("strips_0.2", "strips", [Segment("stop", 1.0), Segment("straight", 6.4, 0.2),
                                                Segment("stop", 1.0)], "rough"),
+    # a short loop for the diagnosis tests: straight, a pivot each way, straight (about 25 s)
+    "diag_loop": Run("diag_loop", "flat", [
+        Segment("stop", 1.0), Segment("straight", 4.0, 0.5), Segment("stop", 0.5),
+        Segment("pivot", math.pi / 2, 0.5), Segment("stop", 0.5), Segment("straight", 3.0, 0.5),
+        Segment("stop", 0.5), Segment("pivot", -math.pi / 2, 0.5), Segment("stop", 0.5),
+        Segment("straight", 2.0, 0.5), Segment("stop", 1.0)], "asphalt"),
     "bump_0.25": Run("bump_0.25", "bump", [Segment("stop", 1.0), Segment("straight", 3.0, 0.25),
                                            Segment("stop", 1.0)], "rough"),
 }
@@ -224,7 +230,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-noise", action="store_true")
     p.add_argument("--seed", type=int, default=1)
     a = p.parse_args(argv)
-    for name in a.run or list(RUNS):
+    for name in a.run or [r for r in RUNS if r != "diag_loop"]:
         run = RUNS[name]
         path = generate(run, Path(a.out), effects=[] if a.no_effects else None, noise=not a.no_noise, seed=a.seed)
         size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())

@@ -29,6 +29,7 @@ class SimTrace:
     torque_motor: np.ndarray  # (N,) summed motor-shaft torque, N m (sprocket torques / gear ratio)
     sprocket_speed: np.ndarray  # (N, 2)
     base: np.ndarray  # (N, 2) base_link ENU
+    battery: np.ndarray = None  # (N, 2) simulated battery [current A, voltage V] (the model's /battery)
     wall_s: float = 0.0
 
 
@@ -74,6 +75,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     G_ = cfg["drive.gear_ratio"]
     T, gps, yaw, accz, tq, om, base = (np.zeros(n + 1), np.zeros((n + 1, 2)), np.zeros(n + 1), np.zeros(n + 1),
                                        np.zeros(n + 1), np.zeros((n + 1, 2)), np.zeros((n + 1, 2)))
+    batt = np.full((n + 1, 2), np.nan)
     p_ant0 = tw.sensor("gps_pos")[:2].copy()
     tk_all = t0 + dt * np.arange(n + 1)
     ang = np.stack([np.interp(tk_all, jt, jp[:, i]) for i in range(2)], axis=1)
@@ -89,11 +91,17 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
         base[k] = tw.sensor("base_pos")[:2] - p_ant0
         yaw[k] = tw.yaw()
         accz[k] = tw.sensor("imu_acc")[2] - G
-        tq[k] = float(np.sum(tw.sprocket_torque())) / G_ if k % torque_every == 0 else np.nan
+        if k % torque_every == 0:
+            tq[k] = float(np.sum(tw.sprocket_torque())) / G_
+            tw.electrical()
+            batt[k] = (tw.battery.current, tw.battery.V_term)
+        else:
+            tq[k] = np.nan
         om[k] = tw.sprocket_speed()
     yaw = np.unwrap(yaw)
     ok = np.isfinite(tq)
     tq = np.interp(T, T[ok], tq[ok])
+    batt = np.stack([np.interp(T, T[ok], batt[ok, i]) for i in range(2)], axis=1)
     _, gps = apply_measurement(effects, "gps", T, gps, {"yaw": yaw})
     _, yaw = apply_measurement(effects, "yaw", T, yaw)
-    return SimTrace(T, gps, yaw, accz, tq, om, base, _time.perf_counter() - wall0)
+    return SimTrace(T, gps, yaw, accz, tq, om, base, batt, _time.perf_counter() - wall0)

@@ -115,7 +115,16 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         metrics["battery_standstill_current_A"] = c0
         T_est = M.torque_from_battery(C - c0, fd.battery.voltage[kb], w_mean, cfg["drive.efficiency"],
                                       omega_min=0.3 * G_)
-        T_sim = np.interp(tb, sim.t, sim.torque_motor)
+        # the model's prediction of the same estimate: Eq. (11) applied to the simulated battery drain
+        # and voltage (so the motors' no-load and copper losses, which Eq. (11) books as torque, are on
+        # both sides); the simulated shaft torque itself is in metrics torque_mean_shaft_sim_Nm
+        C_s = np.interp(tb, sim.t, sim.battery[:, 0])
+        V_s = np.interp(tb, sim.t, sim.battery[:, 1])
+        w_sim = G_ * np.interp(tb, sim.t, sim.sprocket_speed.mean(axis=1))
+        still_s = np.abs(np.interp(tb, sim.t, np.abs(sim.sprocket_speed).max(axis=1))) < 0.05
+        c0_s = float(np.median(C_s[still_s])) if still_s.sum() >= 3 else c0
+        T_sim = M.torque_from_battery(C_s - c0_s, V_s, w_sim, cfg["drive.efficiency"], omega_min=0.3 * G_)
+        T_shaft = np.interp(tb, sim.t, sim.torque_motor)
         ph_b = M.manoeuvre_phases(tb, np.interp(tb, fd.imu.t, fd.imu.gyro[:, 2]), np.interp(tb, tg, speed))
         straight = ph_b == "straight"
         if straight.sum() > 5:
@@ -124,6 +133,7 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
             metrics["torque_rms_error_pct"] = rms_pct
             metrics["torque_mean_est_Nm"] = float(np.nanmean(T_est[straight]))
             metrics["torque_mean_sim_Nm"] = float(np.nanmean(T_sim[straight]))
+            metrics["torque_mean_shaft_sim_Nm"] = float(np.nanmean(T_shaft[straight]))
             v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
             err_t = (T_est - T_sim)[straight]
             v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
