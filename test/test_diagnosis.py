@@ -74,12 +74,12 @@ def test_fit_recovers_the_hidden_parameter_and_cuts_the_error(bags, name):
 
 @pytest.mark.slow
 def test_diagnose_ranks_the_hidden_effect_first(bags):
-    res = diagnose([bags["skid_resistance"]], load_config(), workers=2)
+    res = diagnose([bags["track_radius_asymmetry"]], load_config(), workers=2)
     top = res["ranking"][0]
-    print([(e["effect"], round(e["improvement"], 2), e["significant"]) for e in res["ranking"]])
-    assert top["effect"] == "skid_resistance" and top["significant"]
-    assert abs(top["params"]["mu_t"] - 0.2) / 0.2 < 0.20
-    assert "turning on the spot" in top["evidence"] or "grows" in top["evidence"]
+    print([(e["effect"], round(e["score"], 2), round(e["improvement"], 2), e["significant"]) for e in res["ranking"]])
+    assert top["effect"] == "track_radius_asymmetry" and top["significant"]
+    assert abs(top["params"]["d"] - 0.015) / 0.015 < 0.20
+    assert "grows" in top["evidence"]
 
 
 @pytest.mark.slow

@@ -13,8 +13,11 @@ Measurement effects re-use the baseline simulation (they change what the
 sensors read, not the motion); physical effects re-simulate the bag for every
 evaluation.  Candidate fits run in parallel processes.
 
-The ranking is by ``improvement``: the fraction of the baseline error removed
-on the metric the effect drives (``Effect.metric``).  **No false discovery:**
+Each effect reports ``improvement``: the fraction of the baseline error removed
+on the metric the effect drives (``Effect.metric``).  The ranking puts the
+significant effects first, ordered by ``score``: the share of the baseline's
+whole normalised residual (every metric) that the fitted effect removes -- a
+missing effect explains every metric it touches, a stand-in only its own.  **No false discovery:**
 an effect is ``significant`` only if (1) it removes at least
 ``SIGNIFICANT_IMPROVEMENT`` (30 %) of the baseline error on its metric *and*
 (2) its fitted parameter lies more than ``SIGNIFICANT_SIGMA`` (3) standard
@@ -169,7 +172,8 @@ def _curvature_se(samples: list, xb: float, s2: float) -> float:
     return float(math.sqrt(2.0 * s2 / ssr2))
 
 
-def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces=None, max_eval: int = 12):
+def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces=None, max_eval: int = 12,
+                passes: int | None = None):
     """Fit the named effects (coordinate-wise bounded searches); returns
     (effects, params, ci, sigmas, validations, cost, n_eval)."""
     base_effects = model_effects(cfg) if base_effects is None else base_effects
@@ -214,7 +218,7 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
         return 0.5 * float(r @ r)
 
     samples_by = {}
-    passes = 1 if len(layout) == 1 else 2
+    passes = (1 if len(layout) == 1 else 2) if passes is None else passes
     for sweep in range(passes):
         for j, (cls, p) in enumerate(layout):
             def cj(val, j=j):
@@ -288,7 +292,7 @@ def _one(args):
     if not ok:
         return {"effect": name, "applicable": False, "reason": why}
     effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, [name], base_effects, traces,
-                                                            max_eval=10 if cls.kind == "physical" else 20)
+                                                            max_eval=8 if cls.kind == "physical" else 20, passes=1)
     return {"effect": name, "applicable": True, "params": params, "ci": ci, "sigmas": sig,
             "metrics": [v.metrics for v in vals], "cost": cost, "n_eval": n_eval, "_vals": vals}
 
@@ -307,6 +311,7 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         results = [_one(j) for j in jobs]
     ranking, skipped = [], []
     cat = catalog()
+    base_cost = sum(float(np.sum(residual_vector(v) ** 2)) for v in base_vals)
     for r in results:
         if not r.get("applicable"):
             skipped.append({"effect": r["effect"], "reason": r["reason"]})
@@ -319,12 +324,16 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         resolved = all(s > SIGNIFICANT_SIGMA for s in r["sigmas"].values())
         above_noise = bool(np.isfinite(b) and b > NOISE_FLOOR[cls.metric])
         sig = bool(imp >= SIGNIFICANT_IMPROVEMENT and resolved and above_noise)
-        ranking.append({"effect": r["effect"], "params": r["params"], "ci": r["ci"],
+        # ranking score: the share of the baseline's whole normalised residual (all metrics) removed; an
+        # effect that is really missing explains every metric it touches, a stand-in only its own
+        c_all = sum(float(np.sum(residual_vector(v) ** 2)) for v in r["_vals"])
+        score = float(1.0 - c_all / base_cost) if base_cost > 0 else 0.0
+        ranking.append({"effect": r["effect"], "params": r["params"], "ci": r["ci"], "score": score,
                         "metrics": r["metrics"][0] if len(r["metrics"]) == 1 else r["metrics"],
                         "metric": cls.metric, "improvement": imp, "significant": sig,
                         "param_sigmas": r["sigmas"], "evaluations": r["n_eval"],
                         "evidence": _evidence(cls, base_vals, r["_vals"], imp)})
-    ranking.sort(key=lambda e: (-e["improvement"]))
+    ranking.sort(key=lambda e: (not e["significant"], -e["score"]))
     for e in ranking:
         e["metrics"] = _strip(e["metrics"])
     return {"baseline": _strip(base_vals[0].metrics if len(base_vals) == 1 else [v.metrics for v in base_vals]),
