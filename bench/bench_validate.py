@@ -18,7 +18,7 @@ def main(argv):
     cfg = load_config()
     for b in bags:
         t0 = time.perf_counter()
-        fd = read_field_bag(b)
+        fd = read_field_bag(b, skip=("gps_aux", "currents", "pwm", "cmd_vel"))  # as validate_bag reads it
         t1 = time.perf_counter()
         v = validate_data(fd, cfg, name=Path(b).name)
         t2 = time.perf_counter()

@@ -629,12 +629,13 @@ class FieldData:
 
 
 def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
-                   require: tuple[str, ...] = ("joints", "gps")) -> FieldData:
+                   require: tuple[str, ...] = ("joints", "gps"), skip: tuple[str, ...] = ()) -> FieldData:
     """Read a field bag into :class:`FieldData`.
 
     *topics* overrides stream -> topic names (defaults :data:`STREAM_TOPICS`); *require* lists the streams
     without which the bag is unusable (default: ``joints`` and ``gps``, i.e. /joint_states and a valid fix
-    on /gps/fix), raising :class:`BagError`.
+    on /gps/fix), raising :class:`BagError`.  Streams in *skip* are counted but not decoded (they come out
+    None): decoding is most of the reading time.
     """
     src = BagSource(path)
     names = dict(STREAM_TOPICS, **(topics or {}))
@@ -646,7 +647,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     for topic, msgtype, stamp, data in src.messages():
         counts[topic] = counts.get(topic, 0) + 1
         stream = by_topic.get(topic)
-        if stream is None:
+        if stream is None or stream in skip:
             continue
         rep = reps.setdefault(topic, {"stream": stream, "type": msgtype, "messages": 0, "used": 0, "dropped": {},
                                       "notes": {}, "out_of_order": 0, "header_zero": 0})

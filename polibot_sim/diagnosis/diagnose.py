@@ -158,14 +158,19 @@ def _curvature_se(samples: list, xb: float, s2: float) -> float:
         return float("inf")
     xs = np.array([x for x, _ in samples])
     cs = np.array([c for _, c in samples])
-    order = np.argsort(np.abs(xs - xb))[:3]
-    X, C = xs[order], cs[order]
-    if np.ptp(X) == 0:
-        return float("inf")
-    try:
-        a2 = np.polyfit(X, C, 2)[0]
-    except (np.linalg.LinAlgError, ValueError):
-        return float("inf")
+    a2 = -1.0
+    # the nearest three first; if noise bends that parabola the wrong way, widen to 5, then to all
+    for k in (3, 5, len(xs)):
+        order = np.argsort(np.abs(xs - xb))[:k]
+        X, C = xs[order], cs[order]
+        if len(X) < 3 or np.ptp(X) == 0:
+            continue
+        try:
+            a2 = np.polyfit(X, C, 2)[0]
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if a2 > 0:
+            break
     ssr2 = 2.0 * a2 * 2.0  # cost = SSR / 2 -> SSR'' = 2 * cost'' = 2 * (2 a2)
     if ssr2 <= 0:
         return float("inf")

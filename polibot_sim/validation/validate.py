@@ -173,7 +173,8 @@ def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
 
 def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None) -> Validation:
     from ..bags import read_field_bag
-    fd = read_field_bag(path)
+    # validation needs the IMU, the primary fixes, the encoders and the battery; the rest is not decoded
+    fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
     name = Path(path).name
     v = validate_data(fd, cfg, effects, name=name, terrain=terrain)
     v.notes = list(fd.summary()) if hasattr(fd, "summary") else []
