@@ -1,7 +1,6 @@
 """The robot model against the paper (Tables II-III, 3.2, 4.1) and against statics."""
 import math
 
-import mujoco
 import numpy as np
 import pytest
 

@@ -38,8 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..effects import catalog, make_effect
-from ..validation import metrics as M
+from ..effects import catalog
 from ..validation.replay_sim import SimTrace, simulate_bag
 from ..validation.validate import model_effects, validate_data
 

@@ -10,7 +10,6 @@ the settled pose; the locked suspension bakes that pose into rigid bodies
 """
 from __future__ import annotations
 
-import functools
 import hashlib
 import math
 from dataclasses import dataclass, field

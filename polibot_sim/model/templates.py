@@ -27,7 +27,6 @@ coordinates; :mod:`polibot_sim.model.builder` assembles them into MJCF.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

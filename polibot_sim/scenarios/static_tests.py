@@ -34,7 +34,6 @@ from ..model.builder import build_model
 from ..terrain.terrains import Terrain, _ground
 
 G = 9.81
-PLATE = 'type="box" {g}'
 
 
 @dataclass

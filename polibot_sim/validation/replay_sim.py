@@ -8,7 +8,6 @@ measured timestamps (:mod:`polibot_sim.validation.validate`).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
