@@ -600,6 +600,9 @@ class FieldData:
             if rep is None or rep.get("absent"):
                 lines.append(f"  {topic}: absent")
                 continue
+            if rep.get("not_decoded"):
+                lines.append(f"  {topic}: {rep['messages']} messages, not decoded (not needed here)")
+                continue
             if rep.get("ignored"):
                 lines.append(f"  {topic}: ignored ({rep['ignored']})")
                 continue
@@ -707,7 +710,10 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
 
     for stream, topic in names.items():
         if topic not in reps:
-            reps[topic] = {"stream": stream, "absent": True}
+            if stream in skip and counts.get(topic, 0):
+                reps[topic] = {"stream": stream, "not_decoded": True, "messages": counts[topic]}
+            else:
+                reps[topic] = {"stream": stream, "absent": True}
     other = {k: n for k, n in sorted(counts.items()) if k not in by_topic}
     notes = list(src.notes)
     for topic, n in src.index_counts.items():
