@@ -248,6 +248,13 @@ def cmd_fit(args) -> int:
         m = v.metrics
         print(f"{v.name}: E {m['E']:.2f} %, E_p {m['E_p']:.2f} %, E_psi {m['E_psi_deg']:.2f} deg"
               + (f", torque {m['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in m else ""))
+    if args.check:
+        from .validation.validate import validate_data
+        for c in _cases(args.check, args.terrain):
+            b = validate_data(c.fd, cfg, base, name=c.name, terrain=c.terrain).metrics
+            f = validate_data(c.fd, cfg, base + effs, name=c.name, terrain=c.terrain).metrics
+            print(f"check on {c.name} (not fitted): " + ", ".join(
+                f"{k} {b[k]:.2f} -> {f[k]:.2f}" for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct") if k in b))
     doc = cfg.to_yaml_dict()
     keep = [e for e in base if e.name not in {x.name for x in effs}]
     doc["effects"] = [e.as_dict() for e in keep + effs]
@@ -318,6 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", default=None)
     s.add_argument("--terrain", default=None)
     s.add_argument("--save", required=True)
+    s.add_argument("--check", nargs="*", default=[], help="bags to validate the fitted model on (not fitted)")
     s.set_defaults(func=cmd_fit)
     s = sub.add_parser("effects", help="list the effects catalog")
     s.set_defaults(func=cmd_effects)

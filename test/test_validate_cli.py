@@ -1,0 +1,56 @@
+"""Offline validation end to end: the chain's own error, the bundled bag, bad input."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from polibot_sim.tools.fieldgen import RUNS, generate
+from polibot_sim.validation.validate import validate_bag
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_chain_adds_no_error_on_a_bag_without_hidden_effects_or_noise(tmp_path):
+    """Bag = the nominal twin itself, noiseless: validating it must give (almost) nothing (issue 4)."""
+    p = generate(RUNS["diag_loop"], tmp_path, effects=[], noise=False)
+    m = validate_bag(p).metrics
+    print({k: round(m[k], 3) for k in ("E", "E_p", "E_psi_deg")})
+    assert m["E"] < 1.0 and m["E_p"] < 1.0 and m["E_psi_deg"] < 0.5
+    assert m["samples_excluded_near_origin"] > 0 and m["samples_used"] > 100
+
+
+def test_bundled_asphalt_bag_shows_errors_of_the_papers_order(tmp_path):
+    out = tmp_path / "v.json"
+    r = subprocess.run([sys.executable, "-m", "polibot_sim", "validate", str(ROOT / "bags" / "asphalt_turns"),
+                        "--json", str(out), "--report", str(tmp_path / "rep")], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    print(r.stdout.splitlines()[0])
+    m = json.loads(out.read_text())
+    for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_Nm", "torque_rms_error_pct", "samples_used",
+              "samples_excluded_near_origin"):
+        assert k in m
+    # paper (asphalt): E 3.25 %, E_p 6.23 %, E_psi 2.30 deg: the hidden effects give errors of that order
+    assert m["E"] > 3.25 / 3 and m["E_p"] > 6.23 / 3 and m["E_psi_deg"] > 2.30 / 3
+    html = (tmp_path / "rep" / "report.html").read_text()
+    assert "data:image/png;base64" in html and (tmp_path / "rep" / "history.jsonl").exists()
+
+
+@pytest.mark.parametrize("kind", ["garbage", "missing", "empty_dir"])
+def test_validate_bad_bag_is_one_line_exit_2_nothing_written(tmp_path, kind):
+    bag = tmp_path / "bag"
+    if kind == "garbage":
+        bag.mkdir()
+        (bag / "x.mcap").write_bytes(b"\x00not an mcap file at all" * 50)
+    elif kind == "empty_dir":
+        bag.mkdir()
+    out = tmp_path / "v.json"
+    rep = tmp_path / "rep"
+    r = subprocess.run([sys.executable, "-m", "polibot_sim", "validate", str(bag), "--json", str(out),
+                        "--report", str(rep)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(bag) in lines[0] and "Traceback" not in r.stderr
+    assert not out.exists() and not (rep / "report.html").exists()
