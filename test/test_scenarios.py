@@ -36,7 +36,7 @@ def test_challenging_scenarios_stable(results, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["strips_0.2", "flat", "bump_0.25"])
+@pytest.mark.parametrize("name", ["strips_0.1", "strips_0.2", "flat", "bump_0.25"])
 def test_other_scenarios_stable(name):
     r = run_scenario(name, "unlocked")
     assert r.finite and r.max_penetration < PENETRATION_BOUND
