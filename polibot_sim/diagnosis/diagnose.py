@@ -254,15 +254,22 @@ def _mean_metric(vals, key):
 
 
 def growth_by_phase(v, key: str) -> dict:
-    """Share of the error's growth (sum of |increments|) that happens in each manoeuvre phase."""
+    """Share of the error's growth made in each manoeuvre phase: for every contiguous run of one phase,
+    the net change of the (1 s-smoothed) error across it; noise does not add up this way."""
     e = np.asarray(v.residuals[key], dtype=float)
     ph = np.asarray(v.phases)
     if len(e) < 3:
         return {}
-    inc = np.abs(np.diff(e))
-    lab = ph[1:]
-    tot = float(inc.sum()) or 1.0
-    return {str(k): float(inc[lab == k].sum() / tot) for k in np.unique(lab)}
+    k = max(1, min(len(e) // 4, 5))
+    es = np.convolve(e, np.ones(2 * k + 1) / (2 * k + 1), mode="same")
+    out: dict[str, float] = {}
+    start = 0
+    for i in range(1, len(ph) + 1):
+        if i == len(ph) or ph[i] != ph[start]:
+            out[str(ph[start])] = out.get(str(ph[start]), 0.0) + abs(float(es[i - 1] - es[start]))
+            start = i
+    tot = sum(out.values()) or 1.0
+    return {p_: g / tot for p_, g in out.items()}
 
 
 PHASE_WORDS = {"pivot": "turning on the spot", "straight": "driving straight", "curve": "curving",
