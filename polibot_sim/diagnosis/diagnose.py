@@ -81,25 +81,12 @@ def residual_vector(v, metrics=("E", "E_p", "E_psi", "torque", "vertical_acceler
     return np.concatenate([np.asarray(x, dtype=float).ravel() for x in r])
 
 
-def _with_measurement(trace: SimTrace, eff, base_effects) -> SimTrace:
+def _with_measurement(trace: SimTrace, eff) -> SimTrace:
     from ..effects import apply_measurement
     t = copy.copy(trace)
     _, t.gps = apply_measurement([eff], "gps", trace.t, trace.gps, {"yaw": trace.yaw})
     _, t.yaw = apply_measurement([eff], "yaw", trace.t, trace.yaw)
     return t
-
-
-def evaluate(cases, cfg, base_effects, eff, baseline_traces=None):
-    """Validations of every bag with *eff* added to the model's effects."""
-    out = []
-    for i, c in enumerate(cases):
-        effs = list(base_effects) + ([eff] if eff is not None else [])
-        if eff is not None and eff.kind == "measurement" and baseline_traces is not None:
-            sim = _with_measurement(baseline_traces[i], eff, base_effects)
-            out.append(validate_data(c.fd, cfg, effs, name=c.name, terrain=c.terrain, sim=sim))
-        else:
-            out.append(validate_data(c.fd, cfg, effs, name=c.name, terrain=c.terrain))
-    return out
 
 
 def applicable(effect_cls, cases) -> tuple[bool, str]:
@@ -207,7 +194,7 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
             if not phys and baseline_traces is not None:
                 sim = baseline_traces[i]
                 for e in effs:
-                    sim = _with_measurement(sim, e, base_effects)
+                    sim = _with_measurement(sim, e)
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain, sim=sim))
             else:
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain))

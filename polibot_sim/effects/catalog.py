@@ -111,11 +111,12 @@ class SkidResistance(Effect):
         mu_t = self.values["mu_t"]
         if mu_t == 0.0:
             return
-        from ..model.templates import track_contact_length
-        W = twin.cfg["inertia.mass"] * G
-        l = track_contact_length(twin.cfg)
+        m_max = getattr(twin, "_skid_moment", None)  # W l / 4: config-only, computed once per twin
+        if m_max is None:
+            from ..model.templates import wheelbase
+            m_max = twin._skid_moment = twin.cfg["inertia.mass"] * G * wheelbase(twin.cfg) / 4
         wz = twin.sensor("base_angvel")[2]
-        twin.data.xfrc_applied[twin.info.hull_body, 5] += -mu_t * W * l / 4 * math.tanh(wz / 0.05)
+        twin.data.xfrc_applied[twin.info.hull_body, 5] += -mu_t * m_max * math.tanh(wz / 0.05)
 
 
 class TrackRadiusAsymmetry(Effect):

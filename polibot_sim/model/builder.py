@@ -257,7 +257,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                                f'springlength="{L0:.6g}" range="0.005 {L_top:.6g}" limited="true" width="0.006" '
                                f'rgba="0.9 0.2 0.2 1"><site site="{a}"/><site site="{c_}"/></spatial>')
             kb = T.belt_stiffness(cfg, _belt_length_estimate(cfg, units))
-            L_b = _belt_path_length(cfg, units, belt_paths[side])
+            L_b = _polyline_design(cfg, units, belt_paths[side])
             L0b = L_b - cfg["track.initial_tension"] / kb
             sites = "".join(f'<site site="{n}"/>' for n in belt_paths[side])
             tendons.append(f'<spatial name="{side}_belt" stiffness="{kb:.6g}" '
@@ -345,10 +345,6 @@ def _belt_length_estimate(cfg, units) -> float:
     pts = [np.array([0.0, 0.0]), units["front"].wheels[0], units["rear"].wheels[0]]
     per = sum(np.linalg.norm(pts[i] - pts[(i + 1) % 3]) for i in range(3))
     return float(per + 2 * math.pi * cfg["geometry.road_wheel_radius"])
-
-
-def _belt_path_length(cfg, units, path: list[str]) -> float:
-    return _polyline_design(cfg, units, path)
 
 
 def _polyline_design(cfg, units, path: list[str]) -> float:
@@ -439,13 +435,8 @@ def static_setup(cfg) -> dict:
 
 
 def _settle(m, d, duration: float) -> None:
-    m.opt.timestep = m.opt.timestep
-    n = int(duration / m.opt.timestep)
-    servo = [i for i in range(m.nu) if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i).endswith("_servo")]
-    d.ctrl[:] = 0.0
-    for i in servo:
-        d.ctrl[i] = 0.0
-    mujoco.mj_step(m, d, nstep=n)
+    d.ctrl[:] = 0.0  # sprocket servos hold zero speed
+    mujoco.mj_step(m, d, nstep=int(duration / m.opt.timestep))
 
 
 def build_model(cfg, terrain: Terrain | str = "flat", suspension: str = "unlocked",

@@ -111,10 +111,6 @@ def wheelbase(cfg) -> float:
     return cfg["suspension.front.wheels_x"][0] - cfg["suspension.rear.wheel_x"]
 
 
-def track_contact_length(cfg) -> float:
-    return wheelbase(cfg)
-
-
 def belt_stiffness(cfg, length: float) -> float:
     """Longitudinal belt stiffness E A multiplier / L (paper 2.1 and Table I)."""
     area = cfg["track.belt_width"] * cfg["track.belt_thickness"]

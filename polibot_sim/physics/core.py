@@ -85,8 +85,6 @@ class Twin:
         self._mode = None
         self.belt_scale = np.ones(2)  # belt ground speed / (omega r) per side: effects set it
         self._pyramidal = m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
-        self._traction_stale = True
-        self._electrical_stale = True
         self._linvel_adr = self.info.sensors["base_linvel"][0]
         self._angvel_adr = self.info.sensors["base_angvel"][0]
         self._pos_adr = self.info.sensors["base_pos"][0]

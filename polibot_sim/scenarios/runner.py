@@ -225,8 +225,6 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
         sel = drive
     p2p = {q: float(np.ptp(signals[q][sel])) for q in sc.quantities}
     rms = {q: float(np.sqrt(np.mean((signals[q][sel] - signals[q][sel].mean()) ** 2))) for q in sc.quantities}
-    if sc.terrain in ("bump",):
-        p2p["BV"] = float(np.ptp(signals["BV"][sel]))
     xs = signals["x"][drive]
     ts = t[drive]
     ach = float((xs[-1] - xs[0]) / (ts[-1] - ts[0])) if len(ts) > 2 else 0.0

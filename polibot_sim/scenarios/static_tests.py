@@ -69,7 +69,7 @@ def _plates(cfg, plates: list[tuple[str, float, float, float, float, float]]) ->
 
 
 def _settle_and_read(cfg, terrain: Terrain, plate_names: list[str], pitch: float = 0.0, z_lift: float = 0.0,
-                     duration: float = 2.0) -> tuple[dict, float, mujoco.MjModel, mujoco.MjData]:
+                     duration: float = 2.0) -> tuple[dict, float]:
     m, info = build_model(cfg, terrain, "locked", start=(0.0, 0.0, z_lift))
     d = mujoco.MjData(m)
     q = info.initial_qpos.copy()
@@ -91,7 +91,7 @@ def _settle_and_read(cfg, terrain: Terrain, plate_names: list[str], pitch: float
                 forces[n] += abs(fw[2])
     w, x, y, z = d.qpos[3:7]
     pitch_meas = -math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))  # nose-up positive
-    return forces, pitch_meas, m, d
+    return forces, pitch_meas
 
 
 def composite_inertia(m: mujoco.MjModel, d: mujoco.MjData) -> tuple[float, np.ndarray, np.ndarray]:
@@ -144,14 +144,14 @@ def run_static_tests(cfg: RobotConfig | None = None, alpha_deg: float = 15.0) ->
     ter = _plates(cfg, [(f"front_{s}", *plate_front, T.side_y(cfg, s), hw, 0.0) for s in T.SIDES]
                   + [(f"rear_{s}", *plate_rear, T.side_y(cfg, s), hw, 0.0) for s in T.SIDES])
     names = [f"{p}_{s}" for p in ("front", "rear") for s in T.SIDES]
-    f, _, _, _ = _settle_and_read(cfg, ter, names)
+    f, _ = _settle_and_read(cfg, ter, names)
     FF = f["front_left"] + f["front_right"]
     FR = f["rear_left"] + f["rear_right"]
     W = FF + FR
     x_G = xR + l * FF / W
     # --- y_G: plates under each track
     ter = _plates(cfg, [(f"track_{s}", -1.0, 1.0, T.side_y(cfg, s), 0.08, 0.0) for s in T.SIDES])
-    f2, _, _, _ = _settle_and_read(cfg, ter, ["track_left", "track_right"])
+    f2, _ = _settle_and_read(cfg, ter, ["track_left", "track_right"])
     Fl, Fr = f2["track_left"], f2["track_right"]
     y_G = (Fl / (Fl + Fr) - 0.5) * g
     # --- z_G: front raised; the robot starts pitched nose-up by alpha about base_link with its
@@ -165,7 +165,7 @@ def run_static_tests(cfg: RobotConfig | None = None, alpha_deg: float = 15.0) ->
     pr = (XR - 0.06, XR + (span_r[1] - span_r[0]) + 0.01)
     ter = _plates(cfg, [(f"front_{s}", *pf, T.side_y(cfg, s), hw, top_f) for s in T.SIDES]
                   + [(f"rear_{s}", *pr, T.side_y(cfg, s), hw, 0.0) for s in T.SIDES])
-    f3, a_meas, _, _ = _settle_and_read(cfg, ter, names, pitch=a, z_lift=h - _settled_height(cfg) + 0.001)
+    f3, a_meas = _settle_and_read(cfg, ter, names, pitch=a, z_lift=h - _settled_height(cfg) + 0.001)
     FR3 = f3["rear_left"] + f3["rear_right"]
     W3 = FR3 + f3["front_left"] + f3["front_right"]
     ca, sa = math.cos(a_meas), math.sin(a_meas)

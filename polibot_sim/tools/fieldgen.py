@@ -141,6 +141,7 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
     from ..bags.writer import FieldBagWriter
     from ..effects import apply_measurement
     from ..sensors import SensorSuite
+    from ..sensors.imu import quat_mul
 
     cfg = cfg if cfg is not None else load_config()
     effs = _effects(run.effects, effects)
@@ -185,7 +186,7 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
                 _, yb = apply_measurement(meas, "yaw", np.array([t]), np.array([0.0]), {"role": "field"})
                 if yb[0] != 0.0:
                     dq = np.array([math.cos(yb[0] / 2), 0.0, 0.0, math.sin(yb[0] / 2)])
-                    q = _qmul(dq, q)
+                    q = quat_mul(dq, q)
                 bag.imu(t, q, r.angular_velocity, r.linear_acceleration)
             if k % k_js == 0:
                 js = suite.joint_states()
@@ -213,13 +214,6 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
             if progress is not None and k % 500 == 0:
                 progress(t)
     return path
-
-
-def _qmul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 def main(argv=None) -> int:

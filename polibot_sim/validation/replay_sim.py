@@ -62,9 +62,6 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     phys = [e for e in effects if e.kind == "physical"]
     wall0 = _time.perf_counter()
     tw = Twin(cfg, terrain, suspension, start=(None, yaw0, None), terrain_params=terrain_params, effects=phys)
-    if tw.terrain.name == "flat" or tw.terrain.name == "slope":
-        pass  # the world is unbounded: start where the builder put the robot
-    tw.reset()
     dt = tw.control_period
     # the sprocket speed over each control period comes from the encoder *angles* at its ends, so the
     # simulated sprockets turn exactly as far as the measured ones (velocity samples lag by their window)

@@ -79,11 +79,11 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     ti = ti[ki]
     psi_mea = np.unwrap(M.yaw_from_quat(fd.imu.quat[ki]))
     psi_sim = np.interp(ti, sim.t, sim.yaw)
-    E = M.final_error_E(r_mea, r_sim, M.path_length(_smooth(tg, r_mea, 1.0)))
-    Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
-    Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
     # d_mea: length of the measured path, smoothed over 1 s so GNSS noise does not add length
     d_mea = M.path_length(_smooth(tg, r_mea, 1.0))
+    E = M.final_error_E(r_mea, r_sim, d_mea)
+    Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
+    Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
     # manoeuvre phases from the measured yaw rate (IMU gyro z) and the measured speed (GNSS)
     yaw_rate = np.interp(tg, fd.imu.t, fd.imu.gyro[:, 2])
     speed = M.speed_from_positions(tg, r_mea)
