@@ -39,6 +39,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..bags.reader import BagSource
 from ..errors import UserError
+from . import close_node
 
 SENSOR_TOPICS = {"/imu/data", "/gps/fix", "/gps/aux/fix", "/joint_states", "/motors/current", "/battery"}
 PARAMS: dict[str, tuple] = {
@@ -209,12 +210,9 @@ def main(argv=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
     finally:
-        if node is not None:
-            node.destroy_node()
-            if interrupted:  # logged once the node (and its /rosout publisher on a dead context) is gone
-                rclpy.logging.get_logger("replay").info(f"interrupted: published {node.published} messages")
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        close_node(node)
+        if node is not None and interrupted:  # logged once the node (and its /rosout publisher) is gone
+            rclpy.logging.get_logger("replay").info(f"interrupted: published {node.published} messages")
     return rc
 
 

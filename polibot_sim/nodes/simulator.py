@@ -61,6 +61,7 @@ from std_srvs.srv import Trigger
 
 from ..config import load_config
 from ..errors import UserError
+from . import close_node
 from ..physics.core import Twin
 from ..physics.drive import SPEED_CONTROLS, DriveController
 from ..sensors import SensorSuite
@@ -641,10 +642,7 @@ def main(argv=None) -> int:
             raise
         # shut down by a signal in the middle of a step (a publish on the dead context): a normal exit
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        close_node(node)
     return 0
 
 

@@ -60,6 +60,7 @@ except ImportError:  # pragma: no cover - older rclpy
 
 from ..validation.live import LiveMetrics, stamp_seconds
 from ..validation.validate import json_safe
+from . import close_node
 
 STATUS_NAME = "polibot_sim validator"
 KEYS = ("E", "E_p", "E_psi_deg", "samples_used", "samples_excluded", "d_mea_m", "gps_pairs", "imu_pairs",
@@ -273,10 +274,7 @@ def main(argv=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        close_node(node)
     return rc
 
 
