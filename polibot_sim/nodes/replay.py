@@ -212,7 +212,10 @@ def main(argv=None) -> int:
     finally:
         close_node(node)
         if node is not None and interrupted:  # logged once the node (and its /rosout publisher) is gone
-            rclpy.logging.get_logger("replay").info(f"interrupted: published {node.published} messages")
+            try:
+                rclpy.logging.get_logger("replay").info(f"interrupted: published {node.published} messages")
+            except KeyboardInterrupt:  # a late SIGINT, see close_node
+                pass
     return rc
 
 
