@@ -29,6 +29,7 @@ bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix o
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import sqlite3
@@ -219,7 +220,7 @@ class BagSource:
         self.truncated: str | None = None
         self.start_ns: int | None = None
         self.end_ns: int | None = None
-        self._default_ts = _typestore()
+        self._needs_default = False  # set when a storage unit carries no message definitions
         self._stores: dict[str, object] = {}  # msgtype -> typestore that knows it
         self._units: list[Path] = []  # what rosbags opens: the bag directory, or storage files
         self._scans: list[_McapScan] | None = None  # set when rosbags could not open the MCAP storage
@@ -285,13 +286,12 @@ class BagSource:
         return files
 
     def _open(self) -> None:
-        from rosbags.highlevel import AnyReader
         try:
             topics: dict[str, str] = {}
             counts: dict[str, int] = {}
             start, end = None, None
             for unit in self._units:
-                with AnyReader([unit], default_typestore=self._default_ts) as reader:
+                with self._reader(unit) as reader:
                     for c in reader.connections:
                         topics[c.topic] = c.msgtype
                         counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
@@ -307,6 +307,34 @@ class BagSource:
             if self.storage != "mcap":
                 raise BagError(f"{self.path}: unreadable {self.storage} storage ({_one_line(err)})") from None
             self._scan(err)
+
+    @property
+    def _default_ts(self):
+        return _typestore()
+
+    @contextlib.contextmanager
+    def _reader(self, unit):
+        """rosbags' AnyReader, open, on one storage unit.  It builds its typestore from the definitions the
+        bag carries (MCAP schemas, rosbag2's message_definitions); the Jazzy store (0.15 s to load) is
+        passed only for a bag without them."""
+        from rosbags.highlevel import AnyReader, AnyReaderError
+        reader = None
+        if not self._needs_default:
+            reader = AnyReader([unit])
+            try:
+                reader.open()
+            except AnyReaderError as err:
+                if "no type definitions" not in str(err):
+                    raise
+                reader = None
+                self._needs_default = True
+        if reader is None:
+            reader = AnyReader([unit], default_typestore=self._default_ts)
+            reader.open()
+        try:
+            yield reader
+        finally:
+            reader.close()
 
     def _scan(self, err: BaseException) -> None:
         self._scans = [_McapScan(f) for f in self._files]  # BagError when a file is not MCAP at all
@@ -356,11 +384,10 @@ class BagSource:
             for log_time, topic, data in merged:
                 yield topic, self.topics[topic], log_time, data
             return
-        from rosbags.highlevel import AnyReader
         n = 0
         try:
             for unit in self._units:
-                with AnyReader([unit], default_typestore=self._default_ts) as reader:
+                with self._reader(unit) as reader:
                     for conn, stamp, data in reader.messages():
                         n += 1
                         yield conn.topic, conn.msgtype, stamp, bytes(data)
@@ -368,8 +395,12 @@ class BagSource:
             self.truncated = f"reading stopped after {n} messages ({_one_line(err)})"
 
     def deserialize(self, data: bytes, msgtype: str):
-        ts = self._stores.get(msgtype, self._default_ts)
-        return ts.deserialize_cdr(data, msgtype)
+        return self.typestore_for(msgtype).deserialize_cdr(data, msgtype)
+
+    def typestore_for(self, msgtype: str):
+        """The typestore that decodes *msgtype* (the bag's own definitions; else the Jazzy store)."""
+        ts = self._stores.get(msgtype)
+        return ts if ts is not None else self._default_ts
 
     @property
     def epoch_offset_ns(self) -> int:
@@ -647,6 +678,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     reps: dict[str, dict] = {}
     counts: dict[str, int] = {}
     offsets: list[int] = []
+    pending: dict[str, tuple[str, list, list]] = {}  # stream -> (msgtype, recording ns, CDR bytes)
     for topic, msgtype, stamp, data in src.messages():
         counts[topic] = counts.get(topic, 0) + 1
         stream = by_topic.get(topic)
@@ -658,21 +690,20 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         if msgtype not in STREAM_TYPES[stream]:
             rep["ignored"] = f"type {msgtype}, expected {' or '.join(STREAM_TYPES[stream])}"
             continue
-        try:
-            msg = src.deserialize(data, msgtype)
-            h, vals = _EXTRACT[stream](msg, rep["notes"])
-        except _Drop as why:
-            rep["dropped"][why.args[0]] = rep["dropped"].get(why.args[0], 0) + 1
+        _, stamps, datas = pending.setdefault(stream, (msgtype, [], []))
+        stamps.append(stamp)
+        datas.append(data)
+    for stream, (msgtype, stamps, datas) in pending.items():
+        rep = reps[names[stream]]
+        if rep.get("ignored"):
             continue
-        except Exception:  # noqa: BLE001 - a corrupt payload: count it, go on
-            rep["dropped"]["undecodable"] = rep["dropped"].get("undecodable", 0) + 1
-            continue
-        if h:
-            offsets.append(stamp - h)
         hs, rs, vs = raw[stream]
-        hs.append(h)
-        rs.append(stamp)
-        vs.append(vals)
+        for h, stamp, vals in _decode_stream(src, stream, msgtype, stamps, datas, rep):
+            if h:
+                offsets.append(stamp - h)
+            hs.append(h)
+            rs.append(stamp)
+            vs.append(vals)
 
     offset = int(np.median(np.array(offsets, dtype=np.int64))) if offsets else 0
     out = FieldData(path=str(src.path))
@@ -745,6 +776,72 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     }
     _require(out, names, reps, require)
     return out
+
+
+# streams decoded in bulk when their messages share one layout: the fields read, and the test under which
+# the per-message extractor would return exactly those fields (anything else goes through the extractor)
+_BULK = {
+    "imu": ("orientation.w orientation.x orientation.y orientation.z angular_velocity.x angular_velocity.y "
+            "angular_velocity.z linear_acceleration.x linear_acceleration.y linear_acceleration.z "
+            "orientation_covariance[0]").split(),
+}
+
+
+def _decode_stream(src: BagSource, stream: str, msgtype: str, stamps: list, datas: list, rep: dict):
+    """(header ns, recording ns, values) of every usable message of one stream, in bag order.  Drops and
+    notes are counted into *rep*.  IMU and joint-state streams are read in bulk (:mod:`.bulk`) where their
+    messages share the first one's layout and need none of the extractor's special cases."""
+    out: list = [None] * len(datas)
+    done = np.zeros(len(datas), dtype=bool)
+    if stream in ("imu", "joints") and len(datas) > 16:
+        _decode_bulk(src, stream, msgtype, stamps, datas, out, done)
+    extract = _EXTRACT[stream]
+    for i in np.flatnonzero(~done).tolist():
+        try:
+            msg = src.deserialize(datas[i], msgtype)
+            h, vals = extract(msg, rep["notes"])
+        except _Drop as why:
+            rep["dropped"][why.args[0]] = rep["dropped"].get(why.args[0], 0) + 1
+            continue
+        except Exception:  # noqa: BLE001 - a corrupt payload: count it, go on
+            rep["dropped"]["undecodable"] = rep["dropped"].get("undecodable", 0) + 1
+            continue
+        out[i] = (h, stamps[i], vals)
+    return [o for o in out if o is not None]
+
+
+def _decode_bulk(src, stream, msgtype, stamps, datas, out, done) -> None:
+    from . import bulk
+    try:
+        msg0 = src.deserialize(datas[0], msgtype)
+        layout = bulk.learn_layout(datas[0], msg0, msgtype, src.typestore_for(msgtype))
+        if layout is None:
+            return
+        if stream == "imu":
+            fields = _BULK["imu"]
+        else:  # the sprocket joints' position, velocity, effort: only when all three arrays are full
+            names = list(msg0.name)
+            if not all(j in names for j in SPROCKET_JOINTS) or any(
+                    len(getattr(msg0, f)) != len(names) for f in ("position", "velocity", "effort")):
+                return
+            fields = [f"{f}[{names.index(j)}]" for f in ("position", "velocity", "effort") for j in SPROCKET_JOINTS]
+        fields = ["header.stamp.sec", "header.stamp.nanosec", *fields]
+        if any(f not in layout.offsets for f in fields):
+            return
+        rows, v = bulk.gather(layout, datas, fields)
+    except Exception:  # noqa: BLE001 - the per-message path decides
+        return
+    h = v[:, 0].astype(np.int64) * 1_000_000_000 + v[:, 1].astype(np.int64)
+    v = v[:, 2:]
+    if stream == "imu":  # plain: every value finite, an orientation given (not flagged -1, not all zero)
+        ok = np.isfinite(v[:, :10]).all(axis=1) & (v[:, 10] != -1.0) & (v[:, :4] != 0.0).any(axis=1)
+        v = v[:, :10]
+    else:
+        ok = np.isfinite(v).all(axis=1)
+    rows, h, v = rows[ok], h[ok].tolist(), v[ok].tolist()
+    for i, hi, vi in zip(rows.tolist(), h, v):
+        out[i] = (hi, stamps[i], tuple(vi))
+    done[rows] = True
 
 
 def _has_header(msgtype: str) -> bool:

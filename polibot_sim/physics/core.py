@@ -25,11 +25,26 @@ import mujoco
 import numpy as np
 
 from ..config import RobotConfig, load_config
-from ..model.builder import build_model
+from ..model.builder import build_model, static_setup
 from ..terrain import Terrain, make_terrain
 from .motor import Battery, MotorConstants
 
 SIDES = ("left", "right")
+_NO_SENSORS = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+
+
+def effective_config(cfg: RobotConfig, effects=()) -> RobotConfig:
+    """The config a Twin with these effects is built from (each physical effect may change it)."""
+    for e in effects:
+        if getattr(e, "kind", "physical") == "physical":
+            cfg = e.modify_config(cfg)
+    return cfg
+
+
+def prepare(cfg: RobotConfig, effects=()) -> None:
+    """Run (and cache) the static analysis a Twin of this config needs, ahead of building it.  Its time
+    is MuJoCo stepping, which releases the GIL: run it in a thread while other work (reading a bag) goes on."""
+    static_setup(effective_config(cfg, effects))
 
 
 class Twin:
@@ -37,11 +52,9 @@ class Twin:
 
     def __init__(self, cfg: RobotConfig | None = None, terrain: Terrain | str = "flat", suspension: str = "unlocked",
                  start: tuple | None = None, terrain_params: dict | None = None, effects=()):
-        self.cfg = cfg if cfg is not None else load_config()
         # physical effects (polibot_sim.effects) may change the config and the terrain before the build
         self.effects = [e for e in effects if getattr(e, "kind", "physical") == "physical"]
-        for e in self.effects:
-            self.cfg = e.modify_config(self.cfg)
+        self.cfg = effective_config(cfg if cfg is not None else load_config(), self.effects)
         if isinstance(terrain, str):
             for e in self.effects:
                 terrain, terrain_params = e.modify_terrain(terrain, dict(terrain_params or {}))
@@ -347,7 +360,13 @@ class Twin:
                 e.on_control(self)
         self._belt_update()
         if record is None:
-            mujoco.mj_step(self.model, self.data, nstep=self.n_sub)
+            m = self.model
+            if self.n_sub > 1:  # nothing reads the sensors between sub-steps: compute them at the last one only
+                flags = m.opt.disableflags
+                m.opt.disableflags = flags | _NO_SENSORS
+                mujoco.mj_step(m, self.data, nstep=self.n_sub - 1)
+                m.opt.disableflags = flags
+            mujoco.mj_step(m, self.data)
         else:
             for _ in range(self.n_sub):
                 mujoco.mj_step(self.model, self.data)

@@ -77,23 +77,35 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     ang = np.stack([np.interp(tk_all, jt, jp[:, i]) for i in range(2)], axis=1)
     speeds = np.diff(ang, axis=0) / dt
     torque_every = max(1, int(round(0.1 / dt)))  # torque at 10 Hz (the /battery rate), interpolated between
+    # every control period, one row of MuJoCo's sensor data is kept (gps_pos, base_pos, base_quat, imu_acc,
+    # sprocket velocities): a single fancy-index per step; positions, heading and acceleration are formed
+    # from the rows afterwards, vectorised
+    adr = {k: tw.info.sensors[k][0] for k in ("gps_pos", "base_pos", "base_quat", "imu_acc")}
+    pick = np.concatenate([np.arange(adr["gps_pos"], adr["gps_pos"] + 2), np.arange(adr["base_pos"], adr["base_pos"] + 2),
+                           np.arange(adr["base_quat"], adr["base_quat"] + 4), [adr["imu_acc"] + 2]])
+    rows = np.zeros((n + 1, len(pick) + 2))
+    sd, qv, dof = tw.data.sensordata, tw.data.qvel, tw._dof
+    step, set_speed = tw.step, tw.set_sprocket_speed
+    sl, sr = speeds[:, 0].tolist(), speeds[:, 1].tolist()
     for k in range(n + 1):
-        tk = tk_all[k]
         if k:
-            tw.set_sprocket_speed(float(speeds[k - 1, 0]), float(speeds[k - 1, 1]))
-            tw.step()
-        T[k] = tk
-        gps[k] = tw.sensor("gps_pos")[:2] - p_ant0
-        base[k] = tw.sensor("base_pos")[:2] - p_ant0
-        yaw[k] = tw.yaw()
-        accz[k] = tw.sensor("imu_acc")[2] - G
+            set_speed(sl[k - 1], sr[k - 1])
+            step()
+        r = rows[k]
+        r[:-2] = sd[pick]
+        r[-2:] = qv[dof]
         if k % torque_every == 0:
             tq[k] = float(np.sum(tw.sprocket_torque())) / G_
             tw.electrical()
             batt[k] = (tw.battery.current, tw.battery.V_term)
         else:
             tq[k] = np.nan
-        om[k] = tw.sprocket_speed()
+    T[:] = tk_all
+    gps[:] = rows[:, 0:2] - p_ant0
+    base[:] = rows[:, 2:4] - p_ant0
+    yaw[:] = yaw_from_quat(rows[:, 4:8])
+    accz[:] = rows[:, 8] - G
+    om[:] = rows[:, 9:11]
     yaw = np.unwrap(yaw)
     ok = np.isfinite(tq)
     tq = np.interp(T, T[ok], tq[ok])

@@ -172,13 +172,32 @@ def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
 
 
 def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None) -> Validation:
+    import threading
+
     from ..bags import read_field_bag
+    from ..physics.core import prepare
+    cfg = cfg if cfg is not None else load_config()
+    effects = model_effects(cfg) if effects is None else list(effects)
+    # the model's static analysis (MuJoCo stepping, GIL released) runs while the bag is read (Python)
+    warm = threading.Thread(target=_quietly, args=(prepare, cfg, effects), daemon=True)
+    warm.start()
     # validation needs the IMU, the primary fixes, the encoders and the battery; the rest is not decoded
-    fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
+    try:
+        fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
+    finally:
+        warm.join()
     name = Path(path).name
     v = validate_data(fd, cfg, effects, name=name, terrain=terrain)
     v.notes = list(fd.summary()) if hasattr(fd, "summary") else []
     return v
+
+
+def _quietly(fn, *args) -> None:
+    """Run a warm-up; a failure is left for the real call to raise, with its proper message."""
+    try:
+        fn(*args)
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def append_history(report_dir: Path, v: Validation, model: str) -> list[dict]:
