@@ -1,33 +1,42 @@
 """Find the missing physics: fit each catalog effect to the validation residuals and rank them.
 
-For each effect, its parameters are fitted by bounded least squares
-(``scipy.optimize.least_squares``) on the validation residual vector of every
-bag given:
+Each effect's parameters are fitted, one at a time (coordinate-wise), by a bounded derivative-free search
+on the weighted least-squares cost of the residuals of the metrics it drives (``Effect.fit_on``, by
+default ``Effect.metric``), over every bag given:
 
-* position residuals (measured - simulated antenna, ENU x and y) / sigma_p,
-* heading residuals (wrapped) / sigma_psi,
-* the summed motor torque residual on straight driving / sigma_T (where the bag has /battery),
-* the vertical-acceleration RMS difference / sigma_a (strips, bump).
+* position: measured - simulated antenna / sigma_p,
+* heading (wrapped) / sigma_psi,
+* attitude: IMU pitch and roll / sigma_att,
+* the summed motor torque on straight driving, Eq. (11) / sigma_T (where the bag has /battery),
+* the RMS of the filtered vertical acceleration, simulated - measured / sigma_a (strips, bump).
 
-Measurement effects re-use the baseline simulation (they change what the
-sensors read, not the motion); physical effects re-simulate the bag for every
-evaluation.  Candidate fits run in parallel processes.
+Position and heading residuals come in two frames (``residual_vector``).  *World*: the accumulated errors
+E, E_p and E_psi are made of.  *Segment*: the errors made within each manoeuvre segment, from its start
+and in its body frame.  Physical effects are fitted in the segment frame: a skid-steered twin on Coulomb
+friction reaches a pivot's end heading with a scatter of about a degree for a 1e-9 rad change of its
+inputs (the pads chatter while the tracks slide), and the accumulated errors carry that jump to the end
+of the run, so their cost is jagged in the parameters while the segment errors are smooth.  The search
+(``_search_1d``) is a coarse grid, bisection of the best bracket and the vertex of a least-squares
+parabola (``numpy.polyfit``) through the points nearest the best: the response-surface method, which
+averages the cost's small-scale noise where gradient (``scipy.optimize.least_squares``) and Brent
+(``scipy.optimize.minimize_scalar``) steps chase it.  A parameter leaves its starting value only if the
+cost falls by ``PARSIMONY`` (2 %) or twice the reduced chi-square.
 
-Each effect reports ``improvement``: the fraction of the baseline error removed
-on the metric the effect drives (``Effect.metric``).  The ranking puts the
-significant effects first, ordered by ``score``: the share of the baseline's
-whole normalised residual (every metric) that the fitted effect removes -- a
-missing effect explains every metric it touches, a stand-in only its own.  **No false discovery:**
-an effect is ``significant`` only if (1) it removes at least
-``SIGNIFICANT_IMPROVEMENT`` (30 %) of the baseline error on its metric *and*
-(2) its fitted parameter lies more than ``SIGNIFICANT_SIGMA`` (3) standard
-errors from its "off" value (standard errors from the fit's Jacobian,
-sigma^2 (J^T J)^-1).  Noise alone moves a fit a little on every effect; (1)
-asks for an improvement a 1.5 cm GNSS noise and the IMU's noise cannot give on
-a correct model, (2) asks that the parameter be resolved, and (3) the baseline
-error on that metric must stand above the noise floor (``NOISE_FLOOR``: about
-three times what the nominal model scores on a noise-only bag of itself), since
-removing 80 % of an error that is itself noise is no discovery.
+Measurement effects re-use the baseline simulation (they change what the sensors read, not the motion);
+physical effects re-simulate the bag for every evaluation.  Candidate fits run in parallel processes.
+
+Each effect reports ``improvement``: the fraction of the baseline error removed on the metric the effect
+drives (``Effect.metric``).  The ranking puts the significant effects first, ordered by ``score``: the
+share of the baseline's whole normalised residual (every metric, both frames) that the fitted effect
+removes -- a missing effect explains every metric it touches, a stand-in only its own.  **No false
+discovery:** an effect is ``significant`` only if (1) it removes at least ``SIGNIFICANT_IMPROVEMENT``
+(30 %) of the baseline error on its metric, (2) one of its fitted parameters lies more than
+``SIGNIFICANT_SIGMA`` (3) standard errors from its "off" value (standard errors from the curvature of the
+cost, sigma^2 (J^T J)^-1 in one dimension), and (3) the baseline error on that metric stands above the
+noise floor (``NOISE_FLOOR``: about three times what the nominal model scores on a noise-only bag of
+itself), since removing 80 % of an error that is itself noise is no discovery.  (1) asks for an
+improvement a 1.5 cm GNSS noise and the IMU's noise cannot give on a correct model, (2) that the
+parameter be resolved.
 """
 from __future__ import annotations
 
@@ -39,20 +48,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..effects import catalog
-from ..validation.replay_sim import SimTrace, simulate_bag
-from ..validation.validate import model_effects, validate_data
+from ..validation.replay_sim import SimTrace, model_readings, simulate_bag, terrain_for_bag
+from ..validation.validate import OBSTACLE_TERRAINS, model_effects, validate_data
 
 SIGMA_P = 0.05  # m: position residual scale (GNSS noise plus model tolerance)
 SIGMA_PSI = math.radians(1.0)  # rad
 SIGMA_T = 0.05  # N m, summed motor torque
+SIGMA_ATT = 0.3  # deg, IMU pitch / roll (the attitude filter's noise, 0.005 rad)
 SIGMA_A = 0.1  # m/s^2, vertical acceleration (IMU noise 0.02 plus the unmodelled high-frequency content)
 SIGNIFICANT_IMPROVEMENT = 0.30
+CONFOUNDED = 0.9  # a rival significant effect scoring this share of an effect's score is named beside it
+PARSIMONY = 0.02  # a fitted parameter must cut its cost by this fraction to leave its starting value
 SIGNIFICANT_SIGMA = 3.0
 # (3) the baseline error on the effect's metric must stand above the noise floor: about 3x what the
 # nominal model scores on a noise-only bag of itself (E 0.3 %, E_p 0.3 %, E_psi 0.5 deg, torque 15 %)
-NOISE_FLOOR = {"E": 1.0, "E_p": 1.0, "E_psi": 1.5, "torque": 30.0, "vertical_acceleration": 20.0}
+NOISE_FLOOR = {"E": 1.0, "E_p": 1.0, "E_psi": 1.5, "torque": 30.0, "vertical_acceleration": 20.0,
+               "attitude": 1.2}
 METRIC_KEYS = {"E": "E", "E_p": "E_p", "E_psi": "E_psi_deg", "torque": "torque_rms_error_pct",
-               "vertical_acceleration": "vertical_acc_rms_error_pct"}
+               "vertical_acceleration": "vertical_acc_rms_error_pct", "attitude": "attitude_rms_error_deg"}
 
 
 @dataclass
@@ -62,30 +75,45 @@ class BagCase:
     terrain: str | None = None
 
 
-def residual_vector(v, metrics=("E", "E_p", "E_psi", "torque", "vertical_acceleration")) -> np.ndarray:
-    """Normalised residuals of the metrics given (an effect is fitted on the metric it drives: the
-    trajectory of a skid-steered robot on Coulomb friction is sensitive to small changes, so mixing in
-    the residuals an effect does not drive only adds noise to its fit)."""
+ALL_METRICS = ("E", "E_p", "E_psi", "torque", "vertical_acceleration", "attitude")
+
+
+def residual_vector(v, metrics=ALL_METRICS, frame: str = "world") -> np.ndarray:
+    """Normalised residuals of the metrics given.
+
+    *frame* 'world': the accumulated errors the metrics are made of (antenna position in ENU, heading).
+    'segment': the errors made within each manoeuvre segment, measured from its start in its body frame
+    (:func:`polibot_sim.validation.validate.segment_residuals`); physical effects are fitted on these,
+    since a pivot's outcome jumps with tiny input changes and the accumulated errors carry the jump to
+    the end of the run.  'both': the two together (the ranking's common yardstick).  An effect is fitted
+    on the metric it drives only: mixing in residuals it does not drive only adds noise to its fit.
+    """
     m = set(metrics)
     r = []
-    if m & {"E", "E_p"}:
-        r += [v.residuals["dx"] / SIGMA_P, v.residuals["dy"] / SIGMA_P]
-    if "E_psi" in m:
-        r.append(np.radians(v.residuals["head_err_deg"]) / SIGMA_PSI)
-    if "torque" in m and "torque_err_series" in v.residuals:
-        r.append(v.residuals["torque_err_series"] / SIGMA_T)
-    if "vertical_acceleration" in m and "az_err_series" in v.residuals:
-        r.append(v.residuals["az_err_series"] / SIGMA_A)
+    res = v.residuals
+    frames = ("world", "segment") if frame == "both" else (frame,)
+    for fr in frames:
+        if m & {"E", "E_p"}:
+            r += [res["dx"] / SIGMA_P, res["dy"] / SIGMA_P] if fr == "world" else \
+                [res["seg_fwd"] / SIGMA_P, res["seg_lat"] / SIGMA_P]
+        if "E_psi" in m:
+            r.append(np.radians(res["head_err_deg"] if fr == "world" else res["seg_head_deg"]) / SIGMA_PSI)
+    if "attitude" in m and "att_err_deg" in res:
+        r.append(res["att_err_deg"] / SIGMA_ATT)
+    if "torque" in m and "torque_err_series" in res:
+        r.append(res["torque_err_series"] / SIGMA_T)
+    if "vertical_acceleration" in m and "vertical_acc_rms_sim" in v.metrics:
+        # the paper's comparison (Figs. 8-9): the RMS, not the waveform -- over strips the waveform is
+        # impact-dominated and jumps with tiny input changes
+        r.append(np.array([v.metrics["vertical_acc_rms_sim"] - v.metrics["vertical_acc_rms_mea"]]) / SIGMA_A)
     if not r:
         return np.zeros(1)
     return np.concatenate([np.asarray(x, dtype=float).ravel() for x in r])
 
 
 def _with_measurement(trace: SimTrace, eff) -> SimTrace:
-    from ..effects import apply_measurement
     t = copy.copy(trace)
-    _, t.gps = apply_measurement([eff], "gps", trace.t, trace.gps, {"yaw": trace.yaw})
-    _, t.yaw = apply_measurement([eff], "yaw", trace.t, trace.yaw)
+    t.gps, t.yaw = model_readings([eff], trace.t, trace.gps, trace.yaw)
     return t
 
 
@@ -96,17 +124,19 @@ def applicable(effect_cls, cases) -> tuple[bool, str]:
         return False, "no vertical excitation in these bags (flat runs): the shocks cannot be seen"
     if effect_cls.metric == "torque" and not all(getattr(c.fd, "battery", None) is not None for c in cases):
         return False, "no /battery in the bags: no torque estimate (Eq. 11)"
+    if effect_cls.metric == "torque" and all(
+            (c.terrain or terrain_for_bag(c.name)[0]) in OBSTACLE_TERRAINS for c in cases):
+        return False, "the Eq. (11) torque is compared on hard flat ground only; over obstacles impacts dominate it"
     return True, ""
 
 
 def _search_1d(cost, lo: float, hi: float, off: float, x_other: float | None = None,
-               max_eval: int = 12) -> tuple[float, float, list]:
-    """Derivative-free bounded search: a coarse grid spreading out from "off" (geometric steps), then
-    Brent's method in the best bracket.  The simulation's cost is not smooth in the parameters (Coulomb
-    friction sticks and slips), so finite-difference gradients are unreliable here.  Returns
-    (x_best, cost_best, [(x, cost), ...])."""
-    from scipy.optimize import minimize_scalar
-
+               max_eval: int = 10) -> tuple[float, float, list]:
+    """Derivative-free bounded search for a noisy cost: a coarse grid spreading out from "off" (geometric
+    steps), bisection of the best bracket, then the vertex of a least-squares parabola through the points
+    nearest the best one.  The cost is not smooth at small scales (Coulomb friction sticks and slips, a
+    pivot's outcome jumps), so finite-difference gradients and Brent's method chase noise; a parabola
+    fitted to several points averages it out.  Returns (x_best, cost_best, [(x, cost), ...])."""
     span = hi - lo
     pts = {off}
     for f in (0.04, 0.12, 0.35, 1.0):
@@ -126,15 +156,43 @@ def _search_1d(cost, lo: float, hi: float, off: float, x_other: float | None = N
 
     for x in sorted(pts):
         c(x)
-    xs = sorted(seen)
-    i = int(np.argmin([seen[x] for x in xs]))
-    a_, b_ = xs[max(i - 1, 0)], xs[min(i + 1, len(xs) - 1)]
-    left = max_eval - len(seen)
-    if left > 0 and b_ > a_:
-        minimize_scalar(c, bounds=(a_, b_), method="bounded",
-                        options={"maxiter": left, "xatol": 0.005 * span})
+    tol = 0.004 * span
+    while len(seen) < max_eval - 1:
+        xs = sorted(seen)
+        i = int(np.argmin([seen[x] for x in xs]))
+        new = [0.5 * (xs[j] + xs[i]) for j in (i - 1, i + 1) if 0 <= j < len(xs) and abs(xs[j] - xs[i]) > 2 * tol]
+        if not new:
+            break
+        for x in sorted(new, key=lambda x: -abs(x - xs[i]))[:max_eval - 1 - len(seen)]:
+            c(x)
     xb = min(seen, key=seen.get)
+    xv = _vertex(sorted(seen.items()), xb)
+    if xv is not None and len(seen) < max_eval and all(abs(xv - x) > tol for x in seen):
+        # the smoothed optimum is taken unless the cost there is clearly worse than the best sample's
+        if c(xv) <= seen[xb] + 0.1 * abs(seen[xb]):
+            xb = xv
     return xb, seen[xb], sorted(seen.items())
+
+
+def _vertex(samples: list, xb: float) -> float | None:
+    """Vertex of the least-squares parabola through the (up to 5) samples nearest *xb*, if it curves up
+    and falls inside the bracket those samples span."""
+    if len(samples) < 3:
+        return None
+    xs = np.array([x for x, _ in samples])
+    cs = np.array([c for _, c in samples])
+    order = np.argsort(np.abs(xs - xb))[:5]
+    X, C = xs[order], cs[order]
+    if np.ptp(X) == 0:
+        return None
+    try:
+        a2, a1, _ = np.polyfit(X, C, 2)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not a2 > 0:
+        return None
+    xv = -a1 / (2 * a2)
+    return float(xv) if X.min() <= xv <= X.max() else None
 
 
 def _curvature_se(samples: list, xb: float, s2: float) -> float:
@@ -200,11 +258,15 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain))
         return out
 
-    drives = tuple({cls.metric for cls in classes})
+    drives = tuple({m for cls in classes for m in (getattr(cls, "fit_on", ()) or (cls.metric,))})
+    # fitted on the errors within each manoeuvre segment, unless an effect is only seen in the accumulated
+    # errors (a heading bias rotates the whole run); both when effects of both kinds are fitted together
+    frames = {getattr(cls, "fit_frame", "segment") for cls in classes}
+    frame = frames.pop() if len(frames) == 1 else "both"
 
     def cost_of(xv):
         n_eval[0] += 1
-        r = np.concatenate([residual_vector(v, drives) for v in validations(xv)])
+        r = np.concatenate([residual_vector(v, drives, frame) for v in validations(xv)])
         last["n"] = len(r)
         return 0.5 * float(r @ r)
 
@@ -217,11 +279,18 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
                 xv[j] = val
                 return cost_of(xv)
             budget = max_eval if sweep == 0 else max(4, max_eval // 2)
-            xb, cb, samples = _search_1d(cj, p.lo, p.hi, float(x[j]) if sweep else p.off, max_eval=budget)
+            x0 = float(x[j]) if sweep else p.off
+            xb, cb, samples = _search_1d(cj, p.lo, p.hi, x0, max_eval=budget)
+            # parsimony: a parameter leaves its starting value only for a real fall in cost (twice the
+            # reduced chi-square, and 2 %: the run-to-run scatter of the twin's cost), so one the data do
+            # not inform stays at "off" instead of wandering with the noise
+            c0 = dict(samples).get(x0)
+            if c0 is not None and c0 - cb < max(4.0 * c0 / max(1, last.get("n", 1)), PARSIMONY * c0):
+                xb = x0
             x[j] = xb
             samples_by[j] = samples
     vals = validations(x)
-    r = np.concatenate([residual_vector(v, drives) for v in vals])
+    r = np.concatenate([residual_vector(v, drives, frame) for v in vals])
     cost = 0.5 * float(r @ r)
     s2 = 2 * cost / max(1, len(r) - len(x))
     params, ci, sig = {}, {}, {}
@@ -266,7 +335,8 @@ PHASE_WORDS = {"pivot": "turning on the spot", "straight": "driving straight", "
 def _evidence(eff_cls, base_vals, fit_vals, improvement) -> str:
     key = METRIC_KEYS[eff_cls.metric]
     what = {"E_psi": "heading error", "E": "final position error", "E_p": "position error",
-            "torque": "torque error", "vertical_acceleration": "vertical-acceleration error"}[eff_cls.metric]
+            "torque": "torque error", "vertical_acceleration": "vertical-acceleration error",
+            "attitude": "attitude (pitch, roll) error"}[eff_cls.metric]
     s = ""
     if eff_cls.metric in ("E_psi", "E", "E_p"):
         g = growth_by_phase(base_vals[0], "head_err_deg" if eff_cls.metric == "E_psi" else "pos_err")
@@ -278,6 +348,11 @@ def _evidence(eff_cls, base_vals, fit_vals, improvement) -> str:
         if "torque_mean_est_Nm" in m:
             s = (f"on straight driving the Eq. (11) torque is {m['torque_mean_est_Nm']:.3f} N m against "
                  f"{m['torque_mean_sim_Nm']:.3f} N m simulated; ")
+    elif eff_cls.metric == "attitude":
+        m = base_vals[0].metrics
+        if "pitch_mean_mea_deg" in m:
+            s = (f"the IMU's mean pitch is {m['pitch_mean_mea_deg']:.2f} deg against {m['pitch_mean_sim_deg']:.2f} deg "
+                 f"simulated; ")
     b = _mean_metric(base_vals, key)
     f = _mean_metric(fit_vals, key)
     return s + f"{eff_cls.name} removes {improvement * 100:.0f} % of it ({key} {b:.3g} -> {f:.3g})"
@@ -290,7 +365,7 @@ def _one(args):
     if not ok:
         return {"effect": name, "applicable": False, "reason": why}
     effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, [name], base_effects, traces,
-                                                            max_eval=8 if cls.kind == "physical" else 20, passes=1)
+                                                            max_eval=10 if cls.kind == "physical" else 20, passes=1)
     return {"effect": name, "applicable": True, "params": params, "ci": ci, "sigmas": sig,
             "metrics": [v.metrics for v in vals], "cost": cost, "n_eval": n_eval, "_vals": vals}
 
@@ -309,7 +384,7 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         results = [_one(j) for j in jobs]
     ranking, skipped = [], []
     cat = catalog()
-    base_cost = sum(float(np.sum(residual_vector(v) ** 2)) for v in base_vals)
+    base_cost = sum(float(np.sum(residual_vector(v, frame="both") ** 2)) for v in base_vals)
     for r in results:
         if not r.get("applicable"):
             skipped.append({"effect": r["effect"], "reason": r["reason"]})
@@ -319,12 +394,12 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         b = _mean_metric(base_vals, key)
         f = _mean_metric(r["_vals"], key)
         imp = float(1.0 - f / b) if b and np.isfinite(b) and np.isfinite(f) and b > 0 else 0.0
-        resolved = all(s > SIGNIFICANT_SIGMA for s in r["sigmas"].values())
+        resolved = any(s > SIGNIFICANT_SIGMA for s in r["sigmas"].values())  # one parameter resolved is enough
         above_noise = bool(np.isfinite(b) and b > NOISE_FLOOR[cls.metric])
         sig = bool(imp >= SIGNIFICANT_IMPROVEMENT and resolved and above_noise)
         # ranking score: the share of the baseline's whole normalised residual (all metrics) removed; an
         # effect that is really missing explains every metric it touches, a stand-in only its own
-        c_all = sum(float(np.sum(residual_vector(v) ** 2)) for v in r["_vals"])
+        c_all = sum(float(np.sum(residual_vector(v, frame="both") ** 2)) for v in r["_vals"])
         score = float(1.0 - c_all / base_cost) if base_cost > 0 else 0.0
         ranking.append({"effect": r["effect"], "params": r["params"], "ci": r["ci"], "score": score,
                         "metrics": r["metrics"][0] if len(r["metrics"]) == 1 else r["metrics"],
@@ -332,6 +407,16 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
                         "param_sigmas": r["sigmas"], "evaluations": r["n_eval"],
                         "evidence": _evidence(cls, base_vals, r["_vals"], imp)})
     ranking.sort(key=lambda e: (not e["significant"], -e["score"]))
+    # confounding: another significant effect that explains the residual nearly as well (90 % of the score)
+    # is named beside it -- the bag cannot tell the two apart, and a different manoeuvre must
+    sig_effects = [e for e in ranking if e["significant"]]
+    for e in sig_effects:
+        rivals = [o for o in sig_effects if o is not e and e["score"] > 0 and o["score"] >= CONFOUNDED * e["score"]]
+        e["confounded_with"] = [o["effect"] for o in rivals]
+        if rivals:
+            e["evidence"] += "; " + ", ".join(f"{o['effect']} explains it nearly as well (score {o['score']:.2f} "
+                                              f"against {e['score']:.2f})" for o in rivals) + \
+                ": this bag does not tell them apart"
     for e in ranking:
         e["metrics"] = _strip(e["metrics"])
     return {"baseline": _strip(base_vals[0].metrics if len(base_vals) == 1 else [v.metrics for v in base_vals]),

@@ -29,6 +29,12 @@ class Effect:
     meaning: ClassVar[str] = ""
     kind: ClassVar[str] = "physical"  # or "measurement"
     metric: ClassVar[str] = "E_p"  # the validation metric the effect mostly drives
+    # the residuals it is fitted on: 'segment' (errors within each manoeuvre segment, from its start) or
+    # 'world' (the accumulated errors), see polibot_sim.diagnosis.diagnose.residual_vector
+    fit_frame: ClassVar[str] = "segment"
+    # the metrics whose residuals it is fitted on (empty: its own metric); an effect whose own metric is
+    # too erratic in the twin to fit on names the steadier signal it also drives
+    fit_on: ClassVar[tuple[str, ...]] = ()
     params: ClassVar[tuple[Param, ...]] = ()
 
     def __init__(self, **values):
@@ -153,8 +159,9 @@ class RollingResistance(Effect):
 
 class CogOffset(Effect):
     name = "cog_offset"
-    meaning = "the centre of gravity away from its nominal place (payload, battery position)"
-    metric = "torque"
+    meaning = ("the centre of gravity away from its nominal place (payload, battery position): the hull sits "
+               "pitched on its suspension, and the pivot turns about a shifted centre")
+    metric = "E_p"
     params = (Param("dx", "m", -0.15, 0.15, 0.0, "forward offset"), Param("dz", "m", -0.08, 0.08, 0.0, "upward offset"))
 
     def modify_config(self, cfg):
@@ -174,8 +181,8 @@ class CogOffset(Effect):
 
 class TerrainSlope(Effect):
     name = "terrain_slope"
-    meaning = "the ground has a grade (along +x of the world)"
-    metric = "torque"
+    meaning = "the ground has a grade (along +x of the world): the hull tilts with it, the motors lift the robot up it"
+    metric = "attitude"
     params = (Param("grade_deg", "deg", -10.0, 10.0, 0.0, "grade"),)
 
     def modify_terrain(self, name, params):
@@ -188,8 +195,12 @@ class TerrainSlope(Effect):
 
 class SuspensionMismatch(Effect):
     name = "suspension_mismatch"
-    meaning = "shock-absorber stiffness and damping differ from nominal (seen in vertical acceleration)"
+    meaning = ("shock-absorber stiffness and damping differ from nominal (seen in vertical acceleration, and in "
+               "how far the hull pitches as the units ride over obstacles)")
     metric = "vertical_acceleration"
+    # fitted on the hull's pitch and roll over the obstacles: the vertical acceleration of a tracked hull
+    # crossing strips is impact-dominated and jumps with tiny input changes; the attitude is smooth in k
+    fit_on = ("attitude",)
     params = (Param("k_factor", "-", 0.3, 3.0, 1.0, "stiffness / nominal"),
               Param("c_factor", "-", 0.3, 3.0, 1.0, "damping / nominal"))
 
@@ -241,6 +252,7 @@ class GpsAntennaOffset(Effect):
 class ImuHeadingBias(Effect):
     name = "imu_heading_bias"
     kind = "measurement"
+    fit_frame = "world"  # a rotation of the whole run: no segment shows it
     meaning = ("the IMU's absolute heading is offset by a constant bias (magnetometer, mounting); since the "
                "simulation takes its initial heading from the IMU, the simulated path comes out rotated")
     metric = "E_p"

@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-import yaml
 
 from ..errors import ConfigError
 from ..terrain import Terrain, make_terrain

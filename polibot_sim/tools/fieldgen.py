@@ -73,6 +73,14 @@ RUNS = {
         Segment("pivot", math.pi / 2, 0.5), Segment("stop", 0.5), Segment("straight", 3.0, 0.5),
         Segment("stop", 0.5), Segment("pivot", -math.pi / 2, 0.5), Segment("stop", 0.5),
         Segment("straight", 2.0, 0.5), Segment("stop", 1.0)], "asphalt"),
+    # straight there and back in reverse on flat ground, no turn: the GNSS timing shows without a pivot
+    "shuttle": Run("shuttle", "flat", [
+        Segment("stop", 1.0), Segment("straight", 5.0, 0.6), Segment("stop", 1.0),
+        Segment("straight", 5.0, -0.6), Segment("stop", 1.0)], "asphalt"),
+    # up a known 10-degree ramp and back down in reverse: sustained traction without turning (track slip)
+    "slip_ramp": Run("slip_ramp", "slope", [
+        Segment("stop", 1.0), Segment("straight", 4.0, 0.5), Segment("stop", 1.0),
+        Segment("straight", 4.0, -0.5), Segment("stop", 1.0)], "asphalt", terrain_params={"grade_deg": 10.0}),
     "bump_0.25": Run("bump_0.25", "bump", [Segment("stop", 1.0), Segment("straight", 3.0, 0.25),
                                            Segment("stop", 1.0)], "rough"),
 }
@@ -224,7 +232,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-noise", action="store_true")
     p.add_argument("--seed", type=int, default=1)
     a = p.parse_args(argv)
-    for name in a.run or [r for r in RUNS if r != "diag_loop"]:
+    for name in a.run or [r for r in RUNS if r not in ("diag_loop", "slip_ramp", "shuttle")]:
         run = RUNS[name]
         path = generate(run, Path(a.out), effects=[] if a.no_effects else None, noise=not a.no_noise, seed=a.seed)
         size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())

@@ -102,6 +102,16 @@ def yaw_from_quat(q_wxyz):
     return float(yaw) if yaw.ndim == 0 else yaw
 
 
+def pitch_roll_from_quat(q_wxyz) -> np.ndarray:
+    """(pitch, roll) in radians of quaternions ``(w, x, y, z)`` (Z-Y-X Euler angles), shape (N, 2)."""
+    q = np.atleast_2d(np.asarray(q_wxyz, dtype=float))
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    n = w * w + x * x + y * y + z * z
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x) / n, -1.0, 1.0))
+    roll = np.arctan2(2.0 * (w * x + y * z), w * w - x * x - y * y + z * z)
+    return np.stack([pitch, roll], axis=1)
+
+
 # --------------------------------------------------------------------------- positions
 def geodetic_to_enu(lat, lon, alt, origin: Sequence[float] | None = None) -> np.ndarray:
     """WGS84 geodetic (degrees, degrees, metres) to local ENU (metres), shape ``(N, 3)``.

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..effects import apply_measurement
 from ..physics.core import Twin
-from .metrics import yaw_from_quat
+from .metrics import pitch_roll_from_quat, yaw_from_quat
 
 G = 9.81
 
@@ -30,6 +30,7 @@ class SimTrace:
     base: np.ndarray  # (N, 2) base_link ENU
     battery: np.ndarray = None  # (N, 2) simulated battery [current A, voltage V] (the model's /battery)
     wall_s: float = 0.0
+    attitude: np.ndarray = None  # (N, 2) IMU pitch, roll (rad)
 
 
 def terrain_for_bag(name: str) -> tuple[str, dict]:
@@ -47,6 +48,15 @@ def initial_state(fd, t0: float) -> tuple[float, np.ndarray]:
     q = fd.imu.quat
     i = int(np.clip(np.searchsorted(fd.imu.t, t0), 0, len(fd.imu.t) - 1))
     return float(yaw_from_quat(q[i])), q[i]
+
+
+def model_readings(effects, t: np.ndarray, gps: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What the model's GNSS and IMU read under the measurement effects.  The positions stay referred to
+    the first sample, as the measured ones are to the first fix (the validation's origin): an antenna
+    lever arm moves the origin with it."""
+    _, g = apply_measurement(effects, "gps", t, gps, {"yaw": yaw})
+    _, y = apply_measurement(effects, "yaw", t, yaw)
+    return g - g[0], y
 
 
 def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params: dict | None = None,
@@ -80,9 +90,10 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     # every control period, one row of MuJoCo's sensor data is kept (gps_pos, base_pos, base_quat, imu_acc,
     # sprocket velocities): a single fancy-index per step; positions, heading and acceleration are formed
     # from the rows afterwards, vectorised
-    adr = {k: tw.info.sensors[k][0] for k in ("gps_pos", "base_pos", "base_quat", "imu_acc")}
+    adr = {k: tw.info.sensors[k][0] for k in ("gps_pos", "base_pos", "base_quat", "imu_acc", "imu_quat")}
     pick = np.concatenate([np.arange(adr["gps_pos"], adr["gps_pos"] + 2), np.arange(adr["base_pos"], adr["base_pos"] + 2),
-                           np.arange(adr["base_quat"], adr["base_quat"] + 4), [adr["imu_acc"] + 2]])
+                           np.arange(adr["base_quat"], adr["base_quat"] + 4), [adr["imu_acc"] + 2],
+                           np.arange(adr["imu_quat"], adr["imu_quat"] + 4)])
     rows = np.zeros((n + 1, len(pick) + 2))
     sd, qv, dof = tw.data.sensordata, tw.data.qvel, tw._dof
     step, set_speed = tw.step, tw.set_sprocket_speed
@@ -105,11 +116,11 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     base[:] = rows[:, 2:4] - p_ant0
     yaw[:] = yaw_from_quat(rows[:, 4:8])
     accz[:] = rows[:, 8] - G
-    om[:] = rows[:, 9:11]
+    att = pitch_roll_from_quat(rows[:, 9:13])
+    om[:] = rows[:, 13:15]
     yaw = np.unwrap(yaw)
     ok = np.isfinite(tq)
     tq = np.interp(T, T[ok], tq[ok])
     batt = np.stack([np.interp(T, T[ok], batt[ok, i]) for i in range(2)], axis=1)
-    _, gps = apply_measurement(effects, "gps", T, gps, {"yaw": yaw})
-    _, yaw = apply_measurement(effects, "yaw", T, yaw)
-    return SimTrace(T, gps, yaw, accz, tq, om, base, batt, _time.perf_counter() - wall0)
+    gps, yaw = model_readings(effects, T, gps, yaw)
+    return SimTrace(T, gps, yaw, accz, tq, om, base, batt, _time.perf_counter() - wall0, att)

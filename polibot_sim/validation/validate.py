@@ -22,6 +22,7 @@ from ..errors import UserError
 from . import metrics as M
 from .replay_sim import SimTrace, simulate_bag, terrain_for_bag
 
+OBSTACLE_TERRAINS = ("strips", "bump", "ditch", "step", "iso")
 EP_MIN_RADIUS = 1.0  # m: E_p leaves out samples closer to the origin than this (GNSS noise ~1.5 cm is 1.5 %)
 
 
@@ -101,6 +102,17 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     v = Validation(name, metrics, tg, r_mea, r_sim, ti, psi_mea, psi_sim, phases, sim)
     v.residuals = {"t": tg, "pos_err": pos_err, "head_err_deg": head_err_at_gps, "yaw_rate": yaw_rate,
                    "speed": speed, "dx": r_mea[:, 0] - r_sim[:, 0], "dy": r_mea[:, 1] - r_sim[:, 1]}
+    # attitude: the IMU's pitch and roll against the simulated IMU's (a grade, a displaced CoG tilt the hull)
+    q_g = np.stack([np.interp(tg, ti, fd.imu.quat[ki, i]) for i in range(4)], axis=1)
+    att_mea = M.pitch_roll_from_quat(q_g)
+    if sim.attitude is not None and np.isfinite(att_mea).all():
+        att_sim = np.stack([np.interp(tg, sim.t, sim.attitude[:, i]) for i in range(2)], axis=1)
+        att_err = np.degrees(att_mea - att_sim)
+        metrics["attitude_rms_error_deg"] = float(np.sqrt(np.mean(np.sum(att_err ** 2, axis=1))))
+        metrics["pitch_mean_mea_deg"] = float(np.degrees(att_mea[:, 0].mean()))
+        metrics["pitch_mean_sim_deg"] = float(np.degrees(att_sim[:, 0].mean()))
+        v.residuals["att_err_deg"] = att_err
+    v.residuals.update(segment_residuals(phases, r_mea, r_sim, np.interp(tg, ti, psi_mea), np.interp(tg, ti, psi_sim)))
     # torque: Eq. (11) from the battery vs the simulated motor torques (straight driving)
     if fd.battery is not None and fd.joints is not None and len(fd.battery.t) > 5:
         tb = fd.battery.t
@@ -136,7 +148,10 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
             metrics["torque_mean_shaft_sim_Nm"] = float(np.nanmean(T_shaft[straight]))
             v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
             err_t = (T_est - T_sim)[straight]
-            v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
+            if (terrain or terrain_for_bag(name)[0]) not in OBSTACLE_TERRAINS:
+                # diagnosis compares torque on hard flat ground only (the paper's Fig. 11): over strips and
+                # bumps the drain is dominated by the impacts, which the twin does not reproduce sample by sample
+                v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
         v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
     # vertical acceleration where the run is about it (strips, bump)
     terr = terrain or terrain_for_bag(name)[0]
@@ -156,6 +171,38 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         step = max(1, int(round(fs / 20.0)))  # 20 Hz is enough for a 30 Hz-filtered signal's envelope
         v.residuals["az_err_series"] = (az_mea_f - az_sim_f)[moving][::step]
     return v
+
+
+def segment_residuals(phases, r_mea, r_sim, psi_mea, psi_sim) -> dict:
+    """The errors made within each manoeuvre segment (a run of one phase), every sample measured from
+    its segment's start: the heading change (deg) and the displacement in the body frame at the start
+    (forward, left; m), measured minus simulated.
+
+    On flat ground the robot's dynamics do not depend on where it is or which way it faces, so these
+    errors do not carry what went wrong in earlier segments.  They matter for fitting: the heading a
+    skid-steered model reaches after a pivot on Coulomb friction changes by a degree for a 1e-9 rad change
+    in its inputs, and the accumulated errors (E, E_p, E_psi) then carry that jump to the end of the run,
+    while the error of each segment stays a smooth function of the model's parameters.
+    """
+    ph = np.asarray(phases)
+    n = len(ph)
+    if n == 0:
+        z = np.zeros(0)
+        return {"seg_head_deg": z, "seg_fwd": z, "seg_lat": z}
+    start = np.zeros(n, dtype=int)
+    change = np.flatnonzero(ph[1:] != ph[:-1]) + 1
+    start[change] = change
+    start = np.maximum.accumulate(start)
+
+    def body(r, psi):
+        d = r - r[start]
+        c, s_ = np.cos(psi[start]), np.sin(psi[start])
+        return c * d[:, 0] + s_ * d[:, 1], -s_ * d[:, 0] + c * d[:, 1]
+
+    fm, lm = body(r_mea, psi_mea)
+    fs, ls = body(r_sim, psi_sim)
+    dpsi = (psi_mea - psi_mea[start]) - (psi_sim - psi_sim[start])
+    return {"seg_head_deg": np.degrees(dpsi), "seg_fwd": fm - fs, "seg_lat": lm - ls}
 
 
 def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
