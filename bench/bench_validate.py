@@ -34,11 +34,15 @@ def main(argv):
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("bags", nargs="*", default=[str(ROOT / "bags" / "asphalt_turns")])
     a = ap.parse_args(argv)
+    if a.runs < 1:
+        ap.error(f"--runs must be at least 1, got {a.runs}")
     for b in a.bags:
         runs = []
         for _ in range(a.runs):
             out = subprocess.run([sys.executable, "-c", CHILD, b], capture_output=True, text=True, cwd=ROOT,
-                                 check=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                                 env={**os.environ, "PYTHONPATH": str(ROOT)})
+            if out.returncode != 0:
+                sys.exit(f"validate_bag({b}) failed:\n{out.stderr.strip()}")
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
         walls = [r["wall"] for r in runs]
         dur = runs[0]["duration"]

@@ -461,3 +461,57 @@ def test_bag_source_iterates_raw_messages(tmp_path):
     assert src.epoch_offset_ns == EPOCH_OFFSET_NS and src.truncated is None
     topic, msgtype, _, data = msgs[0]
     assert src.deserialize(data, msgtype).__msgtype__ == msgtype == src.topics[topic]
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_bulk_decoding_equals_the_per_message_path(tmp_path, storage, monkeypatch):
+    """Streams of same-layout messages are read in one numpy gather (polibot_sim.bags.bulk, the layout
+    learnt from rosbags); every irregular message -- NaN, no orientation, another frame_id, other joint
+    names or array lengths -- goes through the per-message extractor.  Both paths must give the same
+    streams, in the same order, with the same drop and note counts."""
+    import polibot_sim.bags.reader as R
+    nan = math.nan
+
+    def extra(w):
+        w.imu(2.001, quat(0), (nan, 0, 0), acc(0))  # dropped: nan
+        w.imu(2.002, (0.0, 0.0, 0.0, 0.0), gyro(0), acc(0))  # no orientation: kept as NaN, noted
+        w.imu(2.003, quat(1), gyro(1), acc(1), frame="imu_link_2")  # another layout
+        w.imu(2.004, quat(1), gyro(1), acc(1), cov=(-1.0, 1e-5, 1e-3))  # orientation flagged absent
+        w.joint_state(2.001, JOINTS[::-1], [1, 2], [3, 4], [5, 6])  # names in the other order
+        w.joint_state(2.002, JOINTS, [1, 2], [], [])  # no velocity, no effort
+        w.joint_state(2.003, JOINTS, [nan, 0], [0, 0], [0, 0])  # dropped: nan
+        w.joint_state(2.004, JOINTS + ["tensioner"], [1, 2, 3], [0, 0, 0], [0, 0, 0])
+
+    path = write_run(tmp_path / "run", storage, 2.0, extra=extra)
+    calls = []
+    real = R._decode_bulk
+    monkeypatch.setattr(R, "_decode_bulk", lambda *a: (calls.append(a[1]), real(*a)))
+    fast = read_field_bag(path)
+    assert sorted(calls) == ["imu", "joints"]
+    monkeypatch.setattr(R, "_decode_bulk", lambda *a: None)
+    slow = read_field_bag(path)
+    assert fast.report == slow.report
+    assert fast.report["topics"]["/imu/data"]["notes"] == {"no_orientation": 2}
+    assert fast.report["topics"]["/joint_states"]["notes"] == {"no_velocity": 1, "no_effort": 1}
+    for s in ("imu", "joints"):
+        a, b = getattr(fast, s), getattr(slow, s)
+        for name in a.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{s}.{name}")
+    np.testing.assert_array_equal(fast.joints.position[-3], [2, 1])  # the reordered names were mapped
+
+
+def test_bulk_layout_offsets_come_from_rosbags(tmp_path):
+    """learn_layout finds each numeric field where rosbags serialises it, and refuses bytes it cannot
+    account for."""
+    from polibot_sim.bags import bulk
+    path = write_run(tmp_path / "run", "mcap", 0.1)
+    src = BagSource(path)
+    data = next(d for topic, _, _, d in src.messages() if topic == "/imu/data")
+    msg = src.deserialize(data, "sensor_msgs/msg/Imu")
+    lay = bulk.learn_layout(data, msg, "sensor_msgs/msg/Imu", src.typestore_for("sensor_msgs/msg/Imu"))
+    assert lay is not None and lay.length == len(data)
+    o, kind = lay.offsets["orientation.w"]
+    assert kind == "<f8" and np.frombuffer(data, "<f8", 1, o)[0] == msg.orientation.w
+    o, kind = lay.offsets["header.stamp.nanosec"]
+    assert kind == "<u4" and np.frombuffer(data, "<u4", 1, o)[0] == msg.header.stamp.nanosec
+    assert bulk.learn_layout(data + b"\0" * 8, msg, "sensor_msgs/msg/Imu", src.typestore_for("sensor_msgs/msg/Imu")) is None

@@ -161,6 +161,24 @@ def test_fit_cli_writes_a_model_that_validate_shows_better(tmp_path):
     assert f["E_psi_deg"] <= 0.4 * b["E_psi_deg"]
 
 
+@pytest.mark.slow
+def test_a_fit_on_the_asphalt_bag_lowers_the_error_on_the_circle_bag():
+    """Fitted on one bag, checked on another: the effects the asphalt bag's diagnosis finds significant
+    and physical (skid and rolling resistance; radius asymmetry, resolved though not significant alone)
+    are fitted together on asphalt_turns only; the circle_r30 bag, not fitted, must then validate better
+    (an effect that only fitted noise would not carry over)."""
+    cfg = load_config()
+    asphalt = BagCase("asphalt_turns", read_field_bag(ROOT / "bags" / "asphalt_turns"))
+    circle = BagCase("circle_r30", read_field_bag(ROOT / "bags" / "circle_r30"))
+    effs, params, *_ = fit_effects([asphalt], cfg, ["rolling_resistance", "skid_resistance",
+                                                    "track_radius_asymmetry"], [], max_eval=10, passes=1)
+    before = validate_data(circle.fd, cfg, [], name=circle.name).metrics
+    after = validate_data(circle.fd, cfg, effs, name=circle.name).metrics
+    print(params, {k: (round(before[k], 2), round(after[k], 2)) for k in ("E", "E_p", "E_psi_deg")})
+    for k in ("E", "E_p", "E_psi_deg"):
+        assert after[k] < 0.8 * before[k], k
+
+
 def test_fitted_config_round_trip(tmp_path):
     """fit --save writes a config with an effects list that validate --model reads back."""
     import yaml

@@ -218,3 +218,45 @@ def test_worst_windows_finds_spike_non_overlapping():
             assert win[i][1] <= win[j][0] + 1e-9 or win[j][1] <= win[i][0] + 1e-9
     # a run shorter than one window: the whole run is the one window
     assert M.worst_windows(t[:5], err[:5], window_s=2.0) == [(0.0, 2.0, pytest.approx(0.1))]
+
+
+def test_segment_residuals_restart_at_each_phase_and_use_the_body_frame():
+    """Hand case: two segments; the simulated path is the measured one turned by 30 deg about the start
+    and with 0.2 rad less heading.  Within the first segment the body-frame displacements agree (the
+    model faces where it goes), the heading change agrees; from the second segment's start the errors
+    restart at zero however far apart the two paths are by then."""
+    from polibot_sim.validation.validate import segment_residuals
+    t = np.arange(10.0)
+    phases = np.array(["straight"] * 5 + ["pivot"] * 5)
+    r_mea = np.stack([t, np.zeros_like(t)], axis=1)  # along +x, facing +x
+    a = np.radians(30)
+    r_sim = np.stack([t * np.cos(a), t * np.sin(a)], axis=1)  # along 30 deg, facing 30 deg
+    psi_mea = np.zeros_like(t)
+    psi_sim = np.full_like(t, a)
+    psi_mea[5:] += 0.1 * (t[5:] - 5)  # the measured robot turns in the pivot, the model a bit less
+    psi_sim[5:] += 0.08 * (t[5:] - 5)
+    res = segment_residuals(phases, r_mea, r_sim, psi_mea, psi_sim)
+    np.testing.assert_allclose(res["seg_fwd"][:5], 0.0, atol=1e-12)
+    np.testing.assert_allclose(res["seg_lat"][:5], 0.0, atol=1e-12)
+    np.testing.assert_allclose(res["seg_head_deg"][:5], 0.0, atol=1e-12)
+    assert res["seg_fwd"][5] == 0.0 and res["seg_head_deg"][5] == 0.0
+    np.testing.assert_allclose(res["seg_head_deg"][5:], np.degrees(0.02 * (t[5:] - 5)), atol=1e-12)
+
+
+def test_response_surface_search_finds_a_noisy_minimum():
+    """The fit's 1-D search on a parabola with jagged noise (the twin's cost): the vertex of the fitted
+    parabola lands near the true minimum even where the noisiest sample would mislead; it stays within
+    bounds and within its budget."""
+    from polibot_sim.diagnosis.diagnose import _search_1d
+    rng = np.random.default_rng(4)
+    noise = {}
+    calls = []
+
+    def cost(x):
+        calls.append(x)
+        noise.setdefault(round(x, 9), rng.normal(0, 0.5))
+        return 100.0 * ((x - 0.0137) / 0.01) ** 2 + 20.0 + noise[round(x, 9)]
+
+    xb, cb, samples = _search_1d(cost, -0.03, 0.03, 0.0, max_eval=10)
+    assert len(calls) <= 10 and -0.03 <= xb <= 0.03
+    assert abs(xb - 0.0137) < 0.002

@@ -678,7 +678,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     reps: dict[str, dict] = {}
     counts: dict[str, int] = {}
     offsets: list[int] = []
-    pending: dict[str, tuple[str, list, list]] = {}  # stream -> (msgtype, recording ns, CDR bytes)
+    pending: dict[str, tuple[list, list, list]] = {}  # stream -> (msgtypes, recording ns, CDR bytes)
     for topic, msgtype, stamp, data in src.messages():
         counts[topic] = counts.get(topic, 0) + 1
         stream = by_topic.get(topic)
@@ -690,15 +690,16 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         if msgtype not in STREAM_TYPES[stream]:
             rep["ignored"] = f"type {msgtype}, expected {' or '.join(STREAM_TYPES[stream])}"
             continue
-        _, stamps, datas = pending.setdefault(stream, (msgtype, [], []))
+        types, stamps, datas = pending.setdefault(stream, ([], [], []))
+        types.append(msgtype)  # per message: a topic may change type between storage units
         stamps.append(stamp)
         datas.append(data)
-    for stream, (msgtype, stamps, datas) in pending.items():
+    for stream, (types, stamps, datas) in pending.items():
         rep = reps[names[stream]]
         if rep.get("ignored"):
             continue
         hs, rs, vs = raw[stream]
-        for h, stamp, vals in _decode_stream(src, stream, msgtype, stamps, datas, rep):
+        for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep):
             if h:
                 offsets.append(stamp - h)
             hs.append(h)
@@ -778,8 +779,8 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     return out
 
 
-# streams decoded in bulk when their messages share one layout: the fields read, and the test under which
-# the per-message extractor would return exactly those fields (anything else goes through the extractor)
+# the IMU fields read in bulk (joint fields depend on the joint names; see _decode_bulk, which also holds
+# the test under which the per-message extractor would return exactly these values)
 _BULK = {
     "imu": ("orientation.w orientation.x orientation.y orientation.z angular_velocity.x angular_velocity.y "
             "angular_velocity.z linear_acceleration.x linear_acceleration.y linear_acceleration.z "
@@ -787,18 +788,18 @@ _BULK = {
 }
 
 
-def _decode_stream(src: BagSource, stream: str, msgtype: str, stamps: list, datas: list, rep: dict):
+def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas: list, rep: dict):
     """(header ns, recording ns, values) of every usable message of one stream, in bag order.  Drops and
     notes are counted into *rep*.  IMU and joint-state streams are read in bulk (:mod:`.bulk`) where their
     messages share the first one's layout and need none of the extractor's special cases."""
     out: list = [None] * len(datas)
     done = np.zeros(len(datas), dtype=bool)
-    if stream in ("imu", "joints") and len(datas) > 16:
-        _decode_bulk(src, stream, msgtype, stamps, datas, out, done)
+    if stream in ("imu", "joints") and len(datas) > 16 and len(set(types)) == 1:
+        _decode_bulk(src, stream, types[0], stamps, datas, out, done)
     extract = _EXTRACT[stream]
     for i in np.flatnonzero(~done).tolist():
         try:
-            msg = src.deserialize(datas[i], msgtype)
+            msg = src.deserialize(datas[i], types[i])
             h, vals = extract(msg, rep["notes"])
         except _Drop as why:
             rep["dropped"][why.args[0]] = rep["dropped"].get(why.args[0], 0) + 1

@@ -20,7 +20,7 @@ of the run, so their cost is jagged in the parameters while the segment errors a
 parabola (``numpy.polyfit``) through the points nearest the best: the response-surface method, which
 averages the cost's small-scale noise where gradient (``scipy.optimize.least_squares``) and Brent
 (``scipy.optimize.minimize_scalar``) steps chase it.  A parameter leaves its starting value only if the
-cost falls by ``PARSIMONY`` (2 %) or twice the reduced chi-square.
+cost falls by more than both ``PARSIMONY`` (2 %) and twice the reduced chi-square.
 
 Measurement effects re-use the baseline simulation (they change what the sensors read, not the motion);
 physical effects re-simulate the bag for every evaluation.  Candidate fits run in parallel processes.
@@ -49,7 +49,7 @@ import numpy as np
 
 from ..effects import catalog
 from ..validation.replay_sim import SimTrace, model_readings, simulate_bag, terrain_for_bag
-from ..validation.validate import OBSTACLE_TERRAINS, model_effects, validate_data
+from ..validation.validate import model_effects, on_obstacles, validate_data
 
 SIGMA_P = 0.05  # m: position residual scale (GNSS noise plus model tolerance)
 SIGMA_PSI = math.radians(1.0)  # rad
@@ -88,6 +88,8 @@ def residual_vector(v, metrics=ALL_METRICS, frame: str = "world") -> np.ndarray:
     the end of the run.  'both': the two together (the ranking's common yardstick).  An effect is fitted
     on the metric it drives only: mixing in residuals it does not drive only adds noise to its fit.
     """
+    if frame not in ("world", "segment", "both"):
+        raise ValueError(f"frame must be 'world', 'segment' or 'both', got {frame!r}")
     m = set(metrics)
     r = []
     res = v.residuals
@@ -125,13 +127,12 @@ def applicable(effect_cls, cases) -> tuple[bool, str]:
     if effect_cls.metric == "torque" and not all(getattr(c.fd, "battery", None) is not None for c in cases):
         return False, "no /battery in the bags: no torque estimate (Eq. 11)"
     if effect_cls.metric == "torque" and all(
-            (c.terrain or terrain_for_bag(c.name)[0]) in OBSTACLE_TERRAINS for c in cases):
-        return False, "the Eq. (11) torque is compared on hard flat ground only; over obstacles impacts dominate it"
+            on_obstacles(c.terrain or terrain_for_bag(c.name)[0]) for c in cases):
+        return False, "the Eq. (11) torque is compared on smooth ground only; over obstacles impacts dominate it"
     return True, ""
 
 
-def _search_1d(cost, lo: float, hi: float, off: float, x_other: float | None = None,
-               max_eval: int = 10) -> tuple[float, float, list]:
+def _search_1d(cost, lo: float, hi: float, off: float, max_eval: int = 10) -> tuple[float, float, list]:
     """Derivative-free bounded search for a noisy cost: a coarse grid spreading out from "off" (geometric
     steps), bisection of the best bracket, then the vertex of a least-squares parabola through the points
     nearest the best one.  The cost is not smooth at small scales (Coulomb friction sticks and slips, a
@@ -146,6 +147,8 @@ def _search_1d(cost, lo: float, hi: float, off: float, x_other: float | None = N
                 pts.add(x)
     if len(pts) < 4:
         pts |= {lo, hi}
+    if len(pts) > max(3, max_eval - 2):  # a small budget (a second sweep): the grid points nearest the start
+        pts = set(sorted(pts, key=lambda x: abs(x - off))[:max(3, max_eval - 2)])
     seen: dict[float, float] = {}
 
     def c(x):
@@ -168,8 +171,9 @@ def _search_1d(cost, lo: float, hi: float, off: float, x_other: float | None = N
     xb = min(seen, key=seen.get)
     xv = _vertex(sorted(seen.items()), xb)
     if xv is not None and len(seen) < max_eval and all(abs(xv - x) > tol for x in seen):
-        # the smoothed optimum is taken unless the cost there is clearly worse than the best sample's
-        if c(xv) <= seen[xb] + 0.1 * abs(seen[xb]):
+        # the smoothed optimum is taken unless the cost there is clearly worse than the best sample's:
+        # by more than a tenth of what the search gained over its start
+        if c(xv) <= seen[xb] + 0.1 * max(0.0, seen[min(seen, key=lambda x: abs(x - off))] - seen[xb]):
             xb = xv
     return xb, seen[xb], sorted(seen.items())
 

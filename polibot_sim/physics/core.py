@@ -364,8 +364,10 @@ class Twin:
             if self.n_sub > 1:  # nothing reads the sensors between sub-steps: compute them at the last one only
                 flags = m.opt.disableflags
                 m.opt.disableflags = flags | _NO_SENSORS
-                mujoco.mj_step(m, self.data, nstep=self.n_sub - 1)
-                m.opt.disableflags = flags
+                try:
+                    mujoco.mj_step(m, self.data, nstep=self.n_sub - 1)
+                finally:
+                    m.opt.disableflags = flags
             mujoco.mj_step(m, self.data)
         else:
             for _ in range(self.n_sub):

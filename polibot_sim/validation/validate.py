@@ -22,7 +22,12 @@ from ..errors import UserError
 from . import metrics as M
 from .replay_sim import SimTrace, simulate_bag, terrain_for_bag
 
-OBSTACLE_TERRAINS = ("strips", "bump", "ditch", "step", "iso")
+OBSTACLE_TERRAINS = ("strips", "bump", "ditch", "step", "iso")  # (prefixes: 'iso_c' is an ISO terrain)
+
+
+def on_obstacles(terrain: str) -> bool:
+    """Whether a terrain is one of the obstacle courses (strips, bump, ditch, step, ISO roughness)."""
+    return str(terrain).startswith(OBSTACLE_TERRAINS)
 EP_MIN_RADIUS = 1.0  # m: E_p leaves out samples closer to the origin than this (GNSS noise ~1.5 cm is 1.5 %)
 
 
@@ -103,9 +108,11 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     v.residuals = {"t": tg, "pos_err": pos_err, "head_err_deg": head_err_at_gps, "yaw_rate": yaw_rate,
                    "speed": speed, "dx": r_mea[:, 0] - r_sim[:, 0], "dy": r_mea[:, 1] - r_sim[:, 1]}
     # attitude: the IMU's pitch and roll against the simulated IMU's (a grade, a displaced CoG tilt the hull)
-    q_g = np.stack([np.interp(tg, ti, fd.imu.quat[ki, i]) for i in range(4)], axis=1)
-    att_mea = M.pitch_roll_from_quat(q_g)
-    if sim.attitude is not None and np.isfinite(att_mea).all():
+    # (pitch and roll per sample, then interpolated: q and -q give the same angles, not their average)
+    qi, fin = fd.imu.quat[ki], np.isfinite(fd.imu.quat[ki]).all(axis=1)
+    if sim.attitude is not None and fin.sum() >= 2:
+        att_i = M.pitch_roll_from_quat(qi[fin])
+        att_mea = np.stack([np.interp(tg, ti[fin], att_i[:, i]) for i in range(2)], axis=1)
         att_sim = np.stack([np.interp(tg, sim.t, sim.attitude[:, i]) for i in range(2)], axis=1)
         att_err = np.degrees(att_mea - att_sim)
         metrics["attitude_rms_error_deg"] = float(np.sqrt(np.mean(np.sum(att_err ** 2, axis=1))))
@@ -148,9 +155,9 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
             metrics["torque_mean_shaft_sim_Nm"] = float(np.nanmean(T_shaft[straight]))
             v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
             err_t = (T_est - T_sim)[straight]
-            if (terrain or terrain_for_bag(name)[0]) not in OBSTACLE_TERRAINS:
-                # diagnosis compares torque on hard flat ground only (the paper's Fig. 11): over strips and
-                # bumps the drain is dominated by the impacts, which the twin does not reproduce sample by sample
+            if not on_obstacles(terrain or terrain_for_bag(name)[0]):
+                # diagnosis compares torque on smooth ground only (the paper's Fig. 11 is on asphalt): over
+                # strips and bumps the drain is dominated by impacts the twin does not reproduce sample by sample
                 v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
         v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
     # vertical acceleration where the run is about it (strips, bump)
@@ -168,8 +175,6 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"] - metrics["vertical_acc_rms_mea"]) \
             / metrics["vertical_acc_rms_mea"]
         v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
-        step = max(1, int(round(fs / 20.0)))  # 20 Hz is enough for a 30 Hz-filtered signal's envelope
-        v.residuals["az_err_series"] = (az_mea_f - az_sim_f)[moving][::step]
     return v
 
 
@@ -229,10 +234,8 @@ def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: st
     warm = threading.Thread(target=_quietly, args=(prepare, cfg, effects), daemon=True)
     warm.start()
     # validation needs the IMU, the primary fixes, the encoders and the battery; the rest is not decoded
-    try:
-        fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
-    finally:
-        warm.join()
+    fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))  # a bad bag raises at once
+    warm.join()
     name = Path(path).name
     v = validate_data(fd, cfg, effects, name=name, terrain=terrain)
     v.notes = list(fd.summary()) if hasattr(fd, "summary") else []
