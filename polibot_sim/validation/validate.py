@@ -234,8 +234,12 @@ def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: st
     warm = threading.Thread(target=_quietly, args=(prepare, cfg, effects), daemon=True)
     warm.start()
     # validation needs the IMU, the primary fixes, the encoders and the battery; the rest is not decoded
-    fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))  # a bad bag raises at once
-    warm.join()
+    try:
+        fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
+    finally:
+        # joined on every path: an interpreter that exits (a bad bag's error) while the thread is inside
+        # MuJoCo's C code crashes at finalisation; the wait is the static analysis, about 0.2 s
+        warm.join()
     name = Path(path).name
     v = validate_data(fd, cfg, effects, name=name, terrain=terrain)
     v.notes = list(fd.summary()) if hasattr(fd, "summary") else []
