@@ -515,3 +515,29 @@ def test_bulk_layout_offsets_come_from_rosbags(tmp_path):
     o, kind = lay.offsets["header.stamp.nanosec"]
     assert kind == "<u4" and np.frombuffer(data, "<u4", 1, o)[0] == msg.header.stamp.nanosec
     assert bulk.learn_layout(data + b"\0" * 8, msg, "sensor_msgs/msg/Imu", src.typestore_for("sensor_msgs/msg/Imu")) is None
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_bulk_decoding_of_joint_states_without_effort(tmp_path, storage, monkeypatch):
+    """Real drivers often leave JointState.effort (or velocity) empty: the bulk path keeps NaN there and
+    counts the note once per message, exactly as the per-message extractor does."""
+    import polibot_sim.bags.reader as R
+    with FieldBagWriter(tmp_path / "run", storage=storage) as w:
+        for k in range(100):
+            t = k / 50
+            w.joint_state(t, JOINTS, joint(t)[0], joint(t)[1] if k != 50 else [math.nan, 0.0], [])
+            if k % 5 == 0:
+                w.fix("/gps/fix", t, *fix(t))
+    done = []
+    real = R._decode_bulk
+    monkeypatch.setattr(R, "_decode_bulk", lambda *a: (real(*a), done.append(int(a[6].sum()))))
+    fast = read_field_bag(tmp_path / "run")
+    assert done == [99]  # every message but the one with a NaN velocity went through the bulk gather
+    monkeypatch.setattr(R, "_decode_bulk", lambda *a: None)
+    slow = read_field_bag(tmp_path / "run")
+    assert fast.report == slow.report
+    assert fast.report["topics"]["/joint_states"]["notes"] == {"no_effort": 99}
+    assert fast.report["topics"]["/joint_states"]["dropped"] == {"nan": 1}
+    for name in ("t", "position", "velocity", "effort"):
+        np.testing.assert_array_equal(getattr(fast.joints, name), getattr(slow.joints, name))
+    assert np.isnan(fast.joints.effort).all() and np.isfinite(fast.joints.velocity).all()

@@ -795,7 +795,7 @@ def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas
     out: list = [None] * len(datas)
     done = np.zeros(len(datas), dtype=bool)
     if stream in ("imu", "joints") and len(datas) > 16 and len(set(types)) == 1:
-        _decode_bulk(src, stream, types[0], stamps, datas, out, done)
+        _decode_bulk(src, stream, types[0], stamps, datas, out, done, rep["notes"])
     extract = _EXTRACT[stream]
     for i in np.flatnonzero(~done).tolist():
         try:
@@ -811,8 +811,9 @@ def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas
     return [o for o in out if o is not None]
 
 
-def _decode_bulk(src, stream, msgtype, stamps, datas, out, done) -> None:
+def _decode_bulk(src, stream, msgtype, stamps, datas, out, done, notes) -> None:
     from . import bulk
+    absent: list[str] = []  # joint arrays the messages leave empty (velocity, effort): NaN and a note, as _x_joints
     try:
         msg0 = src.deserialize(datas[0], msgtype)
         layout = bulk.learn_layout(datas[0], msg0, msgtype, src.typestore_for(msgtype))
@@ -820,16 +821,23 @@ def _decode_bulk(src, stream, msgtype, stamps, datas, out, done) -> None:
             return
         if stream == "imu":
             fields = _BULK["imu"]
-        else:  # the sprocket joints' position, velocity, effort: only when all three arrays are full
+        else:  # the sprocket joints' position, velocity, effort: each full, or (velocity, effort) empty
             names = list(msg0.name)
-            if not all(j in names for j in SPROCKET_JOINTS) or any(
-                    len(getattr(msg0, f)) != len(names) for f in ("position", "velocity", "effort")):
+            if not all(j in names for j in SPROCKET_JOINTS):
                 return
-            fields = [f"{f}[{names.index(j)}]" for f in ("position", "velocity", "effort") for j in SPROCKET_JOINTS]
+            fields = []
+            for f in ("position", "velocity", "effort"):
+                n = len(getattr(msg0, f))
+                if n == len(names):
+                    fields += [f"{f}[{names.index(j)}]" for j in SPROCKET_JOINTS]
+                elif n == 0 and f != "position":
+                    absent.append(f)
+                else:
+                    return
         fields = ["header.stamp.sec", "header.stamp.nanosec", *fields]
         if any(f not in layout.offsets for f in fields):
             return
-        rows, v = bulk.gather(layout, datas, fields)
+        rows, v = bulk.gather(layout, datas, fields)  # same skeleton: the same array lengths as msg0
     except Exception:  # noqa: BLE001 - the per-message path decides
         return
     h = v[:, 0].astype(np.int64) * 1_000_000_000 + v[:, 1].astype(np.int64)
@@ -839,6 +847,16 @@ def _decode_bulk(src, stream, msgtype, stamps, datas, out, done) -> None:
         v = v[:, :10]
     else:
         ok = np.isfinite(v).all(axis=1)
+        if absent:  # back to the extractor's (position, velocity, effort) columns, NaN where absent
+            full = np.full((len(v), 6), np.nan)
+            k = 0
+            for j, f in enumerate(("position", "velocity", "effort")):
+                if f not in absent:
+                    full[:, 2 * j:2 * j + 2] = v[:, k:k + 2]
+                    k += 2
+            v = full
+            for f in absent:
+                notes[f"no_{f}"] = notes.get(f"no_{f}", 0) + int(ok.sum())
     rows, h, v = rows[ok], h[ok].tolist(), v[ok].tolist()
     for i, hi, vi in zip(rows.tolist(), h, v):
         out[i] = (hi, stamps[i], tuple(vi))
