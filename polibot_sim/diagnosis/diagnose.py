@@ -418,9 +418,9 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         rivals = [o for o in sig_effects if o is not e and e["score"] > 0 and o["score"] >= CONFOUNDED * e["score"]]
         e["confounded_with"] = [o["effect"] for o in rivals]
         if rivals:
-            e["evidence"] += "; " + ", ".join(f"{o['effect']} explains it nearly as well (score {o['score']:.2f} "
-                                              f"against {e['score']:.2f})" for o in rivals) + \
-                ": this bag does not tell them apart"
+            e["evidence"] += "; " + ", ".join(
+                f"{o['effect']} explains it {'as well or better' if o['score'] >= e['score'] else 'nearly as well'} "
+                f"(score {o['score']:.2f} against {e['score']:.2f})" for o in rivals) + ": this bag does not tell them apart"
     for e in ranking:
         e["metrics"] = _strip(e["metrics"])
     return {"baseline": _strip(base_vals[0].metrics if len(base_vals) == 1 else [v.metrics for v in base_vals]),
