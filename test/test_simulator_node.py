@@ -365,8 +365,8 @@ def test_pwm_above_one_is_clamped_and_logged_once_then_reset(sim):
 def test_twist_stamped_at_full_speed(tmp_path, sim):
     """cmd_vel_stamped:=true takes TwistStamped; at real_time_factor 0 the commands are still served."""
     sim.release()  # the shared node idles (watchdog) meanwhile
-    # cmd_timeout counts simulation time: at real_time_factor 0 the twin runs ~15x real time, so 0.5 s of
-    # it is ~35 ms of wall time, about two periods of the 50 Hz sender -- a stalled thread would trip it
+    # cmd_timeout counts simulation time: at real_time_factor 0 the twin runs > 12x real time, so 0.5 s of
+    # it is < 40 ms of wall time, two periods of the 50 Hz sender -- a stalled sender thread would trip it
     with simulator(tmp_path / "stamped.log", DOMAIN_ID_STAMPED, real_time_factor=0.0, cmd_vel_stamped=True,
                    noise=False, cmd_timeout=5.0, **{"rates.imu": 0.0, "rates.gps": 0.0}) as fast:
         msg = Twist()
