@@ -121,13 +121,12 @@ def _with_measurement(trace: SimTrace, eff) -> SimTrace:
 
 def applicable(effect_cls, cases) -> tuple[bool, str]:
     """Whether the bags can show the effect at all (its driven metric exists in them)."""
-    if effect_cls.metric == "vertical_acceleration" and not any(
-            (c.terrain or "") in ("strips", "bump") or c.name.startswith(("strips", "bump")) for c in cases):
+    terrains = [c.terrain or terrain_for_bag(c.name)[0] for c in cases]
+    if effect_cls.metric == "vertical_acceleration" and not any(t in ("strips", "bump") for t in terrains):
         return False, "no vertical excitation in these bags (flat runs): the shocks cannot be seen"
     if effect_cls.metric == "torque" and not all(getattr(c.fd, "battery", None) is not None for c in cases):
         return False, "no /battery in the bags: no torque estimate (Eq. 11)"
-    if effect_cls.metric == "torque" and all(
-            on_obstacles(c.terrain or terrain_for_bag(c.name)[0]) for c in cases):
+    if effect_cls.metric == "torque" and all(on_obstacles(t) for t in terrains):
         return False, "the Eq. (11) torque is compared on smooth ground only; over obstacles impacts dominate it"
     return True, ""
 
@@ -178,45 +177,44 @@ def _search_1d(cost, lo: float, hi: float, off: float, max_eval: int = 10) -> tu
     return xb, seen[xb], sorted(seen.items())
 
 
+def _parabola(samples: list, xb: float, k: int):
+    """Least-squares parabola (a2, a1, a0) through the *k* samples nearest *xb* and the x-range they span;
+    None when there are fewer than 3 distinct points or the fit fails."""
+    xs = np.array([x for x, _ in samples])
+    cs = np.array([c for _, c in samples])
+    order = np.argsort(np.abs(xs - xb))[:k]
+    X, C = xs[order], cs[order]
+    if len(X) < 3 or np.ptp(X) == 0:
+        return None
+    try:
+        return np.polyfit(X, C, 2), (float(X.min()), float(X.max()))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+
+
 def _vertex(samples: list, xb: float) -> float | None:
     """Vertex of the least-squares parabola through the (up to 5) samples nearest *xb*, if it curves up
     and falls inside the bracket those samples span."""
-    if len(samples) < 3:
+    fit = _parabola(samples, xb, 5)
+    if fit is None:
         return None
-    xs = np.array([x for x, _ in samples])
-    cs = np.array([c for _, c in samples])
-    order = np.argsort(np.abs(xs - xb))[:5]
-    X, C = xs[order], cs[order]
-    if np.ptp(X) == 0:
-        return None
-    try:
-        a2, a1, _ = np.polyfit(X, C, 2)
-    except (np.linalg.LinAlgError, ValueError):
-        return None
+    (a2, a1, _), (lo, hi) = fit
     if not a2 > 0:
         return None
     xv = -a1 / (2 * a2)
-    return float(xv) if X.min() <= xv <= X.max() else None
+    return float(xv) if lo <= xv <= hi else None
 
 
 def _curvature_se(samples: list, xb: float, s2: float) -> float:
     """Standard error from a parabola through the three evaluations nearest the optimum:
     SSR(x) ~ SSR* + (x - x*)^2 / (2 var) ... i.e. var = 2 s^2 / SSR''."""
-    if len(samples) < 3:
-        return float("inf")
-    xs = np.array([x for x, _ in samples])
-    cs = np.array([c for _, c in samples])
     a2 = -1.0
     # the nearest three first; if noise bends that parabola the wrong way, widen to 5, then to all
-    for k in (3, 5, len(xs)):
-        order = np.argsort(np.abs(xs - xb))[:k]
-        X, C = xs[order], cs[order]
-        if len(X) < 3 or np.ptp(X) == 0:
+    for k in (3, 5, len(samples)):
+        fit = _parabola(samples, xb, k)
+        if fit is None:
             continue
-        try:
-            a2 = np.polyfit(X, C, 2)[0]
-        except (np.linalg.LinAlgError, ValueError):
-            continue
+        a2 = fit[0][0]
         if a2 > 0:
             break
     ssr2 = 2.0 * a2 * 2.0  # cost = SSR / 2 -> SSR'' = 2 * cost'' = 2 * (2 a2)

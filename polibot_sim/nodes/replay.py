@@ -30,7 +30,6 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -39,7 +38,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..bags.reader import BagSource
 from ..errors import UserError
-from . import close_node
+from . import close_node, declare_params
 
 SENSOR_TOPICS = {"/imu/data", "/gps/fix", "/gps/aux/fix", "/joint_states", "/motors/current", "/battery"}
 PARAMS: dict[str, tuple] = {
@@ -73,15 +72,8 @@ def _stamp(ns: int) -> Time:
 class Replay(Node):
     def __init__(self):
         super().__init__("replay")
-        for name, (default, desc) in PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=desc, read_only=True, dynamic_typing=isinstance(default, float)))
-        p = {n: self.get_parameter(n).value for n in PARAMS}
+        p = declare_params(self, PARAMS)
         for n in ("rate", "start_delay", "clock_rate"):
-            try:
-                p[n] = float(p[n])
-            except (TypeError, ValueError):
-                raise UserError(f"parameter {n} must be a number, got {p[n]!r}") from None
             if not math.isfinite(p[n]) or p[n] < 0:
                 raise UserError(f"parameter {n} must be a finite number >= 0, got {p[n]}")
         if not p["bag"]:

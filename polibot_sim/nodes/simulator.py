@@ -45,7 +45,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 try:  # a C++ event queue: spin_once(0) costs ~60 us here against ~450 us for the wait-set executor
@@ -61,7 +61,7 @@ from std_srvs.srv import Trigger
 
 from ..config import load_config
 from ..errors import UserError
-from . import close_node
+from . import close_node, declare_params
 from ..physics.core import Twin
 from ..physics.drive import SPEED_CONTROLS, DriveController
 from ..sensors import SensorSuite
@@ -144,19 +144,11 @@ class Schedule:
 class Simulator(Node):
     def __init__(self):
         super().__init__("simulator")
-        self._declare("config", PARAMS["config"][0])
-        cfg = load_config(self.get_parameter("config").value or None)
-        origin_default = dict(zip(ORIGIN_PARAMS, cfg["sensors.geodetic_origin"]))
-        for name, (default, _) in PARAMS.items():
-            if name != "config":
-                self._declare(name, float(origin_default[name]) if default is None else default)
-        p = {n: self.get_parameter(n).value for n in PARAMS}
-        for n, (default, _) in PARAMS.items():
-            if isinstance(default, float) or default is None:
-                try:
-                    p[n] = float(p[n])
-                except (TypeError, ValueError):
-                    raise UserError(f"parameter {n} = {p[n]!r}; expected a number") from None
+        # the config first: the geodetic origin's defaults come from it
+        p = declare_params(self, {"config": PARAMS["config"]}, runtime=RUNTIME_PARAMS)
+        cfg = load_config(p["config"] or None)
+        p |= declare_params(self, {k: v for k, v in PARAMS.items() if k != "config"}, runtime=RUNTIME_PARAMS,
+                            defaults=dict(zip(ORIGIN_PARAMS, cfg["sensors.geodetic_origin"])))
         if p["speed_control"] not in SPEED_CONTROLS:
             raise UserError(f"parameter speed_control = {p['speed_control']!r}; expected one of {SPEED_CONTROLS}")
         if p["suspension"] not in ("locked", "unlocked"):
@@ -223,12 +215,6 @@ class Simulator(Node):
         self.get_logger().info(
             f"simulator: terrain {self.twin.terrain.name} ({self.twin.terrain.description}), suspension "
             f"{p['suspension']}, noise {p['noise']}, {drive}, control period {self.period * 1e3:g} ms")
-
-    def _declare(self, name: str, default) -> None:
-        # floats accept integers too (``-p rates.imu:=100``)
-        self.declare_parameter(name, default, ParameterDescriptor(
-            description=PARAMS[name][1], read_only=name not in RUNTIME_PARAMS,
-            dynamic_typing=isinstance(default, float)))
 
     # ------------------------------------------------------------------ time
     @property

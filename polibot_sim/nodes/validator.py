@@ -47,7 +47,6 @@ from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -58,9 +57,10 @@ try:  # the C++ event queue: the IMU topics come at 100 Hz times the replay rate
 except ImportError:  # pragma: no cover - older rclpy
     _Executor = SingleThreadedExecutor
 
+from ..errors import UserError
 from ..validation.live import LiveMetrics, stamp_seconds
 from ..validation.validate import json_safe
-from . import close_node
+from . import close_node, declare_params
 
 STATUS_NAME = "polibot_sim validator"
 KEYS = ("E", "E_p", "E_psi_deg", "samples_used", "samples_excluded", "d_mea_m", "gps_pairs", "imu_pairs",
@@ -113,13 +113,7 @@ def write_json_atomic(path: str | Path, data: dict) -> None:
 class Validator(Node):
     def __init__(self):
         super().__init__("validator")
-        for name, (default, desc) in PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=desc, read_only=True, dynamic_typing=isinstance(default, float)))
-        p = {n: self.get_parameter(n).value for n in PARAMS}
-        for n, (default, _) in PARAMS.items():
-            if isinstance(default, float):
-                p[n] = float(p[n])
+        p = declare_params(self, PARAMS)
         if not p["publish_period"] > 0 or not p["end_timeout"] > 0:
             raise ValueError("publish_period and end_timeout must be > 0")
         self.p = p
@@ -268,7 +262,7 @@ def main(argv=None) -> int:
             t_end = time.monotonic() + 0.3  # let the final /validation/metrics leave
             while rclpy.ok() and time.monotonic() < t_end:
                 executor.spin_once(timeout_sec=0.05)
-    except ValueError as exc:
+    except (ValueError, UserError) as exc:
         print(f"validator: {exc}", file=sys.stderr)
         rc = 2
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -76,6 +76,7 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     r_mea = M.geodetic_to_enu(fd.gps.lat, fd.gps.lon, fd.gps.alt, origin)[:, :2]
     if sim is None:
         sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
+    terr = terrain or terrain_for_bag(name)[0]
     tg = fd.gps.t
     keep = (tg >= sim.t[0]) & (tg <= sim.t[-1])
     tg, r_mea = tg[keep], r_mea[keep]
@@ -95,7 +96,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     speed = M.speed_from_positions(tg, r_mea)
     phases = M.manoeuvre_phases(tg, yaw_rate, speed)
     pos_err = np.linalg.norm(r_mea - r_sim, axis=1)
-    head_err_at_gps = np.degrees(M.wrap_angle(np.interp(tg, ti, psi_mea) - np.interp(tg, ti, psi_sim)))
+    psi_mea_g, psi_sim_g = np.interp(tg, ti, psi_mea), np.interp(tg, ti, psi_sim)  # at the fixes
+    head_err_at_gps = np.degrees(M.wrap_angle(psi_mea_g - psi_sim_g))
     metrics = {"E": E, "E_p": Ep, "E_psi_deg": Epsi, "d_mea_m": d_mea, "samples_used": n_used,
                "samples_excluded_near_origin": n_excl, "ep_min_radius_m": EP_MIN_RADIUS,
                "gps_samples": int(len(tg)), "imu_samples": int(len(ti)),
@@ -119,7 +121,7 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         metrics["pitch_mean_mea_deg"] = float(np.degrees(att_mea[:, 0].mean()))
         metrics["pitch_mean_sim_deg"] = float(np.degrees(att_sim[:, 0].mean()))
         v.residuals["att_err_deg"] = att_err
-    v.residuals.update(segment_residuals(phases, r_mea, r_sim, np.interp(tg, ti, psi_mea), np.interp(tg, ti, psi_sim)))
+    v.residuals.update(segment_residuals(phases, r_mea, r_sim, psi_mea_g, psi_sim_g))
     # torque: Eq. (11) from the battery vs the simulated motor torques (straight driving)
     if fd.battery is not None and fd.joints is not None and len(fd.battery.t) > 5:
         tb = fd.battery.t
@@ -155,13 +157,12 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
             metrics["torque_mean_shaft_sim_Nm"] = float(np.nanmean(T_shaft[straight]))
             v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
             err_t = (T_est - T_sim)[straight]
-            if not on_obstacles(terrain or terrain_for_bag(name)[0]):
+            if not on_obstacles(terr):
                 # diagnosis compares torque on smooth ground only (the paper's Fig. 11 is on asphalt): over
                 # strips and bumps the drain is dominated by impacts the twin does not reproduce sample by sample
                 v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
         v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
     # vertical acceleration where the run is about it (strips, bump)
-    terr = terrain or terrain_for_bag(name)[0]
     if terr in ("strips", "bump"):
         ta = fd.imu.t[ki]
         az_mea = fd.imu.acc[ki, 2] - 9.81
