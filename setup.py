@@ -36,7 +36,7 @@ setup(
         "rosbags",
         "mcap",
     ],
-    extras_require={"test": ["pytest"]},
+    extras_require={"test": ["pytest", "hypothesis", "ruff"]},
     zip_safe=True,
     entry_points={
         "console_scripts": [

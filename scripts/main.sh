@@ -4,6 +4,6 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 source scripts/setup_venv.sh
-.venv/bin/polibot-sim validate bags/asphalt_turns --report out/asphalt_turns --json out/asphalt_turns/validate.json
-.venv/bin/polibot-sim static
-.venv/bin/polibot-sim scenario --all --out out/scenarios "$@"
+"${POLIBOT_PY}" -m polibot_sim validate bags/asphalt_turns --report out/asphalt_turns --json out/asphalt_turns/validate.json
+"${POLIBOT_PY}" -m polibot_sim static
+"${POLIBOT_PY}" -m polibot_sim scenario --all --out out/scenarios "$@"

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Run the test suite in the repository's .venv; extra arguments go to pytest.
+# Run the test suite in the repository's .venv (from requirements.lock); extra arguments go to pytest.
+# POLIBOT_UNLOCKED=1 runs it against the newest releases setup.py allows instead (.venv-unlocked).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 source scripts/setup_venv.sh
-.venv/bin/python -m pytest -q test "$@"
+"${POLIBOT_PY}" -m pytest -q test "$@"
