@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ros_domain
 
 pytestmark = pytest.mark.slow
 
@@ -120,7 +121,7 @@ def test_colcon_installed_simulator_publishes_clock(colcon_ws, monkeypatch):
     install = colcon_ws["install"]
     exe = install / "lib" / PKG / "simulator"
     assert exe.is_file(), f"{exe} missing"
-    domain = 100 + os.getpid() % 100
+    domain = ros_domain(140)
     ros_env = {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     env = _clean_env(AMENT_PREFIX_PATH=install, PYTHONPATH=colcon_ws["site"],
                      PYTHONUNBUFFERED=1, **ros_env)

@@ -17,10 +17,11 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ros_domain
 
 pytestmark = pytest.mark.slow
 
-DOMAIN_ID = 211
+DOMAIN_ID = ros_domain(180)
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "asphalt_turns"
 RATE = 3.0

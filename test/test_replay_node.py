@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ros_domain
 
 pytestmark = pytest.mark.slow
 
-DOMAIN_ID = 187
+DOMAIN_ID = ros_domain(170)
 ROOT = Path(__file__).resolve().parents[1]
 PREFIX = "/field"
 

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+from conftest import ros_domain
 
 pytestmark = pytest.mark.slow
 
-DOMAIN_ID = 151
-DOMAIN_ID_STAMPED = 152  # a second node, alone in its own domain
+DOMAIN_ID = ros_domain(150)
+DOMAIN_ID_STAMPED = ros_domain(160)  # a second node, alone in its own domain
 ROOT = Path(__file__).resolve().parents[1]
 YAW0 = 0.3  # rad: initial heading, not zero so that frame mix-ups show
 X0, Y0 = -0.7, 0.4
