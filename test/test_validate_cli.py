@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from polibot_sim.tools.fieldgen import RUNS, generate
+from polibot_sim.effects import make_effect
+from polibot_sim.tools.fieldgen import FIELD_EFFECTS, RUNS, generate
 from polibot_sim.validation.validate import validate_bag
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,6 +35,17 @@ def test_bundled_asphalt_bag_shows_errors_of_the_papers_order(tmp_path):
         assert k in m
     # paper (asphalt): E 3.25 %, E_p 6.23 %, E_psi 2.30 deg: the hidden effects give errors of that order
     assert m["E"] > 3.25 / 3 and m["E_p"] > 6.23 / 3 and m["E_psi_deg"] > 2.30 / 3
+    # The bag is the twin plus known hidden effects (fieldgen.FIELD_EFFECTS["asphalt"]) plus sensor noise.
+    # A twin that models them must explain the bag down to the noise: the errors left are those of the
+    # GNSS noise (the config's 2 cm per fix, averaged by E, E_p over ~580 fixes) and of the chain itself, a
+    # small fraction of the nominal errors. Half is a margin that a twin broken anywhere on the path (drive,
+    # contact, sensors, metrics) cannot meet; the nominal errors are several times the fitted ones in the
+    # README's loop table.
+    true = validate_bag(ROOT / "bags" / "asphalt_turns",
+                        effects=[make_effect(n, **p) for n, p in FIELD_EFFECTS["asphalt"]]).metrics
+    print({k: (round(m[k], 3), round(true[k], 3)) for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct")})
+    for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct"):
+        assert true[k] < 0.5 * m[k], k
     html = (tmp_path / "rep" / "report.html").read_text()
     assert "data:image/png;base64" in html and (tmp_path / "rep" / "history.jsonl").exists()
 
