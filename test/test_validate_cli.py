@@ -13,12 +13,23 @@ from polibot_sim.validation.validate import validate_bag
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_chain_adds_no_error_on_a_bag_without_hidden_effects_or_noise(tmp_path):
-    """Bag = the nominal twin itself, noiseless: validating it must give (almost) nothing (issue 4)."""
-    p = generate(RUNS["diag_loop"], tmp_path, effects=[], noise=False)
+@pytest.mark.parametrize("run", ["shuttle", "circle_r30"])
+def test_chain_adds_no_error_on_a_bag_without_hidden_effects_or_noise(tmp_path, run):
+    """Bag = the nominal twin itself, noiseless: validating it must give (almost) nothing (issue 4).
+
+    What this checks is the chain (bag writer and reader, the encoder stream resampled into sprocket speeds,
+    the start at the first fix with the IMU's heading, the sampling at the fixes), on runs whose dynamics
+    do not amplify a difference: straight there and back, and a 65 m circle. What the chain can lose is the
+    speed profile between 50 Hz encoder samples, a few mm of path, and the start pose; 0.2 % of the path
+    (4 cm on the shuttle, 13 cm on the circle) and 0.2 deg hold that with margin and still catch an
+    encoder sample off by one period (1 % of the speed) or a start pose off by a fix. Pivots are not here:
+    on them the track-ground model's sensitivity, not the chain, sets the error (issue 10's convergence
+    tests); on the diag_loop this bound moved between mujoco 4.0.1 and 4.1.0 (E_psi 0.34 against 0.71 deg).
+    """
+    p = generate(RUNS[run], tmp_path, effects=[], noise=False)
     m = validate_bag(p).metrics
-    print({k: round(m[k], 3) for k in ("E", "E_p", "E_psi_deg")})
-    assert m["E"] < 1.0 and m["E_p"] < 1.0 and m["E_psi_deg"] < 0.5
+    print(run, {k: round(m[k], 4) for k in ("E", "E_p", "E_psi_deg")})
+    assert m["E"] < 0.2 and m["E_p"] < 0.2 and m["E_psi_deg"] < 0.2
     assert m["samples_excluded_near_origin"] > 0 and m["samples_used"] > 100
 
 
