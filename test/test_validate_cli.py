@@ -21,8 +21,8 @@ def test_chain_adds_no_error_on_a_bag_without_hidden_effects_or_noise(tmp_path, 
     the start at the first fix with the IMU's heading, the sampling at the fixes), on runs whose dynamics
     do not amplify a difference: straight there and back, and a 65 m circle. What the chain can lose is the
     speed profile between 50 Hz encoder samples, a few mm of path, and the start pose; 0.2 % of the path
-    (4 cm on the shuttle, 13 cm on the circle) and 0.2 deg hold that with margin and still catch an
-    encoder sample off by one period (1 % of the speed) or a start pose off by a fix. Pivots are not here:
+    (4 cm on the shuttle, 13 cm on the circle) and 0.2 deg hold that with margin and still catch a speed
+    reconstruction off by 1 % (1 % of the path) or a heading at the start off by 0.2 deg. Pivots are not here:
     on them the track-ground model's sensitivity, not the chain, sets the error (issue 10's convergence
     tests); on the diag_loop this bound moved between mujoco 4.0.1 and 4.1.0 (E_psi 0.34 against 0.71 deg).
     """
