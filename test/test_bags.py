@@ -2,6 +2,7 @@
 real bag goes wrong (interface.md, "A field bag")."""
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -325,6 +326,38 @@ def test_truncated_mcap_uses_the_readable_part(tmp_path, compress, fraction):
     np.testing.assert_array_equal(fd.joints.position, full.joints.position[:n])
     if not compress:  # an uncompressed chunk is read up to the cut record
         assert n >= 0.5 * fraction * len(full.joints)
+
+
+ASPHALT = Path(__file__).resolve().parent.parent / "bags" / "asphalt_turns"
+
+
+def test_one_corrupt_zstd_chunk_is_skipped_and_the_others_used(tmp_path):
+    """The bundled asphalt bag has three zstd chunks; the middle one's frame destroyed: the first and last
+    are read whole, the bag is not called truncated, and a note says which chunk was skipped."""
+    from mcap.reader import make_reader
+    path = tmp_path / "asphalt_turns"
+    shutil.copytree(ASPHALT, path)
+    f = bag_file(path)
+    with f.open("rb") as fh:
+        chunks = sorted(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) == 3 and all(c.compression == "zstd" for c in chunks)
+    mid = chunks[1]
+    data = bytearray(f.read_bytes())
+    frame = mid.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len("zstd") + 8  # the chunk's compressed payload
+    assert data[frame:frame + 4] == b"\x28\xb5\x2f\xfd"  # the zstd frame magic
+    data[frame:frame + 64] = np.random.default_rng(0).bytes(64)
+    f.write_bytes(bytes(data))
+    full, fd = read_field_bag(ASPHALT), read_field_bag(path)
+    assert fd.report["truncated"] is None
+    assert any(f"1 of 3 MCAP chunks corrupt and skipped (the chunk at byte {mid.chunk_start_offset}" in n
+               for n in fd.report["notes"])
+    lost = (full.joints.t * 1e9 + EPOCH_OFFSET_NS >= mid.message_start_time) & (
+        full.joints.t * 1e9 + EPOCH_OFFSET_NS <= mid.message_end_time)
+    assert 0 < lost.sum() < 0.5 * len(full.joints)
+    kept = ~lost
+    kept[np.flatnonzero(lost)[[0, -1]] + [-1, 1]] = False  # a message at a chunk boundary may go either way
+    assert set(full.joints.t[kept]) <= set(fd.joints.t)
+    assert fd.joints.t[-1] == full.joints.t[-1] and fd.gps.t[-1] == full.gps.t[-1]  # the last chunk is used
 
 
 def test_recording_without_metadata(tmp_path):

@@ -13,9 +13,10 @@ Real bags are untidy, so the reader uses what is usable and says what it skipped
   ``out_of_order``) and a sample with the same stamp as the previous one is dropped (``duplicate``);
 * the largest gap between consecutive samples is reported per stream, with the number of gaps longer
   than five median periods;
-* a truncated MCAP file (a recording that ended abruptly, or a file cut short) is read record by record
-  up to where it breaks, partial last chunk included; a bag directory without ``metadata.yaml`` (the
-  recorder was killed) is read from its storage files.
+* MCAP storage is read record by record with the ``mcap`` library (:mod:`.mcap_read`): a truncated
+  file (a recording that ended abruptly, or a file cut short) is read up to where it breaks, partial last
+  chunk included; a corrupt chunk (a bad zstd frame, a failed CRC) is skipped and said, the chunks around it
+  used; a bag directory without ``metadata.yaml`` (the recorder was killed) is read from its storage files.
 
 Times: ``t`` is the header stamp, in seconds.  A message without a header (``Float32MultiArray``,
 ``Twist``), or whose header stamp is zero, takes its recording timestamp, shifted onto the header time
@@ -33,8 +34,6 @@ import contextlib
 import functools
 import math
 import sqlite3
-import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Iterator
@@ -42,6 +41,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import UserError
+from .mcap_read import McapScan
 
 STREAM_TOPICS: dict[str, str] = {  # FieldData attribute -> default topic (interface.md)
     "imu": "/imu/data",
@@ -65,10 +65,6 @@ STREAM_TYPES: dict[str, tuple[str, ...]] = {
 }
 SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 GAP_FACTOR = 5.0  # a gap is an interval longer than this many median periods
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_OPS = {0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message", 0x06: "chunk",
-        0x07: "message index", 0x08: "chunk index", 0x09: "attachment", 0x0A: "attachment index",
-        0x0B: "statistics", 0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", 0x0F: "data end"}
 
 
 class BagError(UserError):
@@ -85,115 +81,6 @@ def _typestore():
 def _one_line(err: BaseException) -> str:
     text = " ".join(str(err).split()) or type(err).__name__
     return text if len(text) <= 200 else text[:197] + "..."
-
-
-# ----------------------------------------------------------------------------------------------------
-# MCAP record scanner: the fallback for files rosbags cannot open (no footer, no summary, cut short)
-# ----------------------------------------------------------------------------------------------------
-
-def _decompress(data: bytes, compression: str, partial: bool) -> bytes:
-    if compression == "":
-        return bytes(data)
-    if compression == "zstd":
-        import zstandard
-        if partial:  # a cut frame: the streaming decoder gives what it can
-            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=1 << 31)
-    if compression == "lz4":
-        import lz4.frame
-        if partial:
-            return lz4.frame.LZ4FrameDecompressor().decompress(bytes(data))
-        return lz4.frame.decompress(bytes(data))
-    raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-class _McapScan:
-    """Every schema, channel and message of an MCAP file that can be read, record by record."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.schemas: dict[int, tuple[str, str, str]] = {}  # id -> (name, encoding, definition)
-        self.channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
-        self.messages: list[tuple[int, int, bytes]] = []  # (log time ns, channel id, data)
-        self.problem: str | None = None  # why the scan stopped early, None when the file is whole
-        self.bad_chunks = 0
-        buf = path.read_bytes()
-        if len(buf) < 8 or buf[:8] != MCAP_MAGIC:
-            raise BagError(f"{path}: not an MCAP file (bad magic bytes)")
-        complete = self._records(memoryview(buf), 8, len(buf), nested=False)
-        if complete is False and self.problem is None:
-            self.problem = f"the file ends at byte {len(buf)} without the MCAP end of data (recording ended abruptly?)"
-
-    def _records(self, buf: memoryview, pos: int, end: int, nested: bool) -> bool | None:
-        """Parse records in buf[pos:end]. True: reached data end; False: ran out; None: broke off."""
-        while pos < end:
-            if end - pos < 9:
-                self.problem = self.problem or f"the file ends inside a record header at byte {pos} (cut short?)"
-                return None
-            op = buf[pos]
-            (size,) = struct.unpack_from("<Q", buf, pos + 1)
-            start, stop = pos + 9, pos + 9 + size
-            if stop > end:
-                what = _OPS.get(op, f"op 0x{op:02x}")
-                self.problem = self.problem or (f"the file ends inside a {what} record starting at byte {pos} "
-                                                f"(cut short?)" if not nested else f"a cut {what} record")
-                if op == 0x06 and not nested:  # the last chunk, cut: recover the records it still holds
-                    self._chunk(buf[start:end], partial=True)
-                return None
-            try:
-                if op == 0x0F and not nested:  # data end: the summary follows, nothing more to scan
-                    return True
-                if op == 0x02:
-                    return True
-                self._record(op, buf[start:stop], nested)
-            except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:
-                self.problem = self.problem or f"corrupt record at byte {pos}: {_one_line(err)}"
-                return None
-            pos = stop
-        return False
-
-    @staticmethod
-    def _string(buf: memoryview, pos: int) -> tuple[str, int]:
-        (n,) = struct.unpack_from("<I", buf, pos)
-        if pos + 4 + n > len(buf):
-            raise ValueError("string past the record end")
-        return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
-
-    def _record(self, op: int, rec: memoryview, nested: bool) -> None:
-        if op == 0x03:  # schema
-            (sid,) = struct.unpack_from("<H", rec, 0)
-            name, p = self._string(rec, 2)
-            enc, p = self._string(rec, p)
-            (n,) = struct.unpack_from("<I", rec, p)
-            self.schemas[sid] = (name, enc, bytes(rec[p + 4:p + 4 + n]).decode(errors="replace"))
-        elif op == 0x04:  # channel
-            cid, sid = struct.unpack_from("<HH", rec, 0)
-            topic, p = self._string(rec, 4)
-            enc, p = self._string(rec, p)
-            self.channels[cid] = (topic, sid, enc)
-        elif op == 0x05:  # message
-            cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rec, 0)
-            self.messages.append((log_time, cid, bytes(rec[22:])))
-        elif op == 0x06 and not nested:
-            self._chunk(rec, partial=False)
-
-    def _chunk(self, rec: memoryview, partial: bool) -> None:
-        try:
-            _t0, _t1, usize, crc = struct.unpack_from("<QQQI", rec, 0)
-            compression, p = self._string(rec, 28)
-            (csize,) = struct.unpack_from("<Q", rec, p)
-            data = rec[p + 8:p + 8 + csize]
-            partial = partial or len(data) < csize
-            raw = _decompress(data, compression, partial)
-            if not partial and (len(raw) != usize or (crc and zlib.crc32(raw) != crc)):
-                self.bad_chunks += 1
-                self.problem = self.problem or "a chunk failed its size or CRC check (skipped)"
-                return
-        except Exception as err:  # noqa: BLE001 - a broken chunk: skip it, say so
-            self.bad_chunks += 1
-            self.problem = self.problem or f"unreadable chunk: {_one_line(err)}"
-            return
-        self._records(memoryview(raw), 0, len(raw), nested=True)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -223,7 +110,7 @@ class BagSource:
         self._needs_default = False  # set when a storage unit carries no message definitions
         self._stores: dict[str, object] = {}  # msgtype -> typestore that knows it
         self._units: list[Path] = []  # what rosbags opens: the bag directory, or storage files
-        self._scans: list[_McapScan] | None = None  # set when rosbags could not open the MCAP storage
+        self._scans: list[McapScan] | None = None  # the MCAP storage files, read record by record
         try:
             self._resolve()
             self._open()
@@ -336,18 +223,39 @@ class BagSource:
         finally:
             reader.close()
 
+    def _mcap_scans(self) -> list[McapScan]:
+        """Every MCAP storage file read record by record with the ``mcap`` library (once): the messages of
+        an MCAP bag always come from here, so a corrupt chunk is skipped (and said) wherever it sits."""
+        if self._scans is None:
+            scans = []
+            for f in self._files:
+                try:
+                    scans.append(McapScan(f))
+                except ValueError as err:  # not MCAP at all
+                    raise BagError(f"{f}: {_one_line(err)}") from None
+            self._scans = scans
+            for s in scans:
+                if s.skipped:
+                    self.notes.append(f"{s.path.name}: {len(s.skipped)} of {s.chunks} MCAP chunks corrupt and "
+                                      f"skipped ({'; '.join(s.skipped[:3])}{'; ...' if len(s.skipped) > 3 else ''})")
+            problems = [f"{s.path.name}: {s.problem}" for s in scans if s.problem]
+            if problems:
+                self.truncated = "; ".join(problems)
+        return self._scans
+
     def _scan(self, err: BaseException) -> None:
-        self._scans = [_McapScan(f) for f in self._files]  # BagError when a file is not MCAP at all
-        problems = [f"{s.path.name}: {s.problem}" for s in self._scans if s.problem]
-        self.truncated = "; ".join(problems) or (
+        """rosbags could not open the MCAP storage (no footer, no summary, cut short): what it would have
+        learnt from the index comes from the records themselves."""
+        scans = self._mcap_scans()
+        self.truncated = self.truncated or (
             f"the MCAP index or footer is cut or missing ({_one_line(err)}); every data record was read")
         self.notes.append(f"MCAP storage read record by record ({_one_line(err)})")
-        stamps = [m[0] for s in self._scans for m in s.messages]
+        stamps = [m[0] for s in scans for m in s.messages]
         if not stamps:
             raise BagError(f"{self.path}: unreadable mcap storage, no message could be recovered ({self.truncated})")
         self.start_ns, self.end_ns = min(stamps), max(stamps)
-        for s in self._scans:
-            for cid, (topic, sid, _enc) in s.channels.items():
+        for s in scans:
+            for _cid, (topic, sid, _enc) in s.channels.items():
                 name = s.schemas.get(sid, ("", "", ""))[0]
                 if name:
                     self.topics.setdefault(topic, name)
@@ -372,17 +280,8 @@ class BagSource:
     def messages(self) -> Iterator[tuple[str, str, int, bytes]]:
         """(topic, msgtype, recording time ns, CDR bytes) in recording order.  A read error part way sets
         ``truncated`` and ends the iteration: what was read is kept."""
-        if self._scans is not None:
-            merged = []
-            for s in self._scans:
-                for log_time, cid, data in s.messages:
-                    if cid in s.channels:
-                        topic = s.channels[cid][0]
-                        if topic in self.topics:
-                            merged.append((log_time, topic, data))
-            merged.sort(key=lambda m: m[0])  # stable: ties keep file order
-            for log_time, topic, data in merged:
-                yield topic, self.topics[topic], log_time, data
+        if self.storage == "mcap":
+            yield from self._mcap_messages()
             return
         n = 0
         try:
@@ -393,6 +292,18 @@ class BagSource:
                         yield conn.topic, conn.msgtype, stamp, bytes(data)
         except (Exception, sqlite3.Error) as err:  # noqa: BLE001 - a storage that breaks part way
             self.truncated = f"reading stopped after {n} messages ({_one_line(err)})"
+
+    def _mcap_messages(self) -> Iterator[tuple[str, str, int, bytes]]:
+        merged = []
+        for s in self._mcap_scans():
+            types = {cid: s.schemas.get(sid, ("", "", ""))[0] or self.topics.get(topic, "")
+                     for cid, (topic, sid, _enc) in s.channels.items()}
+            for log_time, cid, data in s.messages:
+                if cid in s.channels and types[cid] and s.channels[cid][0] in self.topics:
+                    merged.append((log_time, s.channels[cid][0], types[cid], data))
+        merged.sort(key=lambda m: m[0])  # stable: ties keep file order
+        for log_time, topic, msgtype, data in merged:
+            yield topic, msgtype, log_time, data
 
     def deserialize(self, data: bytes, msgtype: str):
         return self.typestore_for(msgtype).deserialize_cdr(data, msgtype)
