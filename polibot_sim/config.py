@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,6 +93,48 @@ LIMITS: dict[str, tuple[float, float]] = {
     "simulation.control_period": (1.0e-3, 0.1),
     "simulation.solver_iterations": (1, 1000),
 }
+
+
+LEAF_FIELDS = ("value", "unit", "source")
+_FLOAT_E = r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """YAML's safe loader, stricter: a key given twice in one mapping is an error (not the last value wins),
+    and ``1e308`` is the number it looks like (YAML 1.1 wants a dot in a float's mantissa)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise ConfigError(f"'{key}' is given twice (lines {seen[key] + 1} and {key_node.start_mark.line + 1}); "
+                                  "give each key once")
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+_StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(_FLOAT_E),
+                                    list("-+0123456789."))
+
+
+def _parse_yaml(text: str, p: Path) -> Any:
+    try:
+        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except ConfigError as exc:
+        raise ConfigError(f"config '{p}': {exc}") from None
+    except yaml.constructor.ConstructorError as exc:
+        mark = exc.problem_mark
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        if "tag" in str(exc.problem):
+            tag = str(exc.problem).split("tag", 1)[1].strip(" '")
+            raise ConfigError(f"config '{p}'{where}: YAML tags are not allowed (found {tag!r}); "
+                              "give plain values") from None
+        raise ConfigError(f"config '{p}' is not valid YAML{where} ({exc.problem})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"config '{p}' is not valid YAML{where}") from None
 
 
 def _limit_for(key: str) -> tuple[float, float] | None:
@@ -186,21 +229,35 @@ def _check_value(key: str, value: Any, path: Path, like: Any = None) -> Any:
     if isinstance(value, (list, tuple)):
         if isinstance(like, list) and len(like) != len(value):
             raise ConfigError(f"{path}: '{key}' = {value!r} must have {len(like)} elements")
+        if like is not None and not isinstance(like, list):
+            raise ConfigError(f"{path}: '{key}' = {value!r} must be one number, not a list")
         return [_check_number(key, x, path, rng) for x in value]
     if isinstance(like, list):
         raise ConfigError(f"{path}: '{key}' = {value!r} must be a list of {len(like)} numbers")
     return _check_number(key, value, path, rng)
 
 
-def _flatten(node: dict, prefix: str, path: Path, out: dict[str, Entry]) -> None:
+def _flatten(node: dict, prefix: str, path: Path, out: dict[str, Entry], like: dict | None = None) -> None:
+    """Leaves of *node* into *out*; with *like* (the bundled config's values), every key must be one of its
+    keys and every value of its shape."""
     for k, v in node.items():
         key = f"{prefix}{k}"
+        if like is not None and key not in like and not any(x.startswith(key + ".") for x in like):
+            raise ConfigError(f"{path}: unknown config key '{key}'{_did_you_mean(key, like)}")
         if _is_leaf(v):
+            if extra := sorted(set(map(str, v)) - set(LEAF_FIELDS)):
+                raise ConfigError(f"{path}: '{key}' has an unknown field '{extra[0]}'; a leaf has only "
+                                  f"{', '.join(LEAF_FIELDS)}")
             if "source" not in v or not str(v.get("source", "")).strip():
                 raise ConfigError(f"{path}: '{key}' has no 'source' (every number needs its source)")
-            out[key] = Entry(_check_value(key, v["value"], path), str(v.get("unit", "")), str(v["source"]))
+            if like is not None and key not in like:
+                raise ConfigError(f"{path}: '{key}' is a section of the config, not a value")
+            ref = like.get(key) if like is not None else None
+            out[key] = Entry(_check_value(key, v["value"], path, like=ref), str(v.get("unit", "")), str(v["source"]))
         elif isinstance(v, dict):
-            _flatten(v, key + ".", path, out)
+            if like is not None and key in like:
+                raise ConfigError(f"{path}: '{key}' = {v!r} is malformed; expected {{value, unit, source}}")
+            _flatten(v, key + ".", path, out, like)
         else:
             raise ConfigError(f"{path}: '{key}' = {v!r} is malformed; expected {{value, unit, source}}")
 
@@ -209,20 +266,22 @@ def load_config(path: str | Path | None = None) -> RobotConfig:
     """Read and check a robot config file (the bundled one when *path* is None)."""
     p = Path(path) if path is not None else DEFAULT_CONFIG
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config '{p}': {exc.strerror or exc}") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"config '{p}' is not valid YAML{where}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config '{p}' is not a text file (not UTF-8: binary?); expected a YAML robot config") \
+            from None
+    if "\x00" in text:
+        raise ConfigError(f"config '{p}' is not a text file (it holds NUL bytes); expected a YAML robot config")
+    doc = _parse_yaml(text, p)
     if not isinstance(doc, dict):
         raise ConfigError(f"config '{p}' must be a mapping of sections, got {type(doc).__name__}")
     extra = {k: doc.pop(k) for k in list(doc) if k in ("effects",)}
+    _check_effects(extra.get("effects"), p)
     entries: dict[str, Entry] = {}
-    _flatten(doc, "", p, entries)
+    like = _default_values() if path is not None else None
+    _flatten(doc, "", p, entries, like)
     cfg = RobotConfig(entries, p, extra)
     base = load_default_keys() if path is not None else None
     if base is not None:
@@ -234,14 +293,44 @@ def load_config(path: str | Path | None = None) -> RobotConfig:
     return cfg
 
 
-_DEFAULT_KEYS: set[str] | None = None
+_DEFAULTS: dict[str, Any] | None = None
+
+
+def _default_values() -> dict[str, Any]:
+    """The bundled config's values by key: the keys a config may have, and the shape of each."""
+    global _DEFAULTS
+    if _DEFAULTS is None:
+        _DEFAULTS = {k: e.value for k, e in load_config(None).entries.items()}
+    return _DEFAULTS
 
 
 def load_default_keys() -> set[str]:
-    global _DEFAULT_KEYS
-    if _DEFAULT_KEYS is None:
-        _DEFAULT_KEYS = set(load_config(None).entries)
-    return _DEFAULT_KEYS
+    return set(_default_values())
+
+
+def _did_you_mean(key: str, known) -> str:
+    import difflib
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.8)
+    return f" (did you mean '{close[0]}'?)" if close else " (not a key of the bundled config/polibot.yaml)"
+
+
+def _check_effects(effects: Any, p: Path) -> None:
+    """``effects:`` (written by ``polibot-sim fit``): a list of {name, params: {parameter: number}}."""
+    if effects is None:
+        return
+    if not isinstance(effects, list):
+        raise ConfigError(f"config '{p}': 'effects' = {effects!r} must be a list of {{name, params}} entries")
+    for i, e in enumerate(effects):
+        if not isinstance(e, dict) or not isinstance(e.get("name"), str):
+            raise ConfigError(f"config '{p}': 'effects[{i}]' = {e!r} must be a mapping with a 'name'")
+        if extra := sorted(set(map(str, e)) - {"name", "params"}):
+            raise ConfigError(f"config '{p}': 'effects[{i}]' ({e['name']}) has an unknown field '{extra[0]}'; "
+                              "expected name, params")
+        params = e.get("params", {})
+        if not isinstance(params, dict):
+            raise ConfigError(f"config '{p}': 'effects[{i}].params' = {params!r} must be a mapping of numbers")
+        for k, v in params.items():
+            _check_number(f"effects[{i}].params.{k}", v, p, None)
 
 
 def _check_consistency(cfg: RobotConfig) -> None:

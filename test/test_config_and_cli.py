@@ -86,3 +86,67 @@ def test_cli_json_not_half_written_on_error(tmp_path):
     out = tmp_path / "x.json"
     assert main(["scenario", "nope", "--json", str(out)]) == 2
     assert not out.exists()
+
+
+# -- the loader's strictness (issue 14, cause 6) ---------------------------------------------------------
+def _cfg_text(tmp_path, text, name="robot.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _load_error(p) -> str:
+    with pytest.raises(ConfigError) as ei:
+        load_config(p)
+    msg = str(ei.value)
+    assert "\n" not in msg and str(p) in msg
+    return msg
+
+
+def test_unknown_key_and_unknown_leaf_field_are_errors(tmp_path):
+    text = DEFAULT_CONFIG.read_text()
+    p = _cfg_text(tmp_path, text.replace("inertia:\n", "inertia:\n  mas: {value: 97.0, unit: kg, source: assumed}\n", 1))
+    assert "unknown config key 'inertia.mas'" in _load_error(p) and "did you mean 'inertia.mass'" in _load_error(p)
+    p = _write_cfg(tmp_path, lambda d: d["drive"]["gear_ratio"].__setitem__("note", "x"))
+    msg = _load_error(p)
+    assert "'drive.gear_ratio' has an unknown field 'note'" in msg and "value, unit, source" in msg
+    p = _write_cfg(tmp_path, lambda d: d.__setitem__("weather", {"rain": {"value": 1.0, "unit": "-", "source": "x"}}))
+    assert "unknown config key 'weather'" in _load_error(p)
+
+
+def test_duplicate_key_is_an_error_not_the_last_value(tmp_path):
+    text = DEFAULT_CONFIG.read_text()
+    p = _cfg_text(tmp_path, text.replace("inertia:\n", "inertia:\n  mass: {value: 50.0, unit: kg, source: assumed}\n", 1))
+    msg = _load_error(p)
+    assert "'mass' is given twice" in msg and "lines" in msg
+
+
+def test_wrong_shapes_name_the_key(tmp_path):
+    p = _write_cfg(tmp_path, lambda d: d["inertia"]["cog"].__setitem__("value", [0.1, 0.2]))
+    assert "'inertia.cog' = [0.1, 0.2] must have 3 elements" in _load_error(p)
+    p = _write_cfg(tmp_path, lambda d: d["inertia"]["mass"].__setitem__("value", [97.0, 1.0]))
+    assert "'inertia.mass'" in _load_error(p) and "one number" in _load_error(p)
+    p = _write_cfg(tmp_path, lambda d: d.__setitem__("effects", 42))
+    assert "'effects' = 42 must be a list" in _load_error(p)
+    p = _write_cfg(tmp_path, lambda d: d.__setitem__("effects", [{"name": "rolling_resistance",
+                                                                   "params": {"c_rr": "lots"}}]))
+    assert "'effects[0].params.c_rr' = 'lots' is not a number" in _load_error(p)
+    p = _write_cfg(tmp_path, lambda d: d.__setitem__("effects", ["rolling_resistance"]))
+    assert "'effects[0]'" in _load_error(p)
+
+
+def test_binary_file_tags_and_big_exponents(tmp_path):
+    p = tmp_path / "blob.yaml"
+    p.write_bytes(bytes(range(256)) * 8)
+    assert "not a text file" in _load_error(p)
+    p = _cfg_text(tmp_path, DEFAULT_CONFIG.read_text() + "\nx: !!python/object/apply:os.system ['true']\n")
+    msg = _load_error(p)
+    assert "tags are not allowed" in msg and "python/object/apply" in msg and "not valid YAML" not in msg
+    # 1e308 is a number (YAML 1.1 alone reads it as a string): out of this key's range, not "not a number"
+    text = DEFAULT_CONFIG.read_text().replace("stiffness_K: {value: 2.0e+11", "stiffness_K: {value: 1e308")
+    assert "1e308" in text
+    p = _cfg_text(tmp_path, text)
+    msg = _load_error(p)
+    assert "contact.stiffness_K" in msg and "out of range" in msg and "not a number" not in msg
+    p.write_text(text.replace("value: 1e308", "value: 1e3"))
+    assert load_config(p)["contact.stiffness_K"] == 1000.0

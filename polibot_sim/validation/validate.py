@@ -59,7 +59,7 @@ def model_effects(cfg: RobotConfig) -> list:
     for d in cfg.extra.get("effects", []) or []:
         try:
             out.append(effect_from_dict(d))
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise UserError(f"{cfg.path}: bad entry in 'effects': {d!r} ({exc})") from None
     return out
 
