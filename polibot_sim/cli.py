@@ -11,10 +11,98 @@ Bad input prints one line ``polibot-sim: error: ...`` and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import tempfile
 from pathlib import Path
 
 from .errors import UserError
+
+
+# -- argument checks: every bad value one line, exit 2, before any work ------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (argparse prints the usage first) and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"polibot-sim: error: {self.prog.removeprefix('polibot-sim').strip() or 'usage'}: {message}\n")
+
+
+def _number(text: str, what: str, lo: float | None = None, strict: bool = False, integer: bool = False):
+    try:
+        x = int(text) if integer else float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if integer else 'a number'}; "
+                                         f"expected {what}") from None
+    if not math.isfinite(x) or (lo is not None and (x <= lo if strict else x < lo)):
+        raise argparse.ArgumentTypeError(f"{text!r} is out of range; expected {what}")
+    return x
+
+
+def _cutoff(text: str) -> float:
+    return _number(text, "a bandwidth >= 0 Hz (0: raw data)", lo=0.0)
+
+
+def _seed(text: str) -> int:
+    return _number(text, "a seed >= 0", lo=0, integer=True)
+
+
+def _workers(text: str) -> int:
+    return _number(text, "at least 1 process", lo=1, integer=True)
+
+
+def _positive(text: str) -> float:
+    return _number(text, "a finite number > 0", lo=0.0, strict=True)
+
+
+def _finite(text: str) -> float:
+    return _number(text, "a finite number")
+
+
+def _effect_names(names: list[str] | None) -> list[str] | None:
+    """The --effect names, each known to the catalog and given once."""
+    if not names:
+        return names
+    from .effects import catalog
+    known = catalog()
+    seen: set[str] = set()
+    for n in names:
+        if n not in known:
+            raise UserError(f"--effect: unknown effect '{n}'; expected one of {', '.join(known)}")
+        if n in seen:
+            raise UserError(f"--effect {n} is given twice; give each effect once")
+        seen.add(n)
+    return list(names)
+
+
+OUTPUTS = {"json": "file", "report": "folder", "out": "folder", "save": "file", "xml": "file"}  # option -> kind
+
+
+def _check_writable(option: str, path: str, kind: str) -> None:
+    """Fail before the run, not after it, when an output path cannot be written: a file where a folder is
+    wanted or the other way round, a parent that is a file, a place nothing can be created in (/proc, a
+    read-only mount)."""
+    p = Path(path)
+    if kind == "file" and (p.is_dir() or str(path).endswith(("/", "\\"))):
+        raise UserError(f"--{option} {path}: is a folder; expected a file name")
+    if kind == "folder" and p.exists() and not p.is_dir():
+        raise UserError(f"--{option} {path}: is a file; expected a folder")
+    base = p if kind == "folder" else p.parent
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise UserError(f"--{option} {path}: {base} is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as exc:
+        raise UserError(f"--{option} {path}: cannot write in {base} ({exc.strerror or exc})") from None
+
+
+def _check_outputs(args) -> None:
+    for option, kind in OUTPUTS.items():
+        value = getattr(args, option, None)
+        if value:
+            _check_writable(option, value, kind)
 
 
 def _progress(desc: str, enabled: bool):
@@ -35,7 +123,7 @@ def _load_cfg(path):
 
 
 def cmd_scenario(args) -> int:
-    from .scenarios.report import plot_scenario, scenario_table, write_json
+    from .scenarios.report import plot_scenario, scenario_table, write_json, write_text_atomic
     from .scenarios.runner import CHALLENGING, SCENARIOS, get_scenario, run_scenario
 
     cfg = _load_cfg(args.config)
@@ -84,10 +172,8 @@ def cmd_scenario(args) -> int:
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         summary = out / "summary.md"
-        tmp = summary.with_name("summary.md.tmp")
-        tmp.write_text("# polibot_sim scenarios beside the paper (Tables V-VIII, Fig. 9)\n\n"
-                       + "\n\n".join(sections) + "\n")
-        tmp.replace(summary)
+        write_text_atomic(summary, "# polibot_sim scenarios beside the paper (Tables V-VIII, Fig. 9)\n\n"
+                          + "\n\n".join(sections) + "\n")
         print(f"\nwrote {summary}", file=sys.stderr)
     if args.json:
         write_json(all_json if len(all_json) > 1 else all_json[0], Path(args.json))
@@ -123,7 +209,8 @@ def cmd_model(args) -> int:
           + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in cm.items()))
     if args.xml:
         xml = build_xml(cfg, terrain, args.suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"])
-        Path(args.xml).write_text(xml)
+        from .scenarios.report import write_text_atomic
+        write_text_atomic(Path(args.xml), xml)
         print(f"wrote {args.xml}")
     return 0
 
@@ -160,7 +247,7 @@ def _report_run(v, history):
 
 def cmd_validate(args) -> int:
     from .validation.report import write_report
-    from .validation.validate import append_history, json_safe, validate_bag
+    from .validation.validate import append_history, history_record, json_safe, validate_bag
     from .scenarios.report import write_json
 
     cfg = _load_cfg(args.model)
@@ -169,31 +256,45 @@ def cmd_validate(args) -> int:
     print(f"{v.name}: E = {m['E']:.2f} %, E_p = {m['E_p']:.2f} %, E_psi = {m['E_psi_deg']:.2f} deg "
           f"(d_mea {m['d_mea_m']:.2f} m; {m['samples_used']} samples used, {m['samples_excluded_near_origin']} "
           f"within {m['ep_min_radius_m']:g} m of the origin left out)")
-    if "torque_rms_error_Nm" in m:
+    if "torque_rms_error_Nm" in m and "torque_rms_error_pct" in m:
         print(f"  summed motor torque (Eq. 11, straight driving): RMS error {m['torque_rms_error_Nm']:.4f} N m "
               f"({m['torque_rms_error_pct']:.1f} %)")
-    if "vertical_acc_rms_mea" in m:
+    if "vertical_acc_rms_mea" in m and "vertical_acc_rms_sim" in m:
         print(f"  vertical acceleration RMS: measured {m['vertical_acc_rms_mea']:.3f}, simulated "
               f"{m['vertical_acc_rms_sim']:.3f} m/s^2")
     print(f"  simulated {m['duration_s']:.1f} s in {m['sim_wall_s']:.2f} s "
           f"({m['duration_s'] / max(m['sim_wall_s'], 1e-9):.0f}x real time)")
     for line in v.notes:
         print(f"  bag: {line}")
-    if args.report:
+    if args.report:  # the report first: history.jsonl gets this run only once its report is written
         rd = Path(args.report)
-        hist = append_history(rd, v, str(args.model or "nominal"))
+        hist, rec = history_record(rd, v, str(args.model or "nominal"))
         write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
         print(f"wrote {rd / 'report.html'}", file=sys.stderr)
     if args.json:
         write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag),
                    "effects": m.get("effects", [])}), Path(args.json))
+    if args.report:
+        append_history(rd, rec)
     return 0
 
 
 def _cases(bags, terrain):
+    """The bags, read, each limited to its longest stretch of encoder data; the reader's word on what it
+    skipped (truncation, corrupt chunks, clocks, gaps) is printed for each."""
     from .bags import read_field_bag
     from .diagnosis.diagnose import BagCase
-    return [BagCase(Path(b).name, read_field_bag(b), terrain) for b in bags]
+    from .validation.validate import longest_encoder_stretch
+    cases = []
+    for b in bags:
+        fd, note = longest_encoder_stretch(read_field_bag(b))
+        for line in fd.summary():
+            if line.lstrip().startswith(("truncated:", "note:")):
+                print(f"  bag {Path(b).name}: {line.strip()}")
+        if note:
+            print(f"  bag {Path(b).name}: note: {note}")
+        cases.append(BagCase(Path(b).name, fd, terrain))
+    return cases
 
 
 def cmd_diagnose(args) -> int:
@@ -235,11 +336,13 @@ def cmd_diagnose(args) -> int:
 
 def cmd_fit(args) -> int:
     from .diagnosis.diagnose import fit_effects
+    from .scenarios.report import write_text_atomic
     from .validation.validate import model_effects
     import yaml
 
     cfg = _load_cfg(args.model)
     cases = _cases(args.bag, args.terrain)
+    checks = _cases(args.check, args.terrain) if args.check else []  # a bad --check bag fails before the fit
     base = model_effects(cfg)
     effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, args.effect, base)
     for k, v in params.items():
@@ -248,9 +351,9 @@ def cmd_fit(args) -> int:
         m = v.metrics
         print(f"{v.name}: E {m['E']:.2f} %, E_p {m['E_p']:.2f} %, E_psi {m['E_psi_deg']:.2f} deg"
               + (f", torque {m['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in m else ""))
-    if args.check:
+    if checks:
         from .validation.validate import validate_data
-        for c in _cases(args.check, args.terrain):
+        for c in checks:
             b = validate_data(c.fd, cfg, base, name=c.name, terrain=c.terrain).metrics
             f = validate_data(c.fd, cfg, base + effs, name=c.name, terrain=c.terrain).metrics
             print(f"check on {c.name} (not fitted): " + ", ".join(
@@ -259,12 +362,9 @@ def cmd_fit(args) -> int:
     keep = [e for e in base if e.name not in {x.name for x in effs}]
     doc["effects"] = [e.as_dict() for e in keep + effs]
     out = Path(args.save)
-    tmp = out.with_name(out.name + ".tmp")
-    out.parent.mkdir(parents=True, exist_ok=True)
     header = (f"# polibot_sim model config written by `polibot-sim fit` from {', '.join(args.bag)}\n"
               f"# effects fitted: {', '.join(args.effect)}\n")
-    tmp.write_text(header + yaml.safe_dump(doc, sort_keys=False))
-    tmp.replace(out)
+    write_text_atomic(out, header + yaml.safe_dump(doc, sort_keys=False))
     print(f"wrote {out}")
     return 0
 
@@ -279,7 +379,7 @@ def cmd_effects(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="polibot-sim", description="POLIBOT digital twin")
+    p = _Parser(prog="polibot-sim", description="POLIBOT digital twin")
     p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
     p.add_argument("--version", action="version", version="polibot-sim 0.1.0")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -287,15 +387,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("name", nargs="?", help="bump, bump_0.25, ditch, step, iso, strips_0.1, strips_0.2, flat")
     s.add_argument("--all", action="store_true", help="every scenario, both suspension states, one summary")
     s.add_argument("--suspension", choices=("locked", "unlocked", "both"), default="both")
-    s.add_argument("--speed", type=float, default=None, help="override the scenario speed (m/s)")
-    s.add_argument("--cutoff", type=float, default=30.0, help="acceleration measurement bandwidth, Hz (0: raw)")
+    s.add_argument("--speed", type=_finite, default=None, help="override the scenario speed (m/s)")
+    s.add_argument("--cutoff", type=_cutoff, default=30.0, help="acceleration measurement bandwidth, Hz (0: raw)")
     s.add_argument("--out", default=None, help="folder for PNG plots and summary.md")
     s.add_argument("--json", default=None, help="write the numbers as JSON")
     s.add_argument("--no-plots", action="store_true")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.set_defaults(func=cmd_scenario)
     s = sub.add_parser("static", help="virtual static tests of paper 3.1 (Tables II-III)")
-    s.add_argument("--alpha", type=float, default=15.0, help="tilt angle of the z_G test, deg")
+    s.add_argument("--alpha", type=_finite, default=15.0, help="tilt angle of the z_G test, deg")
     s.add_argument("--json", default=None)
     s.set_defaults(func=cmd_static)
     s = sub.add_parser("model", help="build the model and print its facts (contact mapping, tension)")
@@ -315,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", default=None)
     s.add_argument("--terrain", default=None)
     s.add_argument("--effect", action="append", default=None, help="only these effects")
-    s.add_argument("--workers", type=int, default=2, help="parallel processes for the candidate fits")
+    s.add_argument("--workers", type=_workers, default=2, help="parallel processes for the candidate fits")
     s.add_argument("--report", default=None)
     s.add_argument("--json", default=None)
     s.set_defaults(func=cmd_diagnose)
@@ -332,8 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("terrain", help="build a terrain and print its facts (e.g. the ISO profile RMS)")
     s.add_argument("name")
     s.add_argument("--iso-class", default=None)
-    s.add_argument("--seed", type=int, default=None)
-    s.add_argument("--length", type=float, default=None)
+    s.add_argument("--seed", type=_seed, default=None)
+    s.add_argument("--length", type=_positive, default=None)
     s.set_defaults(func=cmd_terrain)
     return p
 
@@ -342,9 +442,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_outputs(args)
+        if hasattr(args, "effect"):
+            args.effect = _effect_names(args.effect)
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"polibot-sim: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output that failed after all (a full disk): one line, nothing half-written
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"polibot-sim: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("polibot-sim: interrupted", file=sys.stderr)

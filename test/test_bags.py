@@ -574,3 +574,72 @@ def test_bulk_decoding_of_joint_states_without_effort(tmp_path, storage, monkeyp
     for name in ("t", "position", "velocity", "effort"):
         np.testing.assert_array_equal(getattr(fast.joints, name), getattr(slow.joints, name))
     assert np.isnan(fast.joints.effort).all() and np.isfinite(fast.joints.velocity).all()
+
+
+# -- impossible values and clocks (issue 14, causes 1-3) -------------------------------------------------
+@pytest.mark.parametrize("storage", STORAGES)
+def test_impossible_values_are_dropped_and_counted(tmp_path, storage):
+    """What no working sensor reports -- a quaternion of norm 3e215, 2e124 m/s^2, a sprocket angle of
+    1e300 rad or one that jumps 186 rad in 20 ms, a fix 5000 km off -- is dropped and counted like NaN;
+    every plausible sample around it is used."""
+    def extra(w):
+        w.imu(0.505, (2.9e215, 0.0, 0.0, 1.0), gyro(0.5), acc(0.5))
+        w.imu(0.515, quat(0.5), gyro(0.5), (2e124, 0.0, 9.81))
+        w.imu(0.525, (0.5, 0.5, 0.5, 0.5), gyro(0.5), acc(0.5))  # a unit quaternion: kept
+        w.joint_state(0.51, JOINTS, [1e300, 0.0], [0, 0], [0, 0])
+        w.joint_state(0.73, JOINTS, [2 * 0.73 + 186.0, 3 * 0.73], [2.0, 3.0], [1.5, -1.5])
+        w.fix("/gps/fix", 0.55, 89.9, 7.5, 200.0)
+        w.fix("/gps/fix", 0.65, 95.0, 7.5, 200.0)
+
+    path = write_run(tmp_path / "run", storage, 2.0, extra=extra)
+    fd = read_field_bag(path)
+    rep = fd.report["topics"]
+    assert rep["/imu/data"]["dropped"] == {"not_unit_quaternion": 1, "beyond_imu_range": 1}
+    assert rep["/joint_states"]["dropped"] == {"impossible_value": 1, "impossible_jump": 1}
+    assert rep["/gps/fix"]["dropped"] == {"impossible_speed": 1, "off_the_globe": 1}
+    assert len(fd.imu) == 200 + 1 and len(fd.joints) == 100 and len(fd.gps) == 20
+    np.testing.assert_allclose(fd.joints.position[:, 0], 2 * fd.joints.t)  # only the written path is left
+    assert np.all(np.abs(fd.gps.lat - 44.9) < 1e-3)
+    text = "\n".join(fd.summary())
+    assert "dropped 1 not unit quaternion, 1 beyond imu range" in text and "1 impossible jump" in text
+
+
+def test_fast_but_possible_motion_is_kept(tmp_path):
+    """The jump test is against the motor's speed: sprockets turning at 25 rad/s (above the robot's
+    13.9 rad/s no-load speed, below the 30 rad/s bound), wrapped to +-pi as some drivers publish them,
+    keep every sample."""
+    with FieldBagWriter(tmp_path / "fast") as w:
+        for k in range(100):
+            t = k / 50
+            a = math.remainder(25.0 * t, 2 * math.pi)
+            w.joint_state(t, JOINTS, [a, -a], [25.0, -25.0], [0.0, 0.0])
+            w.fix("/gps/fix", t, 44.9 + 1e-5 * t, 7.5, 200.0)
+    fd = read_field_bag(tmp_path / "fast")
+    assert len(fd.joints) == 100 and fd.report["topics"]["/joint_states"]["dropped"] == {}
+
+
+def test_topics_on_another_clock_are_put_on_one(tmp_path):
+    """IMU stamps in epoch time while the rest start at 0: found, said, and moved onto the joint states'
+    clock through the recording times."""
+    def extra(w):
+        for t in times("imu", 2.0):
+            w.imu(1.7e9 + t, quat(t), gyro(t), acc(t), t_record=t)
+
+    path = write_run(tmp_path / "run", "mcap", 2.0, omit=("imu",), extra=extra)
+    fd = read_field_bag(path)
+    note = next(n for n in fd.report["notes"] if "another" in n or "stamped on" in n)
+    assert "/imu/data is stamped on epoch time (from 2023-11-14T22:13:20Z)" in note
+    assert "/joint_states on a clock from 0.020 s" in note or "/joint_states on a clock from 0.000 s" in note
+    np.testing.assert_allclose(fd.imu.t, times("imu", 2.0), atol=1e-6)
+    assert fd.imu.t[0] < fd.joints.t[-1] and fd.joints.t[0] < fd.imu.t[-1]
+
+
+def test_another_clock_that_cannot_be_aligned_is_refused(tmp_path):
+    def extra(w):
+        for t in times("imu", 2.0):
+            w.imu(1.7e9 + t, quat(t), gyro(t), acc(t), t_record=3.0 * t)  # recording times drift from the stamps
+
+    path = write_run(tmp_path / "run", "mcap", 2.0, omit=("imu",), extra=extra)
+    with pytest.raises(BagError, match=r"/imu/data is stamped on epoch time.*cannot put it on one clock") as err:
+        read_field_bag(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)

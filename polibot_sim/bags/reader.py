@@ -31,6 +31,7 @@ bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix o
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 import sqlite3
@@ -41,6 +42,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import UserError
+from . import checks
 from .mcap_read import McapScan
 
 STREAM_TOPICS: dict[str, str] = {  # FieldData attribute -> default topic (interface.md)
@@ -530,6 +532,15 @@ class FieldData:
     def duration(self) -> float:
         return self.t1 - self.t0
 
+    def between(self, t0: float, t1: float) -> "FieldData":
+        """A copy holding only the samples with t0 <= t <= t1 (a stream left empty becomes None)."""
+        out = dataclasses.replace(self, report=self.report, meta=self.meta)
+        for name, s in self.streams().items():
+            keep = (s.t >= t0) & (s.t <= t1)
+            cut = {f.name: getattr(s, f.name)[keep] for f in dataclasses.fields(s)}
+            setattr(out, name, type(s)(**cut) if keep.any() else None)
+        return out
+
     def summary(self) -> list[str]:
         """Human-readable lines: the bag, then one line per expected topic, then what else was unusual."""
         r, m = self.report, self.meta
@@ -588,7 +599,6 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     raw: dict[str, tuple[list, list, list]] = {s: ([], [], []) for s in names}  # header ns, rec ns, values
     reps: dict[str, dict] = {}
     counts: dict[str, int] = {}
-    offsets: list[int] = []
     pending: dict[str, tuple[list, list, list]] = {}  # stream -> (msgtypes, recording ns, CDR bytes)
     for topic, msgtype, stamp, data in src.messages():
         counts[topic] = counts.get(topic, 0) + 1
@@ -611,13 +621,11 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
             continue
         hs, rs, vs = raw[stream]
         for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep):
-            if h:
-                offsets.append(stamp - h)
             hs.append(h)
             rs.append(stamp)
             vs.append(vals)
 
-    offset = int(np.median(np.array(offsets, dtype=np.int64))) if offsets else 0
+    offset, shifts, clock_notes = _clocks(raw, names, reps, src.path)
     out = FieldData(path=str(src.path))
     for stream, topic in names.items():
         rep = reps.get(topic)
@@ -627,7 +635,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         if rep.get("ignored") or not vs:
             continue
         h = np.array(hs, dtype=np.int64)
-        t_ns = np.where(h != 0, h, np.array(rs, dtype=np.int64) - offset)
+        t_ns = np.where(h != 0, h + shifts.get(stream, 0), np.array(rs, dtype=np.int64) - offset)
         rep["header_zero"] = int(np.count_nonzero(h == 0)) if _has_header(rep["type"]) else 0
         rep["out_of_order"] = int(np.count_nonzero(np.diff(t_ns) < 0))
         order = np.argsort(t_ns, kind="stable")
@@ -636,19 +644,15 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         keep[1:] = t_ns[1:] != t_ns[:-1]
         if (dups := int(np.count_nonzero(~keep))):
             rep["dropped"]["duplicate"] = dups
-        t_ns, v = t_ns[keep], v[keep]
-        t = t_ns.astype(np.float64) * 1e-9
+        t = t_ns[keep].astype(np.float64) * 1e-9
+        v = v[keep]
+        ok = ~checks.implausible(stream, t, v, rep["dropped"])
+        t, v = t[ok], v[ok]
         rep["used"] = len(t)
+        if not len(t):
+            continue
         rep["t0"], rep["t1"] = float(t[0]), float(t[-1])
-        if len(t) > 1:
-            dt = np.diff(t)
-            k = int(np.argmax(dt))
-            med = float(np.median(dt))
-            rep["largest_gap_s"], rep["largest_gap_at_s"] = float(dt[k]), float(t[k])
-            rep["rate_hz"] = 1.0 / med if med > 0 else None
-            rep["gaps"] = int(np.count_nonzero(dt > GAP_FACTOR * med)) if len(t) > 2 else 0
-        else:
-            rep["largest_gap_s"], rep["largest_gap_at_s"], rep["rate_hz"], rep["gaps"] = None, None, None, 0
+        _gaps(rep, t)
         setattr(out, stream, _build(stream, t, v))
 
     for stream, topic in names.items():
@@ -658,7 +662,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
             else:
                 reps[topic] = {"stream": stream, "absent": True}
     other = {k: n for k, n in sorted(counts.items()) if k not in by_topic}
-    notes = list(src.notes)
+    notes = list(src.notes) + clock_notes
     for topic, n in src.index_counts.items():
         if counts.get(topic, 0) < n:
             notes.append(f"{topic}: {counts.get(topic, 0)} of the {n} messages the index lists were readable")
@@ -688,6 +692,60 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     }
     _require(out, names, reps, require)
     return out
+
+
+def _gaps(rep: dict, t: np.ndarray) -> None:
+    """The stream's rate, its largest gap and the number of gaps longer than GAP_FACTOR periods, into *rep*."""
+    if len(t) > 1:
+        dt = np.diff(t)
+        k = int(np.argmax(dt))
+        med = float(np.median(dt))
+        rep["largest_gap_s"], rep["largest_gap_at_s"] = float(dt[k]), float(t[k])
+        rep["rate_hz"] = 1.0 / med if med > 0 else None
+        rep["gaps"] = int(np.count_nonzero(dt > GAP_FACTOR * med)) if len(t) > 2 else 0
+    else:
+        rep["largest_gap_s"], rep["largest_gap_at_s"], rep["rate_hz"], rep["gaps"] = None, None, None, 0
+
+
+CLOCK_REFERENCE = ("joints", "gps", "imu", "gps_aux", "battery", "currents", "pwm", "cmd_vel")
+
+
+def _clocks(raw: dict, names: dict, reps: dict, path) -> tuple[int, dict[str, int], list[str]]:
+    """(the reference clock offset, ns; stream -> shift onto the reference clock, ns; notes).
+
+    The reference is the first header-stamped stream of :data:`CLOCK_REFERENCE`; its offset (recording time
+    - header stamp) maps the messages without a stamp.  A stream whose offset differs by more than
+    ``checks.CLOCK_TOL_S`` is on another clock: it is moved onto the reference clock through the recording
+    times, or the bag is refused (:class:`BagError`) when its recording times do not follow its stamps."""
+    offs = {}
+    for stream in CLOCK_REFERENCE:
+        hs, rs, _vs = raw.get(stream, ([], [], []))
+        rep = reps.get(names.get(stream))
+        if hs and rep is not None and not rep.get("ignored"):
+            o = checks.stream_offset(np.array(hs, dtype=np.int64), np.array(rs, dtype=np.int64))
+            if o is not None:
+                offs[stream] = o
+    if not offs:
+        return 0, {}, []
+    ref = next(s for s in CLOCK_REFERENCE if s in offs)
+    ref_off = offs[ref][0]
+    tol = int(checks.CLOCK_TOL_S * 1e9)
+    shifts, notes = {}, []
+    for stream, (off, spread) in offs.items():
+        if abs(off - ref_off) <= tol:
+            continue
+        h0 = next(x for x in raw[stream][0] if x) * 1e-9
+        hr = next(x for x in raw[ref][0] if x) * 1e-9
+        what = (f"{names[stream]} is stamped on {checks.describe_clock(h0)}, {names[ref]} on "
+                f"{checks.describe_clock(hr)}")
+        if spread > tol:
+            raise BagError(f"{path}: {what}, and the recording times of {names[stream]} drift from its stamps by "
+                           f"{spread * 1e-9:.3g} s, so they cannot put it on one clock with {names[ref]}; "
+                           "re-stamp the topic or leave it out")
+        shifts[stream] = off - ref_off
+        notes.append(f"{what}: {names[stream]} moved onto the clock of {names[ref]} through the recording "
+                     f"times (by {(off - ref_off) * 1e-9:+.6g} s)")
+    return ref_off, shifts, notes
 
 
 # the IMU fields read in bulk (joint fields depend on the joint names; see _decode_bulk, which also holds

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -95,14 +96,25 @@ def plot_scenario(results: dict[str, ScenarioResult], path: Path) -> Path:
     return path
 
 
-def write_json(obj, path: Path) -> None:
-    """Write JSON atomically (nothing half-written on failure)."""
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a text file atomically: a temporary file beside *path*, renamed into place; on a failure (a
+    full disk) the temporary is removed and nothing is left half-written."""
     path = Path(path)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=float))
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json(obj, path: Path) -> None:
+    """Write JSON atomically (nothing half-written on failure)."""
+    write_text_atomic(path, json.dumps(obj, indent=2, default=float))
 
 
 def static_table(res) -> str:

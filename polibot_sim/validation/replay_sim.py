@@ -45,8 +45,9 @@ def terrain_for_bag(name: str) -> tuple[str, dict]:
 
 def initial_state(fd, t0: float) -> tuple[float, np.ndarray]:
     """Heading (rad, ENU) from the IMU at t0 and the first valid fix time."""
-    q = fd.imu.quat
-    i = int(np.clip(np.searchsorted(fd.imu.t, t0), 0, len(fd.imu.t) - 1))
+    given = np.flatnonzero(np.isfinite(fd.imu.quat).all(axis=1))  # samples with an orientation
+    t, q = fd.imu.t[given], fd.imu.quat[given]
+    i = int(np.clip(np.searchsorted(t, t0), 0, len(t) - 1))
     return float(yaw_from_quat(q[i])), q[i]
 
 

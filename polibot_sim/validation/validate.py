@@ -29,6 +29,30 @@ def on_obstacles(terrain: str) -> bool:
     """Whether a terrain is one of the obstacle courses (strips, bump, ditch, step, ISO roughness)."""
     return str(terrain).startswith(OBSTACLE_TERRAINS)
 EP_MIN_RADIUS = 1.0  # m: E_p leaves out samples closer to the origin than this (GNSS noise ~1.5 cm is 1.5 %)
+# s: the drive comes from the encoder angles, interpolated between samples; across a gap longer than this (25
+# periods at 50 Hz) the interpolation would invent how the tracks turned, so the validation keeps to the
+# longest stretch of encoder data without one
+ENCODER_GAP_S = 0.5
+
+
+def longest_encoder_stretch(fd):
+    """(fd, note): the bag's data limited to the longest stretch of its encoder stream without a gap longer
+    than :data:`ENCODER_GAP_S`, and a line saying what was left out (None when nothing was)."""
+    if fd.joints is None or len(fd.joints.t) < 2:
+        return fd, None
+    t = fd.joints.t
+    gaps = np.flatnonzero(np.diff(t) > ENCODER_GAP_S)
+    if not len(gaps):
+        return fd, None
+    bounds = np.concatenate([[0], gaps + 1, [len(t)]])
+    spans = t[bounds[1:] - 1] - t[bounds[:-1]]
+    k = int(np.argmax(spans))
+    ta, tb = float(t[bounds[k]]), float(t[bounds[k + 1] - 1])
+    big = int(gaps[np.argmax(np.diff(t)[gaps])])
+    note = (f"the encoder stream has {len(gaps)} gap(s) longer than {ENCODER_GAP_S:g} s (the largest "
+            f"{t[big + 1] - t[big]:.3g} s at t={t[big]:.3f}); validated {ta:.3f}..{tb:.3f} s, the longest stretch "
+            f"without one ({float(t[-1] - t[0]) - (tb - ta):.1f} s left out, not interpolated across)")
+    return fd.between(ta, tb), note
 
 
 @dataclass
@@ -70,10 +94,18 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     effects = model_effects(cfg) if effects is None else list(effects)
     if fd.gps is None or len(fd.gps.t) < 2:
         raise UserError(f"{name or 'bag'}: fewer than two valid GNSS fixes; cannot validate positions")
-    if fd.imu is None or len(fd.imu.t) < 2:
+    if fd.imu is None or np.count_nonzero(np.isfinite(fd.imu.quat).all(axis=1)) < 2:
         raise UserError(f"{name or 'bag'}: no usable IMU orientation; the initial heading comes from the IMU")
-    origin = (float(fd.gps.lat[0]), float(fd.gps.lon[0]), float(fd.gps.alt[0]))
-    r_mea = M.geodetic_to_enu(fd.gps.lat, fd.gps.lon, fd.gps.alt, origin)[:, :2]
+    if fd.joints is None or len(fd.joints.t) < 2:
+        raise UserError(f"{name or 'bag'}: fewer than two usable joint states; the drive comes from the encoders")
+    # a fix without an altitude (NaN: not provided) still has a horizontal position: E, E_p are horizontal
+    known = np.isfinite(fd.gps.alt)
+    alt = np.where(known, fd.gps.alt, float(np.median(fd.gps.alt[known])) if known.any() else 0.0)
+    origin = (float(fd.gps.lat[0]), float(fd.gps.lon[0]), float(alt[0]))
+    r_mea = M.geodetic_to_enu(fd.gps.lat, fd.gps.lon, alt, origin)[:, :2]
+    if not M.path_length(r_mea) > 0.0:  # before simulating: nothing to compare with
+        raise UserError(f"{name or 'bag'}: the measured path has no length (all {len(r_mea)} fixes at one place); "
+                        "E and E_p need a run that moves")
     if sim is None:
         sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
     terr = terrain or terrain_for_bag(name)[0]
@@ -82,15 +114,24 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     tg, r_mea = tg[keep], r_mea[keep]
     r_sim = np.stack([np.interp(tg, sim.t, sim.gps[:, i]) for i in range(2)], axis=1)
     ti = fd.imu.t
-    ki = (ti >= sim.t[0]) & (ti <= sim.t[-1])
+    ki = (ti >= sim.t[0]) & (ti <= sim.t[-1]) & np.isfinite(fd.imu.quat).all(axis=1)  # heading where given
     ti = ti[ki]
     psi_mea = np.unwrap(M.yaw_from_quat(fd.imu.quat[ki]))
     psi_sim = np.interp(ti, sim.t, sim.yaw)
     # d_mea: length of the measured path, smoothed over 1 s so GNSS noise does not add length
     d_mea = M.path_length(_smooth(tg, r_mea, 1.0))
+    if not d_mea > 0.0:
+        raise UserError(f"{name or 'bag'}: the measured path has no length (d_mea = {d_mea:g} m over {len(tg)} fixes: "
+                        "every fix at the same place); E and E_p need a run that moves")
     E = M.final_error_E(r_mea, r_sim, d_mea)
     Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
+    if n_used == 0:
+        raise UserError(f"{name or 'bag'}: no fix is {EP_MIN_RADIUS:g} m or more from the first one (the path is "
+                        f"{d_mea:.3g} m long); E_p is undefined for a run that short")
     Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
+    for key, val in (("E", E), ("E_p", Ep), ("E_psi", Epsi)):
+        if not math.isfinite(val):
+            raise UserError(f"{name or 'bag'}: {key} comes out {val} (not finite); the bag's data cannot give it")
     # manoeuvre phases from the measured yaw rate (IMU gyro z) and the measured speed (GNSS)
     yaw_rate = np.interp(tg, fd.imu.t, fd.imu.gyro[:, 2])
     speed = M.speed_from_positions(tg, r_mea)
@@ -176,6 +217,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"] - metrics["vertical_acc_rms_mea"]) \
             / metrics["vertical_acc_rms_mea"]
         v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
+    for k in [k for k, x in metrics.items() if isinstance(x, float) and not math.isfinite(x)]:
+        v.notes.append(f"note: {k} left out: it comes out {metrics.pop(k)} from this bag's data")
     return v
 
 
@@ -242,8 +285,9 @@ def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: st
         # MuJoCo's C code crashes at finalisation; the wait is the static analysis, about 0.2 s
         warm.join()
     name = Path(path).name
+    fd, note = longest_encoder_stretch(fd)
     v = validate_data(fd, cfg, effects, name=name, terrain=terrain)
-    v.notes = list(fd.summary()) if hasattr(fd, "summary") else []
+    v.notes = list(fd.summary()) + ([f"note: {note}"] if note else []) + v.notes
     return v
 
 
@@ -255,26 +299,32 @@ def _quietly(fn, *args) -> None:
         pass
 
 
-def append_history(report_dir: Path, v: Validation, model: str) -> list[dict]:
-    """Append this run's metrics to ``history.jsonl`` beside the report; return the whole history."""
-    report_dir.mkdir(parents=True, exist_ok=True)
-    h = report_dir / "history.jsonl"
+def history_record(report_dir: Path, v: Validation, model: str) -> tuple[list[dict], dict]:
+    """This run's record for ``history.jsonl`` beside the report, and the history with it (nothing written)."""
+    h = Path(report_dir) / "history.jsonl"
     rec = {"bag": v.name, "model": model, "revision": None,
            **{k: v.metrics.get(k) for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct",
                                               "vertical_acc_rms_error_pct")},
            "effects": v.metrics.get("effects", [])}
     hist = []
-    if h.exists():
-        for line in h.read_text().splitlines():
+    if h.is_file():
+        for line in h.read_text(errors="replace").splitlines():
             try:
                 hist.append(json.loads(line))
             except json.JSONDecodeError:
                 continue
     rec["revision"] = len(hist)
     hist.append(rec)
-    with h.open("a") as f:
-        f.write(json.dumps(rec, default=float) + "\n")
-    return hist
+    return hist, rec
+
+
+def append_history(report_dir: Path, rec: dict) -> None:
+    """Append a run's record (from :func:`history_record`) to ``history.jsonl``; call it once the run's
+    outputs are written, so a failed report leaves the history as it was."""
+    report_dir = Path(report_dir)
+    report_dir.mkdir(parents=True, exist_ok=True)
+    with (report_dir / "history.jsonl").open("a") as f:
+        f.write(json.dumps(json_safe(rec), default=float) + "\n")
 
 
 def json_safe(o):
