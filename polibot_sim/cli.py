@@ -450,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"polibot-sim: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # an output that failed after all (a full disk): one line, nothing half-written
-        where = f"{exc.filename}: " if exc.filename else ""
+        where = f"{exc.filename}: " if exc.filename else "an output could not be written: "
         print(f"polibot-sim: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -150,3 +150,78 @@ def test_binary_file_tags_and_big_exponents(tmp_path):
     assert "contact.stiffness_K" in msg and "out of range" in msg and "not a number" not in msg
     p.write_text(text.replace("value: 1e308", "value: 1e3"))
     assert load_config(p)["contact.stiffness_K"] == 1000.0
+
+
+# -- CLI arguments and output paths (issue 14, causes 5 and 7) ---------------------------------------------
+BAG = str(ROOT / "bags" / "asphalt_turns")
+
+
+def _main(args, capsys):
+    """main() in this process: (exit status, stdout, stderr); argparse's own errors exit through SystemExit."""
+    try:
+        rc = main(args)
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["fit", BAG, "--effect", "warp_drive", "--save", "{tmp}/f.yaml"], "unknown effect 'warp_drive'"),
+    (["diagnose", BAG, "--effect", "warp_drive"], "unknown effect 'warp_drive'"),
+    (["terrain", "iso", "--seed", "-1"], "'-1' is out of range; expected a seed >= 0"),
+    (["terrain", "iso", "--length", "nan"], "'nan' is out of range"),
+    (["scenario", "bump", "--cutoff", "nan"], "--cutoff: 'nan' is out of range; expected a bandwidth >= 0 Hz"),
+    (["scenario", "bump", "--cutoff", "-5"], "--cutoff: '-5' is out of range"),
+    (["scenario", "bump", "--speed", "inf"], "--speed: 'inf' is out of range"),
+    (["fit", BAG, "--effect", "rolling_resistance", "--effect", "rolling_resistance", "--save", "{tmp}/f.yaml"],
+     "--effect rolling_resistance is given twice"),
+    (["diagnose", BAG, "--workers", "0"], "--workers: '0' is out of range; expected at least 1 process"),
+    (["diagnose", BAG, "--workers", "-3"], "--workers: '-3' is out of range"),
+    (["fit", BAG, "--effect", "rolling_resistance", "--save", "{tmp}/f.yaml", "--check", "{tmp}/MISSING"],
+     "MISSING: no such bag"),
+    (["scenario"], "give a NAME or --all"),
+    (["validate"], "the following arguments are required: bag"),
+])
+def test_bad_cli_arguments_one_line_exit_2_before_any_work(tmp_path, capsys, args, expected):
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    rc, out, err = _main(args, capsys)
+    assert rc == 2 and expected in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "=" not in out and "E " not in out  # no fit, no validation ran before the error
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, target", [
+    ("--json", "{tmp}"),  # a folder where a file is wanted
+    ("--json", "/proc/polibot_out.json"),  # a place nothing can be created in
+    ("--report", "{tmp}/file.txt"),  # a file where a folder is wanted
+    ("--report", "{tmp}/file.txt/sub"),  # under a file
+    ("--json", "/proc/1/nope/out.json"),
+])
+def test_unwritable_outputs_fail_before_the_run(tmp_path, capsys, option, target):
+    (tmp_path / "file.txt").write_text("x")
+    target = target.replace("{tmp}", str(tmp_path))
+    rc, out, err = _main(["validate", BAG, option, target], capsys)
+    assert rc == 2 and option in err and target in err, err
+    assert len(err.strip().splitlines()) == 1 and out == ""  # nothing validated
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
+
+
+def test_a_failed_report_leaves_no_temporary_and_no_history(tmp_path):
+    """A disk that fills during the report (a file-size limit in the child: writes past 64 kB fail with
+    EFBIG, as on a full disk): one line, exit 2, no *.tmp, and history.jsonl not appended."""
+    from fuzzbags import moving_bag
+    bag = moving_bag(tmp_path / "run", T=2.5)
+    rep, js = tmp_path / "rep", tmp_path / "out.json"
+    code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536)); "
+            "from polibot_sim.cli import main; sys.exit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, "validate", str(bag), "--report", str(rep), "--json", str(js)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr and "polibot-sim: error:" in lines[0]
+    assert not (rep / "history.jsonl").exists() and not (rep / "report.html").exists() and not js.exists()
+    left = [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp") or "tmp" in p.name]
+    assert left == []
