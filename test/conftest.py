@@ -1,5 +1,6 @@
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: long-running test (builds, subprocesses); deselect with -m 'not slow'")
+    config.addinivalue_line("markers", "fuzz: generated hostile inputs (test_fuzz_inputs.py); run with -m fuzz")
 
 
 def ros_domain(base: int) -> int:

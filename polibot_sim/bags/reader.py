@@ -734,14 +734,15 @@ def _clocks(raw: dict, names: dict, reps: dict, path) -> tuple[int, dict[str, in
     for stream, (off, spread) in offs.items():
         if abs(off - ref_off) <= tol:
             continue
+        spread = max(spread, offs[ref][1])  # the mapping goes through both streams' recording times
         h0 = next(x for x in raw[stream][0] if x) * 1e-9
         hr = next(x for x in raw[ref][0] if x) * 1e-9
         what = (f"{names[stream]} is stamped on {checks.describe_clock(h0)}, {names[ref]} on "
                 f"{checks.describe_clock(hr)}")
         if spread > tol:
-            raise BagError(f"{path}: {what}, and the recording times of {names[stream]} drift from its stamps by "
-                           f"{spread * 1e-9:.3g} s, so they cannot put it on one clock with {names[ref]}; "
-                           "re-stamp the topic or leave it out")
+            raise BagError(f"{path}: {what}, and the recording times drift from the stamps by {spread * 1e-9:.3g} s, "
+                           f"so they cannot put {names[stream]} on one clock with {names[ref]}; re-stamp the topic "
+                           "or leave it out")
         shifts[stream] = off - ref_off
         notes.append(f"{what}: {names[stream]} moved onto the clock of {names[ref]} through the recording "
                      f"times (by {(off - ref_off) * 1e-9:+.6g} s)")

@@ -188,7 +188,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         T_sim = M.torque_from_battery(C_s - c0_s, V_s, w_sim, cfg["drive.efficiency"], omega_min=0.3 * G_)
         T_shaft = np.interp(tb, sim.t, sim.torque_motor)
         ph_b = M.manoeuvre_phases(tb, np.interp(tb, fd.imu.t, fd.imu.gyro[:, 2]), np.interp(tb, tg, speed))
-        straight = ph_b == "straight"
+        # straight driving with both estimates defined (Eq. 11 is NaN below its speed guard)
+        straight = (ph_b == "straight") & np.isfinite(T_est) & np.isfinite(T_sim)
         if straight.sum() > 5:
             rms_nm, rms_pct = M.torque_rms_error(T_est[straight], T_sim[straight])
             metrics["torque_rms_error_Nm"] = rms_nm
