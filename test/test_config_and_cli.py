@@ -105,7 +105,8 @@ def _load_error(p) -> str:
 
 def test_unknown_key_and_unknown_leaf_field_are_errors(tmp_path):
     text = DEFAULT_CONFIG.read_text()
-    p = _cfg_text(tmp_path, text.replace("inertia:\n", "inertia:\n  mas: {value: 97.0, unit: kg, source: assumed}\n", 1))
+    mas = "inertia:\n  mas: {value: 97.0, unit: kg, source: assumed}\n"
+    p = _cfg_text(tmp_path, text.replace("inertia:\n", mas, 1))
     assert "unknown config key 'inertia.mas'" in _load_error(p) and "did you mean 'inertia.mass'" in _load_error(p)
     p = _write_cfg(tmp_path, lambda d: d["drive"]["gear_ratio"].__setitem__("note", "x"))
     msg = _load_error(p)
@@ -116,7 +117,8 @@ def test_unknown_key_and_unknown_leaf_field_are_errors(tmp_path):
 
 def test_duplicate_key_is_an_error_not_the_last_value(tmp_path):
     text = DEFAULT_CONFIG.read_text()
-    p = _cfg_text(tmp_path, text.replace("inertia:\n", "inertia:\n  mass: {value: 50.0, unit: kg, source: assumed}\n", 1))
+    again = "inertia:\n  mass: {value: 50.0, unit: kg, source: assumed}\n"
+    p = _cfg_text(tmp_path, text.replace("inertia:\n", again, 1))
     msg = _load_error(p)
     assert "'mass' is given twice" in msg and "lines" in msg
 

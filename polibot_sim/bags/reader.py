@@ -9,6 +9,9 @@ Real bags are untidy, so the reader uses what is usable and says what it skipped
   a BatteryState current of NaN (the message's "not measured"), an empty JointState velocity or
   effort array;
 * a GPS fix with ``status.status == -1`` (no fix) is dropped and counted (``no_fix``);
+* a sample no working sensor can produce (a non-unit quaternion, beyond the IMU's range, a sprocket angle
+  or a fix that jumps faster than the motor or any vehicle could move, a value off the globe) is dropped
+  and counted by its reason (:mod:`.checks`);
 * samples are sorted by time (a stable sort; the number of stamps that went backwards is reported as
   ``out_of_order``) and a sample with the same stamp as the previous one is dropped (``duplicate``);
 * the largest gap between consecutive samples is reported per stream, with the number of gaps longer
@@ -21,9 +24,11 @@ Real bags are untidy, so the reader uses what is usable and says what it skipped
 Times: ``t`` is the header stamp, in seconds.  A message without a header (``Float32MultiArray``,
 ``Twist``), or whose header stamp is zero, takes its recording timestamp, shifted onto the header time
 base by the bag's clock offset: the median of (recording time - header stamp) over the header-stamped
-messages (zero when there are none).  For a real robot's bag the offset is the small transport latency;
+messages of the reference stream (the joint states; else the fixes, then the IMU; zero when there are none).  For a real robot's bag the offset is the small transport latency;
 for the simulator's bags (:mod:`polibot_sim.bags.writer`) it is the writer's fixed epoch offset, so the
-times come out as simulation seconds.
+times come out as simulation seconds.  The offset is taken per stream too: a stream whose offset differs
+from the reference's by more than a second is on another clock, named in a note and moved onto the
+reference clock through the recording times (or the bag is refused when those do not follow its stamps).
 
 What makes the bag unusable raises :class:`BagError`, one line naming the file: a path that is not a
 bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix on ``/gps/fix``.

@@ -88,24 +88,44 @@ def model_effects(cfg: RobotConfig) -> list:
     return out
 
 
-def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = "", terrain: str | None = None,
-                  sim: SimTrace | None = None) -> Validation:
-    cfg = cfg if cfg is not None else load_config()
-    effects = model_effects(cfg) if effects is None else list(effects)
+def _measured_path(fd, name: str) -> np.ndarray:
+    """The measured antenna path (N, 2), local ENU around the first fix; a UserError for a bag that cannot be
+    validated at all (too few fixes, no IMU orientation, no encoders, a path of no length)."""
     if fd.gps is None or len(fd.gps.t) < 2:
-        raise UserError(f"{name or 'bag'}: fewer than two valid GNSS fixes; cannot validate positions")
+        raise UserError(f"{name}: fewer than two valid GNSS fixes; cannot validate positions")
     if fd.imu is None or np.count_nonzero(np.isfinite(fd.imu.quat).all(axis=1)) < 2:
-        raise UserError(f"{name or 'bag'}: no usable IMU orientation; the initial heading comes from the IMU")
+        raise UserError(f"{name}: no usable IMU orientation; the initial heading comes from the IMU")
     if fd.joints is None or len(fd.joints.t) < 2:
-        raise UserError(f"{name or 'bag'}: fewer than two usable joint states; the drive comes from the encoders")
+        raise UserError(f"{name}: fewer than two usable joint states; the drive comes from the encoders")
     # a fix without an altitude (NaN: not provided) still has a horizontal position: E, E_p are horizontal
     known = np.isfinite(fd.gps.alt)
     alt = np.where(known, fd.gps.alt, float(np.median(fd.gps.alt[known])) if known.any() else 0.0)
     origin = (float(fd.gps.lat[0]), float(fd.gps.lon[0]), float(alt[0]))
     r_mea = M.geodetic_to_enu(fd.gps.lat, fd.gps.lon, alt, origin)[:, :2]
     if not M.path_length(r_mea) > 0.0:  # before simulating: nothing to compare with
-        raise UserError(f"{name or 'bag'}: the measured path has no length (all {len(r_mea)} fixes at one place); "
+        raise UserError(f"{name}: the measured path has no length (all {len(r_mea)} fixes at one place); "
                         "E and E_p need a run that moves")
+    return r_mea
+
+
+def _require_defined(name: str, d_mea: float, n_used: int, values: dict) -> None:
+    """A UserError, not a NaN metric, where the bag's data cannot define E, E_p or E_psi."""
+    if not d_mea > 0.0:
+        raise UserError(f"{name}: the measured path has no length (d_mea = {d_mea:g} m: every fix at the same "
+                        "place); E and E_p need a run that moves")
+    if n_used == 0:
+        raise UserError(f"{name}: no fix is {EP_MIN_RADIUS:g} m or more from the first one (the path is "
+                        f"{d_mea:.3g} m long); E_p is undefined for a run that short")
+    for key, val in values.items():
+        if not math.isfinite(val):
+            raise UserError(f"{name}: {key} comes out {val} (not finite); the bag's data cannot give it")
+
+
+def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = "", terrain: str | None = None,
+                  sim: SimTrace | None = None) -> Validation:
+    cfg = cfg if cfg is not None else load_config()
+    effects = model_effects(cfg) if effects is None else list(effects)
+    r_mea = _measured_path(fd, name or "bag")
     if sim is None:
         sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
     terr = terrain or terrain_for_bag(name)[0]
@@ -120,18 +140,10 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     psi_sim = np.interp(ti, sim.t, sim.yaw)
     # d_mea: length of the measured path, smoothed over 1 s so GNSS noise does not add length
     d_mea = M.path_length(_smooth(tg, r_mea, 1.0))
-    if not d_mea > 0.0:
-        raise UserError(f"{name or 'bag'}: the measured path has no length (d_mea = {d_mea:g} m over {len(tg)} fixes: "
-                        "every fix at the same place); E and E_p need a run that moves")
     E = M.final_error_E(r_mea, r_sim, d_mea)
     Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
-    if n_used == 0:
-        raise UserError(f"{name or 'bag'}: no fix is {EP_MIN_RADIUS:g} m or more from the first one (the path is "
-                        f"{d_mea:.3g} m long); E_p is undefined for a run that short")
     Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
-    for key, val in (("E", E), ("E_p", Ep), ("E_psi", Epsi)):
-        if not math.isfinite(val):
-            raise UserError(f"{name or 'bag'}: {key} comes out {val} (not finite); the bag's data cannot give it")
+    _require_defined(name or "bag", d_mea, n_used, {"E": E, "E_p": Ep, "E_psi": Epsi})
     # manoeuvre phases from the measured yaw rate (IMU gyro z) and the measured speed (GNSS)
     yaw_rate = np.interp(tg, fd.imu.t, fd.imu.gyro[:, 2])
     speed = M.speed_from_positions(tg, r_mea)
