@@ -640,6 +640,7 @@ def test_another_clock_that_cannot_be_aligned_is_refused(tmp_path):
             w.imu(1.7e9 + t, quat(t), gyro(t), acc(t), t_record=3.0 * t)  # recording times drift from the stamps
 
     path = write_run(tmp_path / "run", "mcap", 2.0, omit=("imu",), extra=extra)
-    with pytest.raises(BagError, match=r"/imu/data is stamped on epoch time.*cannot put it on one clock") as err:
+    refused = r"/imu/data is stamped on epoch time.*cannot put /imu/data on one clock"
+    with pytest.raises(BagError, match=refused) as err:
         read_field_bag(path)
     assert str(path) in str(err.value) and "\n" not in str(err.value)
