@@ -105,3 +105,15 @@ def test_a_corrupt_middle_chunk_validates_the_longest_stretch_not_across_the_gap
     assert "gap(s) longer than 0.5 s" in text and "not interpolated across" in text
     assert 15.0 < v.metrics["duration_s"] < 20.0  # the first chunk's stretch, not 58 s
     assert all(math.isfinite(v.metrics[k]) for k in ("E", "E_p", "E_psi_deg"))
+
+
+def test_diagnose_repeats_the_readers_truncation_note(tmp_path, capsys):
+    from fuzzbags import moving_bag
+
+    from polibot_sim.cli import main
+    bag = moving_bag(tmp_path / "run", T=3.0, compress=False)
+    f = next(bag.glob("*.mcap"))
+    f.write_bytes(f.read_bytes()[:int(f.stat().st_size * 0.9)])
+    assert main(["diagnose", str(bag), "--effect", "imu_heading_bias", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert any(line.startswith("  bag run: truncated:") and "cut short" in line for line in out.splitlines()), out
