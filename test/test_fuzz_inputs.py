@@ -12,6 +12,7 @@ arguments).  The node family (hostile Twist and PWM, parameters, reset bursts) i
 graph and lives with the node tests.  Bags are 2.5 s long so that a validation takes well under a second;
 the cases run ``main()`` in this process (stderr captured), and a few run the real executable.
 """
+import collections
 import json
 import math
 import random
@@ -36,8 +37,25 @@ N = {"bytes": 36, "truncate": 24, "stamps": 24, "values": 30, "types": 8, "confi
 HOSTILE_FLOATS = [math.nan, math.inf, -math.inf, 1e300, -1e300, 2.9e215, 1e30, -0.0, 5e-324]
 
 
+OUTCOMES: collections.Counter = collections.Counter()  # (family, 'ok' | 'error') -> cases, printed at the end
+
+
 def _rng(family: str, i: int) -> random.Random:
     return random.Random(f"{SEED}-{family}-{i}")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _tally(request):
+    yield
+    rep = request.config.pluginmanager.get_plugin("terminalreporter")
+    if rep is not None and OUTCOMES:
+        fams = sorted({f for f, _ in OUTCOMES})
+        rep.write_line("fuzz cases (exit 0 / exit 2): " + ", ".join(
+            f"{f} {OUTCOMES[(f, 'ok')]}/{OUTCOMES[(f, 'error')]}" for f in fams))
+
+
+def _family(request) -> str:
+    return request.node.originalname.removeprefix("test_")
 
 
 # -- running a case and checking the property ----------------------------------------------------------------
@@ -58,7 +76,13 @@ def _dropped_total(text: str) -> int:
     return sum(int(x.split()[0]) for x in m.group(1).split(", ")) if m else 0
 
 
-def check(rc, out, err, rt_warnings, workdir: Path, json_path: Path | None = None) -> str:
+def check(rc, out, err, rt_warnings, workdir: Path, json_path: Path | None = None, family: str = "") -> str:
+    label = _check(rc, out, err, rt_warnings, workdir, json_path)
+    OUTCOMES[(family, label)] += 1
+    return label
+
+
+def _check(rc, out, err, rt_warnings, workdir: Path, json_path: Path | None) -> str:
     assert "Traceback" not in err and "Traceback" not in out
     left = [p for p in workdir.rglob("*") if p.name.endswith(".tmp") or ".tmp" in p.name]
     assert left == [], left
@@ -80,9 +104,9 @@ def check(rc, out, err, rt_warnings, workdir: Path, json_path: Path | None = Non
     return "ok"
 
 
-def validate_case(bag: Path, workdir: Path, capsys) -> str:
+def validate_case(bag: Path, workdir: Path, capsys, family: str) -> str:
     js = workdir / "out.json"
-    return check(*run_main(["validate", bag, "--json", js], capsys), workdir, js)
+    return check(*run_main(["validate", bag, "--json", js], capsys), workdir, js, family)
 
 
 # -- the damaged-bag family ----------------------------------------------------------------------------------
@@ -110,7 +134,7 @@ def _copy(base: Path, workdir: Path) -> Path:
 
 
 @pytest.mark.parametrize("i", range(N["bytes"]))
-def test_random_byte_runs_in_chunks_or_pages(tmp_path, capsys, base_bags, i):
+def test_random_byte_runs_in_chunks_or_pages(request, tmp_path, capsys, base_bags, i):
     r = _rng("bytes", i)
     kind = ["mcap_zstd", "mcap_raw", "sqlite3"][i % 3]
     bag = _copy(base_bags[kind], tmp_path)
@@ -123,11 +147,11 @@ def test_random_byte_runs_in_chunks_or_pages(tmp_path, capsys, base_bags, i):
         at = r.randrange(start, max(start + 1, start + length - n))
         data[at:at + n] = r.randbytes(n)
     f.write_bytes(bytes(data))
-    validate_case(bag, tmp_path, capsys)
+    validate_case(bag, tmp_path, capsys, _family(request))
 
 
 @pytest.mark.parametrize("i", range(N["truncate"]))
-def test_truncation_points(tmp_path, capsys, base_bags, i):
+def test_truncation_points(request, tmp_path, capsys, base_bags, i):
     r = _rng("truncate", i)
     kind = ["mcap_zstd", "mcap_raw", "sqlite3"][i % 3]
     bag = _copy(base_bags[kind], tmp_path)
@@ -136,7 +160,7 @@ def test_truncation_points(tmp_path, capsys, base_bags, i):
     f.write_bytes(data[:int(len(data) * r.uniform(0.02, 0.995))])
     if r.random() < 0.3:
         (bag / "metadata.yaml").unlink()  # the recorder was killed: no metadata either
-    validate_case(bag, tmp_path, capsys)
+    validate_case(bag, tmp_path, capsys, _family(request))
 
 
 def _stamp_damage(r: random.Random, evs):
@@ -169,16 +193,16 @@ def _stamp_damage(r: random.Random, evs):
 
 
 @pytest.mark.parametrize("i", range(N["stamps"]))
-def test_stamps_shuffled_duplicated_or_on_another_clock(tmp_path, capsys, i):
+def test_stamps_shuffled_duplicated_or_on_another_clock(request, tmp_path, capsys, i):
     r = _rng("stamps", i)
     evs = events()
     _stamp_damage(r, evs)
     bag = write_events(tmp_path / "bag", evs, storage=r.choice(["mcap", "sqlite3"]))
-    validate_case(bag, tmp_path, capsys)
+    validate_case(bag, tmp_path, capsys, _family(request))
 
 
 @pytest.mark.parametrize("i", range(N["values"]))
-def test_nan_inf_and_huge_fields(tmp_path, capsys, i):
+def test_nan_inf_and_huge_fields(request, tmp_path, capsys, i):
     r = _rng("values", i)
     evs = events()
     for _ in range(r.randint(1, 6)):
@@ -199,7 +223,7 @@ def test_nan_inf_and_huge_fields(tmp_path, capsys, i):
             if e.stream == stream:
                 e.values[name] = [x] * len(e.values[name]) if isinstance(e.values[name], list) else x
     bag = write_events(tmp_path / "bag", evs, storage=r.choice(["mcap", "sqlite3"]))
-    validate_case(bag, tmp_path, capsys)
+    validate_case(bag, tmp_path, capsys, _family(request))
 
 
 WRONG = {"imu": ["fix", "float_array", "joint_state"], "joints": ["fix", "imu", "float_array"],
@@ -207,11 +231,11 @@ WRONG = {"imu": ["fix", "float_array", "joint_state"], "joints": ["fix", "imu", 
 
 
 @pytest.mark.parametrize("i", range(N["types"]))
-def test_wrong_message_types(tmp_path, capsys, i):
+def test_wrong_message_types(request, tmp_path, capsys, i):
     r = _rng("types", i)
     stream = list(WRONG)[i % 4]
     bag = write_events(tmp_path / "bag", events(), as_type={stream: r.choice(WRONG[stream])})
-    assert validate_case(bag, tmp_path, capsys) == ("ok" if stream == "battery" else "error")
+    assert validate_case(bag, tmp_path, capsys, _family(request)) == ("ok" if stream == "battery" else "error")
 
 
 # -- the config family ---------------------------------------------------------------------------------------
@@ -280,12 +304,12 @@ def _config_text(r: random.Random, i: int) -> str | bytes:
 
 
 @pytest.mark.parametrize("i", range(N["config"]))
-def test_hostile_configs(tmp_path, capsys, i):
+def test_hostile_configs(request, tmp_path, capsys, i):
     r = _rng("config", i)
     content = _config_text(r, i)
     p = tmp_path / "robot.yaml"
     p.write_bytes(content if isinstance(content, bytes) else content.encode())
-    check(*run_main(["--config", p, "model"], capsys), tmp_path)
+    check(*run_main(["--config", p, "model"], capsys), tmp_path, family=_family(request))
 
 
 # -- the CLI family ------------------------------------------------------------------------------------------
@@ -328,13 +352,13 @@ def _argv(r: random.Random, tmp: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("i", range(N["cli"]))
-def test_hostile_command_lines(tmp_path, capsys, i):
+def test_hostile_command_lines(request, tmp_path, capsys, i):
     args = _argv(_rng("cli", i), tmp_path)
-    check(*run_main(args, capsys), tmp_path)
+    check(*run_main(args, capsys), tmp_path, family=_family(request))
 
 
 @pytest.mark.parametrize("i", range(N["process"]))
-def test_hostile_cases_through_the_real_executable(tmp_path, base_bags, i):
+def test_hostile_cases_through_the_real_executable(request, tmp_path, base_bags, i):
     """A few cases through ``python -m polibot_sim``: what an interpreter prints on its way out counts too."""
     r = _rng("process", i)
     if i == 0:
@@ -351,4 +375,4 @@ def test_hostile_cases_through_the_real_executable(tmp_path, base_bags, i):
     res = subprocess.run([sys.executable, "-m", "polibot_sim", *args], capture_output=True, text=True, cwd=ROOT,
                          timeout=300)
     js = tmp_path / "out.json" if "--json" in args else None
-    check(res.returncode, res.stdout, res.stderr, [], tmp_path, js)
+    check(res.returncode, res.stdout, res.stderr, [], tmp_path, js, _family(request))
