@@ -8,3 +8,11 @@ def ros_domain(base: int) -> int:
     checkouts can run their ROS tests at once on one machine (shifts 0-9; bases are 10 apart); kept within Fast DDS's 0-232 range."""
     import os
     return (base + int(os.environ.get("POLIBOT_TEST_DOMAIN_SHIFT", "0"))) % 233
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The fuzz suite's cases by family and outcome, when it ran."""
+    import sys
+    fuzz = sys.modules.get("test_fuzz_inputs")
+    if fuzz is not None and fuzz.OUTCOMES:
+        terminalreporter.write_line(fuzz.tally())

@@ -37,21 +37,18 @@ N = {"bytes": 36, "truncate": 24, "stamps": 24, "values": 30, "types": 8, "confi
 HOSTILE_FLOATS = [math.nan, math.inf, -math.inf, 1e300, -1e300, 2.9e215, 1e30, -0.0, 5e-324]
 
 
-OUTCOMES: collections.Counter = collections.Counter()  # (family, 'ok' | 'error') -> cases, printed at the end
+OUTCOMES: collections.Counter = collections.Counter()  # (family, 'ok' | 'error') -> cases
 
 
 def _rng(family: str, i: int) -> random.Random:
     return random.Random(f"{SEED}-{family}-{i}")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _tally(request):
-    yield
-    rep = request.config.pluginmanager.get_plugin("terminalreporter")
-    if rep is not None and OUTCOMES:
-        fams = sorted({f for f, _ in OUTCOMES})
-        rep.write_line("fuzz cases (exit 0 / exit 2): " + ", ".join(
-            f"{f} {OUTCOMES[(f, 'ok')]}/{OUTCOMES[(f, 'error')]}" for f in fams))
+def tally() -> str:
+    """One line: exit 0 / exit 2 cases per family (conftest's terminal summary prints it)."""
+    fams = sorted({f for f, _ in OUTCOMES})
+    return "fuzz cases (exit 0 / exit 2): " + ", ".join(f"{f} {OUTCOMES[(f, 'ok')]}/{OUTCOMES[(f, 'error')]}"
+                                                        for f in fams)
 
 
 def _family(request) -> str:
