@@ -9,20 +9,26 @@ Real bags are untidy, so the reader uses what is usable and says what it skipped
   a BatteryState current of NaN (the message's "not measured"), an empty JointState velocity or
   effort array;
 * a GPS fix with ``status.status == -1`` (no fix) is dropped and counted (``no_fix``);
+* a sample no working sensor can produce (a non-unit quaternion, beyond the IMU's range, a sprocket angle
+  or a fix that jumps faster than the motor or any vehicle could move, a value off the globe) is dropped
+  and counted by its reason (:mod:`.checks`);
 * samples are sorted by time (a stable sort; the number of stamps that went backwards is reported as
   ``out_of_order``) and a sample with the same stamp as the previous one is dropped (``duplicate``);
 * the largest gap between consecutive samples is reported per stream, with the number of gaps longer
   than five median periods;
-* a truncated MCAP file (a recording that ended abruptly, or a file cut short) is read record by record
-  up to where it breaks, partial last chunk included; a bag directory without ``metadata.yaml`` (the
-  recorder was killed) is read from its storage files.
+* MCAP storage is read record by record with the ``mcap`` library (:mod:`.mcap_read`): a truncated
+  file (a recording that ended abruptly, or a file cut short) is read up to where it breaks, partial last
+  chunk included; a corrupt chunk (a bad zstd frame, a failed CRC) is skipped and said, the chunks around it
+  used; a bag directory without ``metadata.yaml`` (the recorder was killed) is read from its storage files.
 
 Times: ``t`` is the header stamp, in seconds.  A message without a header (``Float32MultiArray``,
 ``Twist``), or whose header stamp is zero, takes its recording timestamp, shifted onto the header time
 base by the bag's clock offset: the median of (recording time - header stamp) over the header-stamped
-messages (zero when there are none).  For a real robot's bag the offset is the small transport latency;
+messages of the reference stream (the joint states; else the fixes, then the IMU; zero when there are none).  For a real robot's bag the offset is the small transport latency;
 for the simulator's bags (:mod:`polibot_sim.bags.writer`) it is the writer's fixed epoch offset, so the
-times come out as simulation seconds.
+times come out as simulation seconds.  The offset is taken per stream too: a stream whose offset differs
+from the reference's by more than a second is on another clock, named in a note and moved onto the
+reference clock through the recording times (or the bag is refused when those do not follow its stamps).
 
 What makes the bag unusable raises :class:`BagError`, one line naming the file: a path that is not a
 bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix on ``/gps/fix``.
@@ -30,11 +36,10 @@ bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix o
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 import sqlite3
-import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Iterator
@@ -42,6 +47,8 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import UserError
+from . import checks
+from .mcap_read import McapScan
 
 STREAM_TOPICS: dict[str, str] = {  # FieldData attribute -> default topic (interface.md)
     "imu": "/imu/data",
@@ -65,10 +72,6 @@ STREAM_TYPES: dict[str, tuple[str, ...]] = {
 }
 SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 GAP_FACTOR = 5.0  # a gap is an interval longer than this many median periods
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_OPS = {0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message", 0x06: "chunk",
-        0x07: "message index", 0x08: "chunk index", 0x09: "attachment", 0x0A: "attachment index",
-        0x0B: "statistics", 0x0C: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", 0x0F: "data end"}
 
 
 class BagError(UserError):
@@ -85,115 +88,6 @@ def _typestore():
 def _one_line(err: BaseException) -> str:
     text = " ".join(str(err).split()) or type(err).__name__
     return text if len(text) <= 200 else text[:197] + "..."
-
-
-# ----------------------------------------------------------------------------------------------------
-# MCAP record scanner: the fallback for files rosbags cannot open (no footer, no summary, cut short)
-# ----------------------------------------------------------------------------------------------------
-
-def _decompress(data: bytes, compression: str, partial: bool) -> bytes:
-    if compression == "":
-        return bytes(data)
-    if compression == "zstd":
-        import zstandard
-        if partial:  # a cut frame: the streaming decoder gives what it can
-            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=1 << 31)
-    if compression == "lz4":
-        import lz4.frame
-        if partial:
-            return lz4.frame.LZ4FrameDecompressor().decompress(bytes(data))
-        return lz4.frame.decompress(bytes(data))
-    raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-class _McapScan:
-    """Every schema, channel and message of an MCAP file that can be read, record by record."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.schemas: dict[int, tuple[str, str, str]] = {}  # id -> (name, encoding, definition)
-        self.channels: dict[int, tuple[str, int, str]] = {}  # id -> (topic, schema id, message encoding)
-        self.messages: list[tuple[int, int, bytes]] = []  # (log time ns, channel id, data)
-        self.problem: str | None = None  # why the scan stopped early, None when the file is whole
-        self.bad_chunks = 0
-        buf = path.read_bytes()
-        if len(buf) < 8 or buf[:8] != MCAP_MAGIC:
-            raise BagError(f"{path}: not an MCAP file (bad magic bytes)")
-        complete = self._records(memoryview(buf), 8, len(buf), nested=False)
-        if complete is False and self.problem is None:
-            self.problem = f"the file ends at byte {len(buf)} without the MCAP end of data (recording ended abruptly?)"
-
-    def _records(self, buf: memoryview, pos: int, end: int, nested: bool) -> bool | None:
-        """Parse records in buf[pos:end]. True: reached data end; False: ran out; None: broke off."""
-        while pos < end:
-            if end - pos < 9:
-                self.problem = self.problem or f"the file ends inside a record header at byte {pos} (cut short?)"
-                return None
-            op = buf[pos]
-            (size,) = struct.unpack_from("<Q", buf, pos + 1)
-            start, stop = pos + 9, pos + 9 + size
-            if stop > end:
-                what = _OPS.get(op, f"op 0x{op:02x}")
-                self.problem = self.problem or (f"the file ends inside a {what} record starting at byte {pos} "
-                                                f"(cut short?)" if not nested else f"a cut {what} record")
-                if op == 0x06 and not nested:  # the last chunk, cut: recover the records it still holds
-                    self._chunk(buf[start:end], partial=True)
-                return None
-            try:
-                if op == 0x0F and not nested:  # data end: the summary follows, nothing more to scan
-                    return True
-                if op == 0x02:
-                    return True
-                self._record(op, buf[start:stop], nested)
-            except (struct.error, UnicodeDecodeError, ValueError, IndexError) as err:
-                self.problem = self.problem or f"corrupt record at byte {pos}: {_one_line(err)}"
-                return None
-            pos = stop
-        return False
-
-    @staticmethod
-    def _string(buf: memoryview, pos: int) -> tuple[str, int]:
-        (n,) = struct.unpack_from("<I", buf, pos)
-        if pos + 4 + n > len(buf):
-            raise ValueError("string past the record end")
-        return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
-
-    def _record(self, op: int, rec: memoryview, nested: bool) -> None:
-        if op == 0x03:  # schema
-            (sid,) = struct.unpack_from("<H", rec, 0)
-            name, p = self._string(rec, 2)
-            enc, p = self._string(rec, p)
-            (n,) = struct.unpack_from("<I", rec, p)
-            self.schemas[sid] = (name, enc, bytes(rec[p + 4:p + 4 + n]).decode(errors="replace"))
-        elif op == 0x04:  # channel
-            cid, sid = struct.unpack_from("<HH", rec, 0)
-            topic, p = self._string(rec, 4)
-            enc, p = self._string(rec, p)
-            self.channels[cid] = (topic, sid, enc)
-        elif op == 0x05:  # message
-            cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rec, 0)
-            self.messages.append((log_time, cid, bytes(rec[22:])))
-        elif op == 0x06 and not nested:
-            self._chunk(rec, partial=False)
-
-    def _chunk(self, rec: memoryview, partial: bool) -> None:
-        try:
-            _t0, _t1, usize, crc = struct.unpack_from("<QQQI", rec, 0)
-            compression, p = self._string(rec, 28)
-            (csize,) = struct.unpack_from("<Q", rec, p)
-            data = rec[p + 8:p + 8 + csize]
-            partial = partial or len(data) < csize
-            raw = _decompress(data, compression, partial)
-            if not partial and (len(raw) != usize or (crc and zlib.crc32(raw) != crc)):
-                self.bad_chunks += 1
-                self.problem = self.problem or "a chunk failed its size or CRC check (skipped)"
-                return
-        except Exception as err:  # noqa: BLE001 - a broken chunk: skip it, say so
-            self.bad_chunks += 1
-            self.problem = self.problem or f"unreadable chunk: {_one_line(err)}"
-            return
-        self._records(memoryview(raw), 0, len(raw), nested=True)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -223,7 +117,7 @@ class BagSource:
         self._needs_default = False  # set when a storage unit carries no message definitions
         self._stores: dict[str, object] = {}  # msgtype -> typestore that knows it
         self._units: list[Path] = []  # what rosbags opens: the bag directory, or storage files
-        self._scans: list[_McapScan] | None = None  # set when rosbags could not open the MCAP storage
+        self._scans: list[McapScan] | None = None  # the MCAP storage files, read record by record
         try:
             self._resolve()
             self._open()
@@ -336,18 +230,39 @@ class BagSource:
         finally:
             reader.close()
 
+    def _mcap_scans(self) -> list[McapScan]:
+        """Every MCAP storage file read record by record with the ``mcap`` library (once): the messages of
+        an MCAP bag always come from here, so a corrupt chunk is skipped (and said) wherever it sits."""
+        if self._scans is None:
+            scans = []
+            for f in self._files:
+                try:
+                    scans.append(McapScan(f))
+                except ValueError as err:  # not MCAP at all
+                    raise BagError(f"{f}: {_one_line(err)}") from None
+            self._scans = scans
+            for s in scans:
+                if s.skipped:
+                    self.notes.append(f"{s.path.name}: {len(s.skipped)} of {s.chunks} MCAP chunks corrupt and "
+                                      f"skipped ({'; '.join(s.skipped[:3])}{'; ...' if len(s.skipped) > 3 else ''})")
+            problems = [f"{s.path.name}: {s.problem}" for s in scans if s.problem]
+            if problems:
+                self.truncated = "; ".join(problems)
+        return self._scans
+
     def _scan(self, err: BaseException) -> None:
-        self._scans = [_McapScan(f) for f in self._files]  # BagError when a file is not MCAP at all
-        problems = [f"{s.path.name}: {s.problem}" for s in self._scans if s.problem]
-        self.truncated = "; ".join(problems) or (
+        """rosbags could not open the MCAP storage (no footer, no summary, cut short): what it would have
+        learnt from the index comes from the records themselves."""
+        scans = self._mcap_scans()
+        self.truncated = self.truncated or (
             f"the MCAP index or footer is cut or missing ({_one_line(err)}); every data record was read")
         self.notes.append(f"MCAP storage read record by record ({_one_line(err)})")
-        stamps = [m[0] for s in self._scans for m in s.messages]
+        stamps = [m[0] for s in scans for m in s.messages]
         if not stamps:
             raise BagError(f"{self.path}: unreadable mcap storage, no message could be recovered ({self.truncated})")
         self.start_ns, self.end_ns = min(stamps), max(stamps)
-        for s in self._scans:
-            for cid, (topic, sid, _enc) in s.channels.items():
+        for s in scans:
+            for _cid, (topic, sid, _enc) in s.channels.items():
                 name = s.schemas.get(sid, ("", "", ""))[0]
                 if name:
                     self.topics.setdefault(topic, name)
@@ -372,17 +287,8 @@ class BagSource:
     def messages(self) -> Iterator[tuple[str, str, int, bytes]]:
         """(topic, msgtype, recording time ns, CDR bytes) in recording order.  A read error part way sets
         ``truncated`` and ends the iteration: what was read is kept."""
-        if self._scans is not None:
-            merged = []
-            for s in self._scans:
-                for log_time, cid, data in s.messages:
-                    if cid in s.channels:
-                        topic = s.channels[cid][0]
-                        if topic in self.topics:
-                            merged.append((log_time, topic, data))
-            merged.sort(key=lambda m: m[0])  # stable: ties keep file order
-            for log_time, topic, data in merged:
-                yield topic, self.topics[topic], log_time, data
+        if self.storage == "mcap":
+            yield from self._mcap_messages()
             return
         n = 0
         try:
@@ -393,6 +299,18 @@ class BagSource:
                         yield conn.topic, conn.msgtype, stamp, bytes(data)
         except (Exception, sqlite3.Error) as err:  # noqa: BLE001 - a storage that breaks part way
             self.truncated = f"reading stopped after {n} messages ({_one_line(err)})"
+
+    def _mcap_messages(self) -> Iterator[tuple[str, str, int, bytes]]:
+        merged = []
+        for s in self._mcap_scans():
+            types = {cid: s.schemas.get(sid, ("", "", ""))[0] or self.topics.get(topic, "")
+                     for cid, (topic, sid, _enc) in s.channels.items()}
+            for log_time, cid, data in s.messages:
+                if cid in s.channels and types[cid] and s.channels[cid][0] in self.topics:
+                    merged.append((log_time, s.channels[cid][0], types[cid], data))
+        merged.sort(key=lambda m: m[0])  # stable: ties keep file order
+        for log_time, topic, msgtype, data in merged:
+            yield topic, msgtype, log_time, data
 
     def deserialize(self, data: bytes, msgtype: str):
         return self.typestore_for(msgtype).deserialize_cdr(data, msgtype)
@@ -619,6 +537,15 @@ class FieldData:
     def duration(self) -> float:
         return self.t1 - self.t0
 
+    def between(self, t0: float, t1: float) -> "FieldData":
+        """A copy holding only the samples with t0 <= t <= t1 (a stream left empty becomes None)."""
+        out = dataclasses.replace(self, report=self.report, meta=self.meta)
+        for name, s in self.streams().items():
+            keep = (s.t >= t0) & (s.t <= t1)
+            cut = {f.name: getattr(s, f.name)[keep] for f in dataclasses.fields(s)}
+            setattr(out, name, type(s)(**cut) if keep.any() else None)
+        return out
+
     def summary(self) -> list[str]:
         """Human-readable lines: the bag, then one line per expected topic, then what else was unusual."""
         r, m = self.report, self.meta
@@ -677,7 +604,6 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     raw: dict[str, tuple[list, list, list]] = {s: ([], [], []) for s in names}  # header ns, rec ns, values
     reps: dict[str, dict] = {}
     counts: dict[str, int] = {}
-    offsets: list[int] = []
     pending: dict[str, tuple[list, list, list]] = {}  # stream -> (msgtypes, recording ns, CDR bytes)
     for topic, msgtype, stamp, data in src.messages():
         counts[topic] = counts.get(topic, 0) + 1
@@ -700,13 +626,11 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
             continue
         hs, rs, vs = raw[stream]
         for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep):
-            if h:
-                offsets.append(stamp - h)
             hs.append(h)
             rs.append(stamp)
             vs.append(vals)
 
-    offset = int(np.median(np.array(offsets, dtype=np.int64))) if offsets else 0
+    offset, shifts, clock_notes = _clocks(raw, names, reps, src.path)
     out = FieldData(path=str(src.path))
     for stream, topic in names.items():
         rep = reps.get(topic)
@@ -716,7 +640,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         if rep.get("ignored") or not vs:
             continue
         h = np.array(hs, dtype=np.int64)
-        t_ns = np.where(h != 0, h, np.array(rs, dtype=np.int64) - offset)
+        t_ns = np.where(h != 0, h + shifts.get(stream, 0), np.array(rs, dtype=np.int64) - offset)
         rep["header_zero"] = int(np.count_nonzero(h == 0)) if _has_header(rep["type"]) else 0
         rep["out_of_order"] = int(np.count_nonzero(np.diff(t_ns) < 0))
         order = np.argsort(t_ns, kind="stable")
@@ -725,19 +649,15 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         keep[1:] = t_ns[1:] != t_ns[:-1]
         if (dups := int(np.count_nonzero(~keep))):
             rep["dropped"]["duplicate"] = dups
-        t_ns, v = t_ns[keep], v[keep]
-        t = t_ns.astype(np.float64) * 1e-9
+        t = t_ns[keep].astype(np.float64) * 1e-9
+        v = v[keep]
+        ok = ~checks.implausible(stream, t, v, rep["dropped"])
+        t, v = t[ok], v[ok]
         rep["used"] = len(t)
+        if not len(t):
+            continue
         rep["t0"], rep["t1"] = float(t[0]), float(t[-1])
-        if len(t) > 1:
-            dt = np.diff(t)
-            k = int(np.argmax(dt))
-            med = float(np.median(dt))
-            rep["largest_gap_s"], rep["largest_gap_at_s"] = float(dt[k]), float(t[k])
-            rep["rate_hz"] = 1.0 / med if med > 0 else None
-            rep["gaps"] = int(np.count_nonzero(dt > GAP_FACTOR * med)) if len(t) > 2 else 0
-        else:
-            rep["largest_gap_s"], rep["largest_gap_at_s"], rep["rate_hz"], rep["gaps"] = None, None, None, 0
+        _gaps(rep, t)
         setattr(out, stream, _build(stream, t, v))
 
     for stream, topic in names.items():
@@ -747,7 +667,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
             else:
                 reps[topic] = {"stream": stream, "absent": True}
     other = {k: n for k, n in sorted(counts.items()) if k not in by_topic}
-    notes = list(src.notes)
+    notes = list(src.notes) + clock_notes
     for topic, n in src.index_counts.items():
         if counts.get(topic, 0) < n:
             notes.append(f"{topic}: {counts.get(topic, 0)} of the {n} messages the index lists were readable")
@@ -777,6 +697,61 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     }
     _require(out, names, reps, require)
     return out
+
+
+def _gaps(rep: dict, t: np.ndarray) -> None:
+    """The stream's rate, its largest gap and the number of gaps longer than GAP_FACTOR periods, into *rep*."""
+    if len(t) > 1:
+        dt = np.diff(t)
+        k = int(np.argmax(dt))
+        med = float(np.median(dt))
+        rep["largest_gap_s"], rep["largest_gap_at_s"] = float(dt[k]), float(t[k])
+        rep["rate_hz"] = 1.0 / med if med > 0 else None
+        rep["gaps"] = int(np.count_nonzero(dt > GAP_FACTOR * med)) if len(t) > 2 else 0
+    else:
+        rep["largest_gap_s"], rep["largest_gap_at_s"], rep["rate_hz"], rep["gaps"] = None, None, None, 0
+
+
+CLOCK_REFERENCE = ("joints", "gps", "imu", "gps_aux", "battery", "currents", "pwm", "cmd_vel")
+
+
+def _clocks(raw: dict, names: dict, reps: dict, path) -> tuple[int, dict[str, int], list[str]]:
+    """(the reference clock offset, ns; stream -> shift onto the reference clock, ns; notes).
+
+    The reference is the first header-stamped stream of :data:`CLOCK_REFERENCE`; its offset (recording time
+    - header stamp) maps the messages without a stamp.  A stream whose offset differs by more than
+    ``checks.CLOCK_TOL_S`` is on another clock: it is moved onto the reference clock through the recording
+    times, or the bag is refused (:class:`BagError`) when its recording times do not follow its stamps."""
+    offs = {}
+    for stream in CLOCK_REFERENCE:
+        hs, rs, _vs = raw.get(stream, ([], [], []))
+        rep = reps.get(names.get(stream))
+        if hs and rep is not None and not rep.get("ignored"):
+            o = checks.stream_offset(np.array(hs, dtype=np.int64), np.array(rs, dtype=np.int64))
+            if o is not None:
+                offs[stream] = o
+    if not offs:
+        return 0, {}, []
+    ref = next(s for s in CLOCK_REFERENCE if s in offs)
+    ref_off = offs[ref][0]
+    tol = int(checks.CLOCK_TOL_S * 1e9)
+    shifts, notes = {}, []
+    for stream, (off, spread) in offs.items():
+        if abs(off - ref_off) <= tol:
+            continue
+        spread = max(spread, offs[ref][1])  # the mapping goes through both streams' recording times
+        h0 = next(x for x in raw[stream][0] if x) * 1e-9
+        hr = next(x for x in raw[ref][0] if x) * 1e-9
+        what = (f"{names[stream]} is stamped on {checks.describe_clock(h0)}, {names[ref]} on "
+                f"{checks.describe_clock(hr)}")
+        if spread > tol:
+            raise BagError(f"{path}: {what}, and the recording times drift from the stamps by {spread * 1e-9:.3g} s, "
+                           f"so they cannot put {names[stream]} on one clock with {names[ref]}; re-stamp the topic "
+                           "or leave it out")
+        shifts[stream] = off - ref_off
+        notes.append(f"{what}: {names[stream]} moved onto the clock of {names[ref]} through the recording "
+                     f"times (by {(off - ref_off) * 1e-9:+.6g} s)")
+    return ref_off, shifts, notes
 
 
 # the IMU fields read in bulk (joint fields depend on the joint names; see _decode_bulk, which also holds
