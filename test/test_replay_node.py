@@ -18,11 +18,12 @@ ROOT = Path(__file__).resolve().parents[1]
 PREFIX = "/field"
 
 rclpy = pytest.importorskip("rclpy")
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from polibot_sim.bags import BagSource, FieldBagWriter  # noqa: E402
-from polibot_sim.nodes.replay import SENSOR_TOPICS, msg_class  # noqa: E402
+from polibot_sim.nodes.replay import msg_class  # noqa: E402
 
 JOINTS = ["left_sprocket_joint", "right_sprocket_joint"]
 
@@ -77,12 +78,14 @@ def test_replay_publishes_every_message_once(tmp_path, monkeypatch):
                 got[topic].append(msg)
         return cb
 
-    for topic, msgtype in src.topics.items():
-        reliability = ReliabilityPolicy.BEST_EFFORT if topic in SENSOR_TOPICS else ReliabilityPolicy.RELIABLE
+    for topic, msgtype in src.topics.items():  # reliable, as deep as the whole topic: nothing may be dropped here
         node.create_subscription(msg_class(msgtype), PREFIX + topic, on(topic),
-                                 QoSProfile(depth=1000, reliability=reliability))
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     node.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec + m.clock.nanosec * 1e-9),
                              QoSProfile(depth=1000))
+    announced = []
+    node.create_subscription(DiagnosticArray, "/replay/counts", announced.append, QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     running = True
@@ -94,7 +97,9 @@ def test_replay_publishes_every_message_once(tmp_path, monkeypatch):
     th = threading.Thread(target=spin, daemon=True)
     th.start()
     try:
-        proc = replay(f"bag:={bag}", "rate:=0.0", f"prefix:={PREFIX}", "start_delay:=2.0")
+        # the handshake, not a delay: every topic matched by this listener before the first message
+        wait_for = ",".join([PREFIX + t for t in expected] + ["/clock"])
+        proc = replay(f"bag:={bag}", "rate:=0.0", f"prefix:={PREFIX}", f"wait_for:={wait_for}")
         deadline = time.monotonic() + 5.0  # in-flight messages
         while time.monotonic() < deadline and any(len(got[t]) < n for t, n in expected.items()):
             time.sleep(0.05)
@@ -114,6 +119,10 @@ def test_replay_publishes_every_message_once(tmp_path, monkeypatch):
     np.testing.assert_allclose(sorted(stamps), np.arange(75) * 0.02, atol=1e-9)  # each once, as written
     np.testing.assert_allclose([m.position[1] for m in got["/joint_states"]], 2 * np.array(stamps), atol=1e-12)
     assert list(got["/motors/pwm"][0].data) == pytest.approx([0.1, 0.2])
+    # ~/counts: the bag's index before the pass, what was published after it (transient local: the last one)
+    last = {kv.key: kv.value for kv in announced[-1].status[0].values}
+    assert last.pop("state") == "published" and last.pop("pass") == "1"
+    assert last == {PREFIX + t: str(n) for t, n in expected.items()}
     # /clock: the bag's time base (header stamps), advancing from 0 to the last message
     assert len(clocks) > 10 and clocks == sorted(clocks)
     assert clocks[0] == pytest.approx(0.0, abs=0.011) and clocks[-1] == pytest.approx(1.49, abs=1e-6)
@@ -144,14 +153,41 @@ def test_bad_bag_exits_2_with_one_line(tmp_path, case):
 
 
 def test_replay_loops_until_interrupted(tmp_path):
+    """SIGINT once the second pass is done (read from the node's own output, not after a guessed delay): exit 0."""
     import signal
     bag = make_bag(tmp_path / "run", T=1.0)
-    proc = subprocess.Popen([sys.executable, "-m", "polibot_sim.nodes.replay", "--ros-args", "-p", f"bag:={bag}",
-                             "-p", "rate:=10.0", "-p", "loop:=true"], cwd=ROOT, env=env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    time.sleep(4.0)
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=20)
-    assert proc.returncode == 0, out
+    log = tmp_path / "replay.log"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen([sys.executable, "-m", "polibot_sim.nodes.replay", "--ros-args", "-p", f"bag:={bag}",
+                                 "-p", "rate:=10.0", "-p", "loop:=true"], cwd=ROOT, env=env(), stdout=fh,
+                                stderr=subprocess.STDOUT)
+        try:
+            end = time.monotonic() + 60.0
+            while "pass 2: published 290 messages" not in log.read_text() and proc.poll() is None:
+                assert time.monotonic() < end, log.read_text()
+                time.sleep(0.05)
+            proc.send_signal(signal.SIGINT)
+            rc = proc.wait(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    out = log.read_text()
+    assert rc == 0, out
     assert "pass 1: published 290 messages" in out and "pass 2: published 290 messages" in out, out
-    assert "interrupted: published" in out
+    assert "interrupted: published" in out and "Traceback" not in out, out
+
+
+@pytest.mark.parametrize("case", ["unmatched", "unknown_topic"])
+def test_wait_for_subscribers_that_never_come_publishes_nothing(tmp_path, case):
+    """The start handshake: no subscriber within wait_timeout -> one error line naming the topic, exit 1;
+    a wait_for topic that the replay does not publish -> exit 2 naming it."""
+    bag = make_bag(tmp_path / "run", T=0.2)
+    topic = f"{PREFIX}/gps/fix" if case == "unmatched" else "/nonexistent"
+    proc = replay(f"bag:={bag}", f"prefix:={PREFIX}", f"wait_for:={topic}=3", "wait_timeout:=1.0", timeout=30)
+    log = proc.stdout + proc.stderr
+    errors = [line for line in log.splitlines() if "ERROR" in line]
+    assert proc.returncode == (1 if case == "unmatched" else 2), log
+    assert len(errors) == 1 and topic in errors[0] and "Traceback" not in log, log
+    assert "published 0 messages" not in log and "pass 1" not in log
+    if case == "unmatched":
+        assert "0 of 3" in errors[0]

@@ -1,19 +1,65 @@
 """ROS 2 nodes (rclpy), thin adapters over the core: ``simulator``, ``replay`` and ``validator``."""
+import signal as _signal
+import sys
+
+
+class _Stop:
+    """A shutdown request from SIGINT or SIGTERM, handled by the node's own loop (see :func:`init_ros`)."""
+
+    def __init__(self):
+        self.signal: int | None = None  # the signal that asked for the shutdown; None while none came
+        self._previous: dict = {}
+
+    def _on_signal(self, signum, _frame) -> None:
+        if self.signal is not None:  # asked twice: a third signal kills at once (a node stuck in its clean-up)
+            for sig in self._previous:
+                _signal.signal(sig, _signal.SIG_DFL)
+        self.signal = signum
+
+    def install(self) -> None:
+        self.signal = None
+        for sig in (_signal.SIGINT, _signal.SIGTERM):
+            self._previous[sig] = _signal.signal(sig, self._on_signal)
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            _signal.signal(sig, handler)
+        self._previous.clear()
+
+
+STOP = _Stop()
+
+
+def init_ros(argv=None) -> None:
+    """``rclpy.init`` with the nodes' own SIGINT/SIGTERM handling.
+
+    rclpy's default handler shuts the context down from its signal thread *and* chains to Python's, which
+    raises KeyboardInterrupt wherever the main thread is at that moment: in a publish on the context just shut
+    down, inside the ``except`` clause of the ExternalShutdownException the same signal caused, or during the
+    clean-up, so a SIGINT ended in a traceback or in death by signal (exit -2) depending on which came first.
+    Here a signal only records the request; the nodes' loops test :func:`running` between steps (their
+    waits are at most 0.1 s), return, and :func:`close_node` then destroys the node and shuts rclpy down,
+    in that order, on the main thread.
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    STOP.install()  # before rclpy.init: a signal during DDS start-up is a request like any other
+    rclpy.init(args=argv if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def running() -> bool:
+    """No shutdown was asked for (by a signal, or by anyone shutting the context down)."""
+    import rclpy
+    return STOP.signal is None and rclpy.ok()
 
 
 def close_node(node) -> None:
-    """Destroy *node* and shut rclpy down; a KeyboardInterrupt that arrives during the clean-up (a
-    SIGINT delivered while rclpy tears down, after the first one was handled) must not turn an orderly
-    exit into death by signal."""
+    """Destroy *node*, shut rclpy down, and give the signals back their previous handlers."""
     import rclpy
-    try:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
-    except KeyboardInterrupt:
-        pass
-
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    STOP.restore()
 
 
 def declare_params(node, params: dict, *, defaults: dict | None = None, runtime=()) -> dict:
