@@ -25,7 +25,9 @@ DOMAIN_ID = ros_domain(180)
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "asphalt_turns"
 RATE = 3.0
-START_DELAY = 3.0  # s wall after the replay's publishers exist (discovery)
+# the start handshake: the replay publishes once the simulator (fixes, IMU, encoders, clock) and the validator
+# (fixes, IMU) have matched its publishers; no guessed delay
+WAIT_FOR = "/field/gps/fix=2,/field/imu/data=2,/field/joint_states=1,/clock=1"
 WALL_LIMIT = 100.0  # s for the whole chain
 REL_TOL = 0.10
 
@@ -93,7 +95,7 @@ def test_live_chain_agrees_with_offline_validation(tmp_path):
         _wait_for_line(validator, "validator: measured", 30.0)
         _wait_for_line(simulator, "waiting for the first valid fix", 30.0)
         replay = _start("replay", tmp_path / "replay.log", f"bag:={BAG}", "prefix:=/field", f"rate:={RATE}",
-                        f"start_delay:={START_DELAY}")
+                        f"wait_for:={WAIT_FOR}")
         procs.append(replay)
         try:
             rc = validator.wait(timeout=WALL_LIMIT - (time.monotonic() - t_start))
@@ -115,6 +117,7 @@ def test_live_chain_agrees_with_offline_validation(tmp_path):
     offline = validate_bag(BAG).metrics
     print(f"chain wall {wall:.1f} s (replay rate {RATE:g}); live {live}")
     print(f"offline E {offline['E']:.4f} %, E_p {offline['E_p']:.4f} %, E_psi {offline['E_psi_deg']:.4f} deg")
+    assert live["complete"] and live["lost_messages"] == {}, live
     assert live["gps_pairs"] == offline["gps_samples"], (live, offline["gps_samples"])
     assert live["samples_used"] == offline["samples_used"]
     assert live["samples_excluded"] == offline["samples_excluded_near_origin"]

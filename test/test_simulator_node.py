@@ -70,16 +70,19 @@ class Client:
         self.lock = threading.Lock()
         self.msgs = defaultdict(list)  # topic -> [(sim time, msg)]
         self.clock = -1.0
-        deep_be = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # best effort, as the robot's clients subscribe (sensor-data QoS), but deep: on a loaded machine this
+        # process can be starved for a second while the node publishes ~700 messages a second at rtf 2
+        deep_be = QoSProfile(depth=5000, reliability=ReliabilityPolicy.BEST_EFFORT)
         for topic, (typ, _, frame) in TOPICS.items():
             self.node.create_subscription(typ, topic, self._cb(topic, frame is None), deep_be)
-        self.node.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(depth=100))
+        self.node.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(depth=5000))
+        self.clock_walls = []  # (the node's wall time of publishing a /clock, ns; that sim time)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._cb("/diagnostics", False), 10)
         self.pub_cmd = self.node.create_publisher(TwistStamped if stamped else Twist, "/cmd_vel", 10)
         self.pub_pwm = self.node.create_publisher(Float32MultiArray, "/motors/pwm", 10)
         self.reset_cli = self.node.create_client(Trigger, "/simulator/reset")
         self.held = None  # message to republish at 50 Hz (Twist or Float32MultiArray)
-        self.last_sent = None  # sim time (as seen here) of the last command sent
+        self.last_sent_wall = None  # wall time (ns) of the last command sent
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.running = True
@@ -94,10 +97,11 @@ class Client:
                 self.msgs[topic].append((self.clock if by_clock else _t(msg.header.stamp), msg))
         return cb
 
-    def _on_clock(self, msg):
+    def _on_clock(self, msg, info):
         with self.lock:
             self.clock = _t(msg.clock)
             self.msgs["/clock"].append((self.clock, msg))
+            self.clock_walls.append((info["source_timestamp"], self.clock))
 
     def _spin(self):
         while self.running and self.ctx.ok():
@@ -110,7 +114,7 @@ class Client:
                 msg = TwistStamped(twist=msg)
             if msg is not None:
                 (self.pub_cmd if isinstance(msg, (Twist, TwistStamped)) else self.pub_pwm).publish(msg)
-                self.last_sent = self.clock
+                self.last_sent_wall = time.time_ns()
             time.sleep(0.02)
 
     def hold(self, msg):
@@ -118,10 +122,17 @@ class Client:
         time.sleep(0.05)  # at least one send
 
     def release(self) -> float:
-        """Stop sending; the sim time of the last command sent."""
+        """Stop sending; the sim time of the last command sent: that of the node's newest /clock published before
+        it (by the node's publication stamps, so a backlog in this process does not make it look older)."""
         self.held = None
         time.sleep(0.05)
-        return self.last_sent
+        wall = self.last_sent_wall
+        end = time.monotonic() + 30.0
+        while not self.clock_walls or self.clock_walls[-1][0] <= wall:  # a /clock published after it
+            assert time.monotonic() < end, "no /clock published after the last command"
+            time.sleep(0.01)
+        with self.lock:
+            return max(t for w, t in self.clock_walls if w <= wall)
 
     def now(self) -> float:
         return self.clock

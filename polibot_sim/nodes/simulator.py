@@ -23,6 +23,8 @@ fixes share the ENU origin of the first field fix.  Time is the replayed /clock 
 header stamps' base): a period is stepped only when the clock has reached its end and the encoder sample
 at or after its end has arrived, so the twin never runs ahead of the replay (``real_time_factor`` is not
 used; the node publishes no /clock of its own).  Encoders silent for ``drive_timeout`` s of replayed clock
+(and for :data:`ENCODER_WAIT` s of wall time: on a loaded machine the replayed clock, a shallow queue whose
+newest message wins, runs ahead of the queued encoder messages)
 stop the sprockets until samples come again.  The twin's topics are published as usual, unprefixed.  The
 terrain is the ``terrain`` parameter (set it as the bag needs: the offline validation takes it from the
 bag's name); a fitted model's physical effects (its config's ``effects:``) are built in, its measurement
@@ -46,14 +48,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 
 try:  # a C++ event queue: spin_once(0) costs ~60 us here against ~450 us for the wait-set executor
     from rclpy.experimental import EventsExecutor as _Executor
 except ImportError:  # pragma: no cover - older rclpy
     _Executor = SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix, NavSatStatus
 from std_msgs.msg import Float32MultiArray, Header
@@ -61,7 +63,7 @@ from std_srvs.srv import Trigger
 
 from ..config import load_config
 from ..errors import UserError
-from . import close_node, declare_params
+from . import close_node, declare_params, init_ros, running
 from ..physics.core import Twin
 from ..physics.drive import SPEED_CONTROLS, DriveController
 from ..sensors import SensorSuite
@@ -69,6 +71,16 @@ from ..terrain.terrains import TRACK_START
 from ..validation.live import FixInitialiser, SprocketSpeedEstimator, stamp_seconds, world_origin_for
 
 RELIABLE = QoSProfile(depth=10)  # reliable, volatile, keep last 10
+# The sensor topics: reliable, so that a reliable subscriber (the validator) misses nothing, while the best-effort
+# (sensor-data) subscriptions of the robot's clients match them as well; deep enough for a burst of
+# MAX_STEPS_REPLAY periods many times over while a subscriber is slow to acknowledge.
+SENSORS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# joint_states mode: the replayed topics, reliable and deep (the burst that queues while the twin is built at the
+# first fix, or while a loaded machine starves this process, must not be lost): 5000 encoder messages are 33 s
+# of a 50 Hz topic replayed at 3x.
+REPLAYED = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+ENCODER_WAIT = 2.0  # s wall without an encoder sample before the replayed encoders count as silent
+MAX_WAIT = 0.1  # s wall: the longest wait inside spin_once, so a shutdown request is seen promptly
 
 # name -> (default, description).  Defaults None are filled from the robot config.
 PARAMS: dict[str, tuple] = {
@@ -184,7 +196,7 @@ class Simulator(Node):
             r["clock"] = 0.0  # the replay owns /clock
         self.rates = r
         self.sched = {k: Schedule(v, self.period) for k, v in r.items()}
-        sd = qos_profile_sensor_data
+        sd = SENSORS
         self.pub_imu = self.create_publisher(Imu, "/imu/data", sd)
         self.pub_fix = self.create_publisher(NavSatFix, "/gps/fix", sd)
         self.pub_aux = self.create_publisher(NavSatFix, "/gps/aux/fix", sd)
@@ -309,9 +321,8 @@ class Simulator(Node):
         self._js_wall = -math.inf  # wall time of the newest usable encoder sample
         self._stopped = False
         self._rearm, self._pending_init, self._init_subs = False, None, []
-        # deep: the burst that queues while the twin is built at the first fix must not be lost
-        deep_be = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(JointState, p["drive_topic"], lambda m: self._guard(self._on_joint_state, m), deep_be)
+        self.create_subscription(JointState, p["drive_topic"], lambda m: self._guard(self._on_joint_state, m),
+                                 REPLAYED)
         self.create_subscription(Clock, "/clock", lambda m: self._guard(self._on_clock, m), QoSProfile(depth=100))
         self._arm_init()
 
@@ -321,11 +332,11 @@ class Simulator(Node):
             self.destroy_subscription(sub)
         self.initialiser = FixInitialiser()
         self.t0, self._pending_init, self._rearm = None, None, False
-        be = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._init_subs = [
             self.create_subscription(NavSatFix, self.p["init_fix_topic"], lambda m: self._guard(self._on_init_fix, m),
-                                     be),
-            self.create_subscription(Imu, self.p["init_imu_topic"], lambda m: self._guard(self._on_init_imu, m), be)]
+                                     REPLAYED),
+            self.create_subscription(Imu, self.p["init_imu_topic"], lambda m: self._guard(self._on_init_imu, m),
+                                     REPLAYED)]
 
     @staticmethod
     def _stamp_s(stamp) -> float:
@@ -408,7 +419,7 @@ class Simulator(Node):
             return sp
         # the encoders are behind the clock: wait for them, unless they have been silent too long
         if (self.clock_latest - max(self.estimator.latest, ta) > self.p["drive_timeout"]
-                and time.monotonic() - self._js_wall > 0.05):
+                and time.monotonic() - self._js_wall > ENCODER_WAIT):
             if not self._stopped:
                 self._stopped = True
                 self.get_logger().warning(
@@ -430,7 +441,7 @@ class Simulator(Node):
     def run_replay(self, executor) -> None:
         """joint_states mode: serve the callbacks, then step as far as the replayed clock and encoders allow."""
         diag_wall, diag_k = time.monotonic(), self.k
-        while rclpy.ok():
+        while running():
             for _ in range(MAX_CALLBACKS_REPLAY):
                 seen = self.callbacks
                 executor.spin_once(timeout_sec=0.0)
@@ -582,7 +593,7 @@ class Simulator(Node):
             return self.run_replay(executor)
         diag_wall, diag_k = time.monotonic(), self.k
         last_poll = 0.0
-        while rclpy.ok():
+        while running():
             if self._pace_reset:
                 wall0, k0, self._pace_reset = time.monotonic(), self.k, False
             now = time.monotonic()
@@ -601,7 +612,7 @@ class Simulator(Node):
                     rem = target - time.monotonic()
                     if rem <= 0:
                         break
-                    executor.spin_once(timeout_sec=rem)
+                    executor.spin_once(timeout_sec=min(rem, MAX_WAIT))
                 if rem < -0.5:  # far behind: do not try to catch up in a burst
                     self._pace_reset = True
             now = time.monotonic()
@@ -611,7 +622,7 @@ class Simulator(Node):
 
 
 def main(argv=None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    init_ros(argv)
     node = None
     try:
         node = Simulator()
@@ -621,12 +632,6 @@ def main(argv=None) -> int:
     except UserError as exc:
         print(f"simulator: {exc}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # shut down by a signal in the middle of a step (a publish on the dead context): a normal exit
     finally:
         close_node(node)
     return 0

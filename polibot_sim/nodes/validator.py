@@ -27,13 +27,22 @@ Output ``/validation/metrics`` (``diagnostic_msgs/msg/DiagnosticArray``, reliabl
 
 The run ends when no measured message arrived for ``end_timeout`` s (wall; default 3), or when the node
 named ``replay_node`` (default ``replay``; empty = not watched) was seen and has left the graph; the node
-then waits up to ``settle`` s (wall) for the simulation to reach the last measured fix, prints the final
+then waits for the simulation to reach the last measured fix (as long as simulated data keeps coming, giving
+up after ``settle`` s of wall time without any), handles every message still queued, prints the final
 values, and writes them to the JSON file ``output`` when given (atomically: a temporary file in the same
 folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used``, ``samples_excluded``,
-``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last``, ``ep_min_radius_m``, the message counts
-and ``end_reason`` (null for undefined numbers).  With ``exit_when_done`` (default true) it then exits: 0
-when there were paired samples, 1 when there were none (nothing was validated).  ``start_timeout`` > 0:
-give up (same exit) when no measured message came within that many seconds.
+``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last``, ``ep_min_radius_m``, the message counts,
+``lost_messages``, ``complete`` and ``end_reason`` (null for undefined numbers).  With ``exit_when_done``
+(default true) it then exits: 0 when there were paired samples and nothing was missed, 3 when messages were
+lost (the metrics are then not the bag's), 1 when there were no paired samples (nothing was validated).
+``start_timeout`` > 0: give up (exit 1) when no measured message came within that many seconds.
+
+Nothing lost, or said so: the four topics are subscribed reliable and deep (:data:`DEPTH`); a message
+lost anyway shows as a gap in the publisher's sequence numbers (one publisher per topic), and for the
+measured topics also as a shortfall against the counts the replay announces on ``replay_counts_topic``
+(``/replay/counts``).  ``lost_messages`` gives the count per topic (also measured fixes the simulation never
+reached); when it is not empty the final line, the status (WARN) and the JSON (``complete`` false) say
+that the metrics are not those of the bag.
 """
 from __future__ import annotations
 
@@ -47,20 +56,15 @@ from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor  # the EventsExecutor passes no message info (sequence numbers)
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, NavSatFix
-
-try:  # the C++ event queue: the IMU topics come at 100 Hz times the replay rate, twice
-    from rclpy.experimental import EventsExecutor as _Executor
-except ImportError:  # pragma: no cover - older rclpy
-    _Executor = SingleThreadedExecutor
 
 from ..errors import UserError
 from ..validation.live import LiveMetrics, stamp_seconds
 from ..validation.validate import json_safe
-from . import close_node, declare_params
+from . import close_node, declare_params, init_ros, running
 
 STATUS_NAME = "polibot_sim validator"
 KEYS = ("E", "E_p", "E_psi_deg", "samples_used", "samples_excluded", "d_mea_m", "gps_pairs", "imu_pairs",
@@ -73,11 +77,34 @@ PARAMS: dict[str, tuple] = {
     "output": ("", "JSON file for the final values (written atomically); empty = none"),
     "end_timeout": (3.0, "wall s without a measured message after which the run is over"),
     "replay_node": ("replay", "name of the replay node: its leaving the graph ends the run (empty = not watched)"),
-    "settle": (5.0, "wall s to wait, once the run is over, for the simulation to reach the last measured fix"),
+    "settle": (10.0, "once the run is over: wall s without simulated data after which the validator stops waiting "
+                     "for the simulation to reach the last measured fix"),
+    "replay_counts_topic": ("/replay/counts", "the replay's announced message counts per topic (empty = not used)"),
     "start_timeout": (0.0, "wall s to wait for the first measured message (0 = for ever)"),
     "publish_period": (1.0, "wall s between /validation/metrics messages"),
     "exit_when_done": (True, "exit when the run is over (false: stay up, publishing the final values)"),
 }
+# Messages each subscription can hold: the validator's callbacks are short, but on a loaded machine it can be
+# starved for seconds; 5000 IMU messages are 17 s of a 100 Hz topic replayed at 3x.
+DEPTH = 5000
+SETTLE_MAX = 12  # times settle: the longest wait for the simulation to reach the last measured fix
+
+
+class SequenceGaps:
+    """Messages missed on one topic: gaps in the publisher's sequence numbers (one publisher per topic).
+    A number at or below the last one seen means another publisher (or a restarted one): counting starts again."""
+
+    def __init__(self):
+        self.last: int | None = None
+        self.missed = 0
+
+    def add(self, seq) -> None:
+        if seq is None:  # the middleware gave none
+            return
+        seq = int(seq)
+        if self.last is not None and seq > self.last + 1:
+            self.missed += seq - self.last - 1
+        self.last = seq
 
 
 def _t(stamp) -> float:
@@ -114,8 +141,8 @@ class Validator(Node):
     def __init__(self):
         super().__init__("validator")
         p = declare_params(self, PARAMS)
-        if not p["publish_period"] > 0 or not p["end_timeout"] > 0:
-            raise ValueError("publish_period and end_timeout must be > 0")
+        if not p["publish_period"] > 0 or not p["end_timeout"] > 0 or not p["settle"] > 0:
+            raise ValueError("publish_period, end_timeout and settle must be > 0")
         self.p = p
         self.lm = LiveMetrics()
         self.counts = {"measured_fix": 0, "measured_imu": 0, "sim_fix": 0, "sim_imu": 0}
@@ -125,13 +152,20 @@ class Validator(Node):
         self.replay_seen = False
         self.over_since = None  # wall time the run was found over
         self.end_reason = ""
+        self.finish_reason: str | None = None  # set when the run is over; the main loop then finishes
         self.done = False
         self.result: dict = self.lm.compute()
-        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)  # matches sensor-data publishers
+        self.gaps = {p[f"{k}_topic"]: SequenceGaps() for k in ("measured_fix", "measured_imu", "sim_fix", "sim_imu")}
+        self.announced: dict[str, int] = {}  # topic -> messages the replay published (or will, this pass)
+        self.callbacks = 0
+        deep = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(NavSatFix, p["measured_fix_topic"], self._on_fix(True), deep)
         self.create_subscription(Imu, p["measured_imu_topic"], self._on_imu(True), deep)
         self.create_subscription(NavSatFix, p["sim_fix_topic"], self._on_fix(False), deep)
         self.create_subscription(Imu, p["sim_imu_topic"], self._on_imu(False), deep)
+        if p["replay_counts_topic"]:
+            self.create_subscription(DiagnosticArray, p["replay_counts_topic"], self._on_counts, QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.pub = self.create_publisher(DiagnosticArray, "/validation/metrics", QoSProfile(depth=10))
         self.create_timer(p["publish_period"], self._publish_tick)
         self.create_timer(0.2, self._check_end)
@@ -145,25 +179,50 @@ class Validator(Node):
     def _on_fix(self, measured: bool):
         add = self.lm.add_measured_fix if measured else self.lm.add_sim_fix
         key = "measured_fix" if measured else "sim_fix"
+        gaps = self.gaps[self.p[f"{key}_topic"]]
 
-        def cb(m: NavSatFix):
+        def cb(m: NavSatFix, info):
             self.counts[key] += 1
-            self._seen(measured)
+            self._seen(measured, gaps, info)
             add(_t(m.header.stamp), m.latitude, m.longitude, m.altitude, int(m.status.status))
         return cb
 
     def _on_imu(self, measured: bool):
         add = self.lm.add_measured_imu if measured else self.lm.add_sim_imu
         key = "measured_imu" if measured else "sim_imu"
+        gaps = self.gaps[self.p[f"{key}_topic"]]
 
-        def cb(m: Imu):
+        def cb(m: Imu, info):
             self.counts[key] += 1
-            self._seen(measured)
+            self._seen(measured, gaps, info)
             o = m.orientation
             add(_t(m.header.stamp), (o.w, o.x, o.y, o.z), float(m.orientation_covariance[0]))
         return cb
 
-    def _seen(self, measured: bool) -> None:
+    def _on_counts(self, m: DiagnosticArray) -> None:
+        self.callbacks += 1
+        for st in m.status:
+            for kv in st.values:
+                if kv.key.startswith("/") and kv.value.isdigit():
+                    self.announced[kv.key] = int(kv.value)
+
+    def lost(self) -> dict[str, int]:
+        """Messages missed per topic: sequence gaps, the shortfall against the replay's counts (the larger of
+        the two), and the measured fixes after the simulation's last one (never paired)."""
+        got = {self.p[f"{k}_topic"]: n for k, n in self.counts.items()}
+        out = {}
+        for topic, g in self.gaps.items():
+            short = self.announced[topic] - got[topic] if topic in self.announced else 0
+            if max(g.missed, short) > 0:
+                out[topic] = max(g.missed, short)
+        unreached = self.result.get("measured_fixes_after_sim", 0)
+        if unreached:
+            out["measured fixes after the simulation's end"] = unreached
+        return out
+
+    def _seen(self, measured: bool, gaps: SequenceGaps, info) -> None:
+        self.callbacks += 1
+        gaps.add(info.get("publication_sequence_number"))
         now = time.monotonic()
         if measured:
             self.last_measured = now
@@ -173,12 +232,15 @@ class Validator(Node):
     # ------------------------------------------------------------------ outputs
     def _status(self, state: str) -> DiagnosticStatus:
         r = self.result
+        lost = self.lost()
         if r["gps_pairs"] or r["imu_pairs"]:
-            level = DiagnosticStatus.OK
+            level = DiagnosticStatus.WARN if lost else DiagnosticStatus.OK
             msg = (f"E {r['E']:.2f} %, E_p {r['E_p']:.2f} %, E_psi {r['E_psi_deg']:.2f} deg "
                    f"({r['samples_used']} samples)")
             if state == "done":
                 msg = "final: " + msg
+            if lost:
+                msg += "; INCOMPLETE, not the bag's metrics: missed " + _lost_text(lost)
         else:
             level = DiagnosticStatus.WARN
             msg = ("no paired samples: " + ("no measured data yet" if self.last_measured is None else
@@ -201,12 +263,12 @@ class Validator(Node):
 
     # ------------------------------------------------------------------ end of the run
     def _check_end(self) -> None:
-        if self.done:
+        if self.done or self.finish_reason is not None:
             return
         now = time.monotonic()
         if self.last_measured is None:
             if self.p["start_timeout"] > 0 and now - self.t_start > self.p["start_timeout"]:
-                self.finish(f"no measured message within {self.p['start_timeout']:g} s")
+                self.finish_reason = f"no measured message within {self.p['start_timeout']:g} s"
             return
         if self.over_since is None:
             if self.p["replay_node"]:
@@ -219,22 +281,27 @@ class Validator(Node):
                 self.end_reason = f"no measured message for {self.p['end_timeout']:g} s"
             if self.over_since is None:
                 return
-        # over: give the simulation time to reach the last measured fix
+        # over: wait for the simulation to reach the last measured fix while it keeps coming (a loaded machine
+        # can hold it back for seconds); the main loop then handles what is queued and finishes
         mea_t, sim_t = self.lm.mea_fix.t, self.lm.sim_fix.t
         caught_up = bool(mea_t) and bool(sim_t) and sim_t[-1] >= mea_t[-1] - 1e-6
-        sim_quiet = self.last_sim is None or now - self.last_sim >= 1.0
-        if caught_up or sim_quiet or now - self.over_since >= self.p["settle"]:
-            self.finish(self.end_reason)
+        sim_quiet = now - max(self.over_since, self.last_sim or 0.0) >= self.p["settle"]
+        if caught_up or sim_quiet or now - self.over_since >= SETTLE_MAX * self.p["settle"]:
+            self.finish_reason = self.end_reason
 
     def finish(self, reason: str) -> None:
         self.done = True
         self.result = self.lm.compute()
         r = self.result
-        out = {**r, **{f"{k}_messages": v for k, v in self.counts.items()}, "end_reason": reason}
+        lost = self.lost()
+        out = {**r, **{f"{k}_messages": v for k, v in self.counts.items()}, "end_reason": reason,
+               "lost_messages": lost, "complete": not lost, "replay_announced": dict(self.announced)}
         line = (f"validator: final (run over: {reason}): E = {_fmt(r['E'])} %, E_p = {_fmt(r['E_p'])} %, "
                 f"E_psi = {_fmt(r['E_psi_deg'])} deg (d_mea {_fmt(r['d_mea_m'])} m; {r['samples_used']} samples "
                 f"used, {r['samples_excluded']} within {r['ep_min_radius_m']:g} m of the origin left out; "
                 f"{r['gps_pairs']} fix and {r['imu_pairs']} IMU pairs)")
+        if lost:
+            line += "; INCOMPLETE, these are not the bag's metrics: missed " + _lost_text(lost)
         print(line, flush=True)
         self.get_logger().info(line)
         if self.p["output"]:
@@ -242,31 +309,48 @@ class Validator(Node):
             self.get_logger().info(f"wrote {self.p['output']}")
         self.publish("done")
 
+    def drain(self, executor, limit: int = 100_000) -> None:
+        """Handle every message already queued (a starved validator may be seconds behind its subscriptions)."""
+        for _ in range(limit):
+            seen = self.callbacks
+            executor.spin_once(timeout_sec=0.0)
+            if self.callbacks == seen:
+                return
+
     @property
     def ok(self) -> bool:
         return bool(self.result["gps_pairs"] or self.result["imu_pairs"])
 
+    @property
+    def exit_status(self) -> int:
+        return 1 if not self.ok else (3 if self.lost() else 0)
+
+
+def _lost_text(lost: dict) -> str:
+    return ", ".join(f"{n} on {t}" if t.startswith("/") else f"{n} {t}" for t, n in lost.items())
+
 
 def main(argv=None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    init_ros(argv)
     node = None
     rc = 0
     try:
         node = Validator()
-        executor = _Executor()
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not (node.done and node.p["exit_when_done"]):
+        while running() and not (node.done and node.p["exit_when_done"]):
             executor.spin_once(timeout_sec=0.1)
+            if node.finish_reason is not None and not node.done:
+                node.drain(executor)  # what is still queued belongs to the run
+                node.finish(node.finish_reason)
         if node.done:
-            rc = 0 if node.ok else 1
+            rc = node.exit_status
             t_end = time.monotonic() + 0.3  # let the final /validation/metrics leave
-            while rclpy.ok() and time.monotonic() < t_end:
+            while running() and time.monotonic() < t_end:
                 executor.spin_once(timeout_sec=0.05)
     except (ValueError, UserError) as exc:
         print(f"validator: {exc}", file=sys.stderr)
         rc = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
     finally:
         close_node(node)
     return rc

@@ -255,7 +255,8 @@ class LiveMetrics:
     simulation at the measured stamps inside the simulated span (linear interpolation of ENU positions
     and of the unwrapped simulated heading) and returns a dict: ``E``, ``E_p``, ``E_psi_deg``,
     ``samples_used``, ``samples_excluded`` (E_p's near-origin samples), ``d_mea_m``, ``gps_pairs``,
-    ``imu_pairs``, ``t_first``, ``t_last`` (NaN metrics until there are two pairs).
+    ``imu_pairs``, ``t_first``, ``t_last`` (NaN metrics until there are two pairs) and
+    ``measured_fixes_after_sim`` (measured fixes stamped after the newest simulated one: not paired, yet).
     """
 
     def __init__(self, ep_min_radius: float | None = None, smooth_s: float = 1.0):
@@ -304,11 +305,12 @@ class LiveMetrics:
         out = {"E": nan, "E_p": nan, "E_psi_deg": nan, "samples_used": 0, "samples_excluded": 0, "d_mea_m": nan,
                "gps_pairs": 0, "imu_pairs": 0, "t_first": nan, "t_last": nan, "ep_min_radius_m": self.ep_min_radius,
                "measured_fixes": len(self.mea_fix), "sim_fixes": len(self.sim_fix),
-               "measured_imu": len(self.mea_yaw), "sim_imu": len(self.sim_yaw)}
+               "measured_imu": len(self.mea_yaw), "sim_imu": len(self.sim_yaw), "measured_fixes_after_sim": 0}
         if self.origin is None or len(self.sim_fix) < 2:
             return out
         ts, rs = self._enu(self.sim_fix)
         tm, rm = self._enu(self.mea_fix)
+        out["measured_fixes_after_sim"] = int((tm > ts[-1]).sum())
         keep = (tm >= ts[0]) & (tm <= ts[-1])
         tm, rm = tm[keep], rm[keep]
         if len(tm) >= 2:
