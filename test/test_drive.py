@@ -53,6 +53,22 @@ def test_watchdog():
     assert wd.expired(1.51)
 
 
+def test_an_expired_command_stays_expired_when_the_timeout_is_raised():
+    wd = Watchdog(0.5)
+    wd.feed(1.0)
+    assert wd.expired(31.0)  # 30 s old
+    wd.set_timeout(1000.0, 31.0)
+    assert wd.expired(31.1)  # not revived
+    wd.feed(32.0)
+    assert not wd.expired(500.0)  # a new command counts with the new timeout
+    wd.set_timeout(0.5, 500.0)  # lowered past its age: expired at once, as it is older than the timeout
+    assert wd.expired(500.0)
+    wd = Watchdog(0.5)
+    wd.feed(1.0)
+    wd.set_timeout(1000.0, 1.7)  # expired under the old timeout, never looked at: settled at the change
+    assert wd.expired(1.8)
+
+
 def _ctrl(mode="pi", timeout=0.5):
     return DriveController.from_config(CFG, timeout, mode)
 

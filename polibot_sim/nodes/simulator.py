@@ -76,9 +76,9 @@ RELIABLE = QoSProfile(depth=10)  # reliable, volatile, keep last 10
 # MAX_STEPS_REPLAY periods many times over while a subscriber is slow to acknowledge.
 SENSORS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # joint_states mode: the replayed topics, reliable and deep (the burst that queues while the twin is built at the
-# first fix, or while a loaded machine starves this process, must not be lost): 5000 encoder messages are 33 s
+# first fix, or while a loaded machine starves this process, must not be lost): 20000 encoder messages are 133 s
 # of a 50 Hz topic replayed at 3x.
-REPLAYED = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+REPLAYED = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
 ENCODER_WAIT = 2.0  # s wall without an encoder sample before the replayed encoders count as silent
 MAX_WAIT = 0.1  # s wall: the longest wait inside spin_once, so a shutdown request is seen promptly
 

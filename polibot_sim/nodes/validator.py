@@ -37,12 +37,14 @@ folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used`
 lost (the metrics are then not the bag's), 1 when there were no paired samples (nothing was validated).
 ``start_timeout`` > 0: give up (exit 1) when no measured message came within that many seconds.
 
-Nothing lost, or said so: the four topics are subscribed reliable and deep (:data:`DEPTH`); a message
-lost anyway shows as a gap in the publisher's sequence numbers (one publisher per topic), and for the
-measured topics also as a shortfall against the counts the replay announces on ``replay_counts_topic``
-(``/replay/counts``).  ``lost_messages`` gives the count per topic (also measured fixes the simulation never
-reached); when it is not empty the final line, the status (WARN) and the JSON (``complete`` false) say
-that the metrics are not those of the bag.
+Nothing lost, or said so: the four topics are subscribed reliable and deep (:data:`DEPTH`).  A measured
+message lost anyway shows as a shortfall against the counts the replay announces on ``replay_counts_topic``
+(``/replay/counts``); a simulated one as a gap in the simulated stamps, which the simulator spaces evenly
+(a step over 1.5 times the usual spacing counts the missing samples).  ``lost_messages`` gives the count
+per topic (and the measured fixes the simulation never reached); when it is not empty the final line, the
+status (WARN) and the JSON (``complete`` false) say that the metrics are not those of the bag.
+(The publishers' sequence numbers would say it directly, but rclpy passes them only to the wait-set
+executor, which is too slow here on a loaded machine: it fell 1743 IMU messages behind a 3x replay.)
 """
 from __future__ import annotations
 
@@ -56,10 +58,15 @@ from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import SingleThreadedExecutor  # the EventsExecutor passes no message info (sequence numbers)
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, NavSatFix
+
+try:  # the C++ event queue: the IMU topics come at 100 Hz times the replay rate, twice
+    from rclpy.experimental import EventsExecutor as _Executor
+except ImportError:  # pragma: no cover - older rclpy
+    _Executor = SingleThreadedExecutor
 
 from ..errors import UserError
 from ..validation.live import LiveMetrics, stamp_seconds
@@ -84,27 +91,39 @@ PARAMS: dict[str, tuple] = {
     "publish_period": (1.0, "wall s between /validation/metrics messages"),
     "exit_when_done": (True, "exit when the run is over (false: stay up, publishing the final values)"),
 }
-# Messages each subscription can hold: the validator's callbacks are short, but on a loaded machine it can be
-# starved for seconds; 5000 IMU messages are 17 s of a 100 Hz topic replayed at 3x.
-DEPTH = 5000
+# Messages each subscription can hold (the middleware acknowledges them; the callbacks may come much later):
+# on a loaded machine the validator can be starved for many seconds; 20000 IMU messages are 67 s of a 100 Hz
+# topic replayed at 3x, more than the bundled bags hold.
+DEPTH = 20000
 SETTLE_MAX = 12  # times settle: the longest wait for the simulation to reach the last measured fix
 
 
-class SequenceGaps:
-    """Messages missed on one topic: gaps in the publisher's sequence numbers (one publisher per topic).
-    A number at or below the last one seen means another publisher (or a restarted one): counting starts again."""
+class StampGaps:
+    """Samples missed on an evenly stamped topic (the simulator's): a step between consecutive stamps over
+    1.5 times the usual spacing (the median of the first :attr:`LEARN` steps) counts ``round(step / spacing) - 1``.
+    A stamp at or before the last one (a restart) starts over."""
+
+    LEARN = 20
 
     def __init__(self):
-        self.last: int | None = None
+        self.last: float | None = None
+        self.steps: list[float] = []
+        self.spacing: float | None = None
         self.missed = 0
 
-    def add(self, seq) -> None:
-        if seq is None:  # the middleware gave none
-            return
-        seq = int(seq)
-        if self.last is not None and seq > self.last + 1:
-            self.missed += seq - self.last - 1
-        self.last = seq
+    def add(self, t: float) -> None:
+        if self.last is not None and t > self.last:
+            step = t - self.last
+            if self.spacing is None:
+                self.steps.append(step)
+                if len(self.steps) == self.LEARN:
+                    self.spacing = sorted(self.steps)[self.LEARN // 2]
+                    self.missed += sum(round(d / self.spacing) - 1 for d in self.steps if d > 1.5 * self.spacing)
+            elif step > 1.5 * self.spacing:
+                self.missed += round(step / self.spacing) - 1
+        elif self.last is not None:
+            self.steps, self.spacing = [], None
+        self.last = t
 
 
 def _t(stamp) -> float:
@@ -155,7 +174,7 @@ class Validator(Node):
         self.finish_reason: str | None = None  # set when the run is over; the main loop then finishes
         self.done = False
         self.result: dict = self.lm.compute()
-        self.gaps = {p[f"{k}_topic"]: SequenceGaps() for k in ("measured_fix", "measured_imu", "sim_fix", "sim_imu")}
+        self.gaps = {p[f"{k}_topic"]: StampGaps() for k in ("sim_fix", "sim_imu")}
         self.announced: dict[str, int] = {}  # topic -> messages the replay published (or will, this pass)
         self.callbacks = 0
         deep = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
@@ -179,22 +198,22 @@ class Validator(Node):
     def _on_fix(self, measured: bool):
         add = self.lm.add_measured_fix if measured else self.lm.add_sim_fix
         key = "measured_fix" if measured else "sim_fix"
-        gaps = self.gaps[self.p[f"{key}_topic"]]
+        gaps = self.gaps.get(self.p[f"{key}_topic"])
 
-        def cb(m: NavSatFix, info):
+        def cb(m: NavSatFix):
             self.counts[key] += 1
-            self._seen(measured, gaps, info)
+            self._seen(measured, gaps, m.header.stamp)
             add(_t(m.header.stamp), m.latitude, m.longitude, m.altitude, int(m.status.status))
         return cb
 
     def _on_imu(self, measured: bool):
         add = self.lm.add_measured_imu if measured else self.lm.add_sim_imu
         key = "measured_imu" if measured else "sim_imu"
-        gaps = self.gaps[self.p[f"{key}_topic"]]
+        gaps = self.gaps.get(self.p[f"{key}_topic"])
 
-        def cb(m: Imu, info):
+        def cb(m: Imu):
             self.counts[key] += 1
-            self._seen(measured, gaps, info)
+            self._seen(measured, gaps, m.header.stamp)
             o = m.orientation
             add(_t(m.header.stamp), (o.w, o.x, o.y, o.z), float(m.orientation_covariance[0]))
         return cb
@@ -207,22 +226,20 @@ class Validator(Node):
                     self.announced[kv.key] = int(kv.value)
 
     def lost(self) -> dict[str, int]:
-        """Messages missed per topic: sequence gaps, the shortfall against the replay's counts (the larger of
-        the two), and the measured fixes after the simulation's last one (never paired)."""
+        """Messages missed per topic: the shortfall against the replay's counts (measured), the gaps in the stamps
+        (simulated), and the measured fixes after the simulation's last one (never paired)."""
         got = {self.p[f"{k}_topic"]: n for k, n in self.counts.items()}
-        out = {}
-        for topic, g in self.gaps.items():
-            short = self.announced[topic] - got[topic] if topic in self.announced else 0
-            if max(g.missed, short) > 0:
-                out[topic] = max(g.missed, short)
+        out = {t: self.announced[t] - got[t] for t in got if t in self.announced and self.announced[t] > got[t]}
+        out |= {t: g.missed for t, g in self.gaps.items() if g.missed}
         unreached = self.result.get("measured_fixes_after_sim", 0)
         if unreached:
             out["measured fixes after the simulation's end"] = unreached
         return out
 
-    def _seen(self, measured: bool, gaps: SequenceGaps, info) -> None:
+    def _seen(self, measured: bool, gaps: StampGaps | None, stamp) -> None:
         self.callbacks += 1
-        gaps.add(info.get("publication_sequence_number"))
+        if gaps is not None:
+            gaps.add(_t(stamp))
         now = time.monotonic()
         if measured:
             self.last_measured = now
@@ -336,7 +353,7 @@ def main(argv=None) -> int:
     rc = 0
     try:
         node = Validator()
-        executor = SingleThreadedExecutor()
+        executor = _Executor()
         executor.add_node(node)
         while running() and not (node.done and node.p["exit_when_done"]):
             executor.spin_once(timeout_sec=0.1)

@@ -85,20 +85,34 @@ class PISpeedLoop:
 
 
 class Watchdog:
-    """Expired when no command was fed for longer than *timeout* seconds (any clock; the simulator's)."""
+    """Expired when no command was fed for longer than *timeout* seconds (any clock; the simulator's).
+
+    Expiry is an event, not a comparison redone at each look: once a check finds the command older than the
+    timeout, it stays expired until the next :meth:`feed`, whatever the timeout is set to afterwards (raising
+    it must not revive a stale command).  :meth:`set_timeout` settles the old timeout at *now* first.
+    """
 
     def __init__(self, timeout: float):
         self.timeout = float(timeout)
         self.last: float | None = None
+        self._expired = True  # nothing fed yet
 
     def feed(self, now: float) -> None:
         self.last = float(now)
+        self._expired = False
 
     def reset(self) -> None:
         self.last = None
+        self._expired = True
+
+    def set_timeout(self, timeout: float, now: float) -> None:
+        self.expired(now)  # an expiry under the old timeout happened, and stays
+        self.timeout = float(timeout)
 
     def expired(self, now: float) -> bool:
-        return self.last is None or (now - self.last) > self.timeout + 1e-9
+        if not self._expired and (now - self.last) > self.timeout + 1e-9:
+            self._expired = True
+        return self._expired
 
 
 @dataclass(frozen=True)
