@@ -102,7 +102,7 @@ def main(argv=None) -> int:
                 failures["(pytest)"].append(f"run {i}: no results (rc {rc}), see {out / f'run{i:02d}.log'}")
     finally:
         stop_load(load)
-    print(f"\n| test | passed / runs |\n|---|---|")
+    print("\n| test | passed / runs |\n|---|---|")
     for name in sorted(seen):
         print(f"| {name} | {passed[name]}/{seen[name]} |")
     for name, msgs in failures.items():

@@ -39,6 +39,8 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix  # noqa: E402
 from std_msgs.msg import Float32MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 
 TOPICS = {  # topic: (type, nominal rate Hz, frame id or None when the message has no header)
     "/imu/data": (Imu, 100.0, "imu_link"),
@@ -70,17 +72,20 @@ class Client:
         self.lock = threading.Lock()
         self.msgs = defaultdict(list)  # topic -> [(sim time, msg)]
         self.clock = -1.0
-        # best effort, as the robot's clients subscribe (sensor-data QoS), but deep: on a loaded machine this
-        # process can be starved for a second while the node publishes ~700 messages a second at rtf 2
-        deep_be = QoSProfile(depth=5000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # best effort, as the robot's clients subscribe (sensor-data QoS); the /clock queue stays shallow: the
+        # test's notion of "now" is the newest /clock it handled, and a deep queue would make it lag behind
+        deep_be = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
         for topic, (typ, _, frame) in TOPICS.items():
             self.node.create_subscription(typ, topic, self._cb(topic, frame is None), deep_be)
-        self.node.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(depth=5000))
+        self.node.create_subscription(Clock, "/clock", self._on_clock, QoSProfile(depth=100))
         self.clock_walls = []  # (the node's wall time of publishing a /clock, ns; that sim time)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._cb("/diagnostics", False), 10)
         self.pub_cmd = self.node.create_publisher(TwistStamped if stamped else Twist, "/cmd_vel", 10)
         self.pub_pwm = self.node.create_publisher(Float32MultiArray, "/motors/pwm", 10)
         self.reset_cli = self.node.create_client(Trigger, "/simulator/reset")
+        # a client sending a burst needs a queue as deep as the burst for the responses (the default keeps 10)
+        self.burst_cli = self.node.create_client(Trigger, "/simulator/reset", qos_profile=QoSProfile(depth=1000))
+        self.param_cli = self.node.create_client(SetParameters, "/simulator/set_parameters")
         self.held = None  # message to republish at 50 Hz (Twist or Float32MultiArray)
         self.last_sent_wall = None  # wall time (ns) of the last command sent
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
@@ -136,6 +141,20 @@ class Client:
 
     def now(self) -> float:
         return self.clock
+
+    def call(self, cli, request, timeout: float = 10.0):
+        assert cli.wait_for_service(timeout_sec=5.0)
+        fut = cli.call_async(request)
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            time.sleep(0.01)
+        assert fut.done(), "no answer"
+        return fut.result()
+
+    def set_param(self, name: str, value: float):
+        """set_parameters on the node: the SetParametersResult."""
+        prm = Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        return self.call(self.param_cli, SetParameters.Request(parameters=[prm])).results[0]
 
     def wait_until(self, t: float, wall_timeout: float = 30.0):
         end = time.monotonic() + wall_timeout
@@ -283,6 +302,25 @@ def test_watchdog_stops_the_robot(sim):
     assert max(after) < 0.05  # stopped (under 10 % of the speed) within cmd_timeout + 0.1 s
 
 
+def test_raising_cmd_timeout_does_not_revive_a_stale_command(sim):
+    """issue 14 cause 8: after the watchdog stopped the robot, raising cmd_timeout to 1000 s must not make it drive
+    off on the stale command (an expired command stays expired); an out-of-range value is refused with the
+    start-up check's reason."""
+    msg = Twist()
+    msg.linear.x = 0.5
+    sim.hold(msg)
+    sim.wait(1.0)
+    t_last = sim.release()
+    sim.wait_until(t_last + TIMEOUT + 0.5)  # stopped
+    res = sim.set_param("cmd_timeout", 0.0)
+    assert not res.successful and res.reason == "parameter cmd_timeout = 0.0; expected a finite number > 0 s"
+    assert sim.set_param("cmd_timeout", 1000.0).successful
+    t0 = sim.now()
+    sim.wait(1.0)
+    assert max(speed(m) for _, m in sim.window("/ground_truth/odom", t0, t0 + 1.0)) < 0.05  # not revived
+    assert sim.set_param("cmd_timeout", TIMEOUT).successful
+
+
 def _turn(sim, w, seconds=2.0):
     msg = Twist()
     msg.angular.z = w
@@ -335,11 +373,15 @@ def test_pwm_wrong_length_and_nan_rejected(sim):
     sim.wait(0.3)
     sim.hold(Float32MultiArray(data=[float("nan"), 0.5]))
     sim.wait(0.3)
+    sim.hold(Float32MultiArray(data=[0.25] * 10_000))  # issue 14 cause 10: printed whole, a 60 KB log line
+    sim.wait(0.3)
     sim.release()
     alive(sim)
     gt = sim.window("/ground_truth/odom", t0, sim.now())
     assert max(speed(m) for _, m in gt) < 0.05  # never driven
-    assert sim.log.read_text().count("/motors/pwm rejected") >= 1
+    lines = [ln for ln in sim.log.read_text().splitlines() if "/motors/pwm rejected" in ln]
+    assert any("got 10000: 10000 values [0.25, 0.25, 0.25, 0.25, ...]" in ln for ln in lines), lines
+    assert max(len(ln) for ln in lines) < 300  # summarised: the length and the first values
 
 
 def test_pwm_above_one_is_clamped_and_logged_once_then_reset(sim):
@@ -372,6 +414,41 @@ def test_pwm_above_one_is_clamped_and_logged_once_then_reset(sim):
     clock = [t for t, _ in sim.window("/clock", t_before - 1.0, 1e9)]
     assert np.all(np.diff(clock) > 0)
     alive(sim)
+
+
+def test_a_burst_of_300_resets_is_answered(sim):
+    """300 asynchronous ~/reset calls at once are all answered (the service's queue was rclpy's default 10:
+    22 of 300 answered)."""
+    assert sim.burst_cli.wait_for_service(timeout_sec=5.0)
+    futs = [sim.burst_cli.call_async(Trigger.Request()) for _ in range(300)]
+    end = time.monotonic() + 120
+    while not all(f.done() for f in futs) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert sum(f.done() for f in futs) == 300
+    assert all(f.result().success for f in futs)
+    alive(sim)
+
+
+@pytest.mark.parametrize("name, value", [("initial_pose.x", ".nan"), ("rates.imu", "-5.0"), ("cmd_timeout", "0.0"),
+                                         ("config", "BINARY")])
+def test_bad_start_up_parameter_exits_2_with_one_line(tmp_path, name, value):
+    """issue 14 cause 9: start-up parameters pass the run-time check (one check for both): one line, exit 2."""
+    if value == "BINARY":
+        value = tmp_path / "robot.yaml"
+        value.write_bytes(bytes(range(256)) * 8)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID_STAMPED), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    try:
+        proc = subprocess.run([sys.executable, "-m", "polibot_sim.nodes.simulator", "--ros-args", "-p",
+                               f"{name}:={value}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f"{name}:={value} accepted: the node was still running after 60 s") from exc
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out
+    lines = [ln for ln in out.splitlines() if ln.startswith("simulator:")]
+    assert len(lines) == 1 and f"parameter {name} = " in lines[0] and "Traceback" not in out, out
+    if name == "cmd_timeout":  # the same words as set_parameters answers at run time
+        assert lines[0] == "simulator: parameter cmd_timeout = 0.0; expected a finite number > 0 s"
 
 
 def test_twist_stamped_at_full_speed(tmp_path, sim):

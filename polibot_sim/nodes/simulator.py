@@ -42,7 +42,6 @@ import math
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
@@ -129,6 +128,52 @@ MAX_STEPS_REPLAY = 20  # joint_states mode: control periods stepped between two 
 SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 ORIGIN_PARAMS = ("origin.latitude", "origin.longitude", "origin.altitude")
 RUNTIME_PARAMS = {"real_time_factor", "cmd_timeout", "diagnostics_period"}
+# The numeric parameters' ranges, checked once for both the start and set_parameters: name -> (test, expected).
+RANGES = {
+    "real_time_factor": (lambda v: v >= 0.0, ">= 0 (0 = as fast as possible)"),
+    "cmd_timeout": (lambda v: v > 0.0, "> 0 s"),
+    "diagnostics_period": (lambda v: v > 0.0, "> 0 s"),
+    "drive_timeout": (lambda v: v > 0.0, "> 0 s"),
+    "initial_pose.x": (lambda v: True, "(m)"),
+    "initial_pose.y": (lambda v: True, "(m)"),
+    "initial_pose.yaw": (lambda v: True, "(rad)"),
+    "origin.latitude": (lambda v: -90.0 <= v <= 90.0, "in [-90, 90] deg"),
+    "origin.longitude": (lambda v: -180.0 <= v <= 180.0, "in [-180, 180] deg"),
+    "origin.altitude": (lambda v: True, "(m)"),
+    **{f"rates.{k}": (lambda v: v >= 0.0, ">= 0 Hz (0 = off)") for k in
+       ("imu", "gps", "joint_states", "motors_current", "battery", "ground_truth", "clock")},
+}
+# ~/reset: requests (and responses) queued per client before the middleware drops the oldest; rclpy's default
+# is 10, which answered 22 of 300 asynchronous calls.  A client sending bursts needs as deep a queue of its own.
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+PWM_SHOWN = 4  # values of a rejected /motors/pwm quoted in its warning
+
+
+def check_param(name: str, value) -> str | None:
+    """Why *value* is not allowed for parameter *name* (None when it is, or when the parameter has no range)."""
+    if name not in RANGES:
+        return None
+    test, want = RANGES[name]
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and test(float(value)):
+        return None
+    return f"parameter {name} = {value!r}; expected a finite number {want}"
+
+
+def _summary(values: list) -> str:
+    """A message's values for a log line: all of them when few, else the count and the first few."""
+    if len(values) <= PWM_SHOWN:
+        return str(values)
+    return f"{len(values)} values [{', '.join(f'{v:g}' for v in values[:PWM_SHOWN])}, ...]"
+
+
+def _load_config(path: str):
+    """The robot config of parameter ``config``; a file that cannot be read as one is a UserError."""
+    try:
+        return load_config(path or None)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"parameter config = {path!r}: cannot read it as a robot config "
+                        f"({type(exc).__name__}: {exc})") from None
 
 
 def to_stamp(t: float) -> Time:
@@ -158,19 +203,18 @@ class Simulator(Node):
         super().__init__("simulator")
         # the config first: the geodetic origin's defaults come from it
         p = declare_params(self, {"config": PARAMS["config"]}, runtime=RUNTIME_PARAMS)
-        cfg = load_config(p["config"] or None)
+        cfg = _load_config(p["config"])
         p |= declare_params(self, {k: v for k, v in PARAMS.items() if k != "config"}, runtime=RUNTIME_PARAMS,
                             defaults=dict(zip(ORIGIN_PARAMS, cfg["sensors.geodetic_origin"])))
         if p["speed_control"] not in SPEED_CONTROLS:
             raise UserError(f"parameter speed_control = {p['speed_control']!r}; expected one of {SPEED_CONTROLS}")
         if p["suspension"] not in ("locked", "unlocked"):
             raise UserError(f"parameter suspension = {p['suspension']!r}; expected 'locked' or 'unlocked'")
-        if not p["real_time_factor"] >= 0.0:
-            raise UserError(f"parameter real_time_factor = {p['real_time_factor']}; expected >= 0")
+        for name, value in p.items():  # the same check as set_parameters
+            if (why := check_param(name, value)) is not None:
+                raise UserError(why)
         if p["drive_source"] not in DRIVE_SOURCES:
             raise UserError(f"parameter drive_source = {p['drive_source']!r}; expected one of {DRIVE_SOURCES}")
-        if not p["drive_timeout"] > 0.0:
-            raise UserError(f"parameter drive_timeout = {p['drive_timeout']}; expected > 0")
         self.cfg, self.p = cfg, p
         self.replay_mode = p["drive_source"] == "joint_states"
         self.twin = Twin(cfg, terrain=p["terrain"], suspension=p["suspension"],
@@ -216,7 +260,7 @@ class Simulator(Node):
         if not self.replay_mode:
             self.create_subscription(Float32MultiArray, "/motors/pwm", lambda m: self._guard(self._on_pwm, m),
                                      RELIABLE)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, "~/reset", self._on_reset, qos_profile=SERVICE_QOS)
         self.add_on_set_parameters_callback(self._on_params)
         self._init_messages()
         drive = (f"driven by the encoder angles on {p['drive_topic']} (ignoring /cmd_vel and /motors/pwm), following "
@@ -257,7 +301,7 @@ class Simulator(Node):
         if len(d) != 2 or not all(math.isfinite(v) for v in d):
             self.counts["pwm_rejected"] += 1
             why = f"expected 2 values [left, right], got {len(d)}" if len(d) != 2 else "non-finite value"
-            self.get_logger().warning(f"/motors/pwm rejected: {why}: {d}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"/motors/pwm rejected: {why}: {_summary(d)}", throttle_duration_sec=1.0)
             return
         if any(abs(v) > 1.0 for v in d):
             self.counts["pwm_clamped"] += 1
@@ -292,19 +336,16 @@ class Simulator(Node):
         return response
 
     def _on_params(self, params) -> SetParametersResult:
+        for prm in params:  # all or nothing: check every one before applying any
+            if (why := check_param(prm.name, prm.value)) is not None:
+                return SetParametersResult(successful=False, reason=why)
         for prm in params:
             if prm.name == "real_time_factor":
-                if not (isinstance(prm.value, (int, float)) and prm.value >= 0):
-                    return SetParametersResult(successful=False, reason="real_time_factor must be >= 0")
                 self.rtf_target = float(prm.value)
                 self._pace_reset = True
-            elif prm.name == "cmd_timeout":
-                if not (isinstance(prm.value, (int, float)) and prm.value > 0):
-                    return SetParametersResult(successful=False, reason="cmd_timeout must be > 0")
-                self.drive.watchdog.timeout = float(prm.value)
+            elif prm.name == "cmd_timeout":  # an expired command stays expired (Watchdog.set_timeout)
+                self.drive.watchdog.set_timeout(float(prm.value), self.now)
             elif prm.name == "diagnostics_period":
-                if not (isinstance(prm.value, (int, float)) and prm.value > 0):
-                    return SetParametersResult(successful=False, reason="diagnostics_period must be > 0")
                 self.diag_period = float(prm.value)
         return SetParametersResult(successful=True)
 
