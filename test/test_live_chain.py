@@ -126,3 +126,64 @@ def test_live_chain_agrees_with_offline_validation(tmp_path):
         assert abs(live[key] - offline[key]) <= REL_TOL * abs(offline[key]), \
             f"{key}: live {live[key]:.4f} vs offline {offline[key]:.4f} (more than {REL_TOL:.0%} apart)"
     assert wall < WALL_LIMIT
+
+
+def test_validator_names_the_messages_it_missed(tmp_path, monkeypatch):
+    """A message lost anyway is counted and named: a measured topic against the replay's announced counts, a
+    simulated one by the gap in its evenly spaced stamps; exit 3, and the JSON says the metrics are incomplete.
+    The "replay" and "simulator" here are one in-process node that drops 5 measured and 2 simulated fixes."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    out = tmp_path / "live_metrics.json"
+    validator = _start("validator", tmp_path / "validator.log", f"output:={out}", "end_timeout:=2.0",
+                       "replay_node:=''", "settle:=2.0")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(DOMAIN_ID))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    node = rclpy.create_node("lossy_chain", context=ctx)
+    rel = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: node.create_publisher(typ, t, rel) for t, typ in
+            [("/field/gps/fix", NavSatFix), ("/field/imu/data", Imu), ("/gps/fix", NavSatFix), ("/imu/data", Imu)]}
+    counts = node.create_publisher(DiagnosticArray, "/replay/counts", QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    try:
+        _wait_for_line(validator, "validator: measured", 30.0)
+        end = time.monotonic() + 30.0
+        while any(p.get_subscription_count() < 1 for p in pubs.values()) or counts.get_subscription_count() < 1:
+            assert time.monotonic() < end, "the validator's subscriptions did not match"
+            time.sleep(0.05)
+        n = 40
+        counts.publish(DiagnosticArray(status=[DiagnosticStatus(name="polibot_sim replay", values=[
+            KeyValue(key="state", value="published"), KeyValue(key="/field/gps/fix", value=str(n)),
+            KeyValue(key="/field/imu/data", value=str(n))])]))
+        for k in range(n):
+            t = 1.0 + 0.1 * k
+            fix = NavSatFix(latitude=44.9, longitude=7.5 + 1e-5 * k, altitude=200.0)  # ~0.8 m a step, east
+            fix.status.status = 0  # a fix (the message's default is -2, unknown)
+            fix.header.stamp.sec, fix.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9))
+            imu = Imu()
+            imu.header.stamp = fix.header.stamp
+            imu.orientation.w = 1.0
+            for topic in ("/field/imu/data", "/imu/data"):
+                pubs[topic].publish(imu)
+            if k not in (10, 11, 12, 30, 31):  # 5 measured fixes lost
+                pubs["/field/gps/fix"].publish(fix)
+            if k not in (25, 26):  # 2 simulated fixes lost
+                pubs["/gps/fix"].publish(fix)
+            time.sleep(0.01)
+        rc = validator.wait(timeout=60)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        _stop([validator])
+    log = validator.log_path.read_text()
+    assert rc == 3, log
+    final = [ln for ln in log.splitlines() if ln.startswith("validator: final")]
+    assert len(final) == 1 and "INCOMPLETE" in final[0], log
+    assert "5 on /field/gps/fix" in final[0] and "2 on /gps/fix" in final[0], final[0]
+    live = json.loads(out.read_text())
+    assert live["complete"] is False and live["lost_messages"] == {"/field/gps/fix": 5, "/gps/fix": 2}, live

@@ -1,6 +1,7 @@
 """ROS 2 nodes (rclpy), thin adapters over the core: ``simulator``, ``replay`` and ``validator``."""
 import signal as _signal
 import sys
+from pathlib import Path
 
 
 class _Stop:
@@ -43,8 +44,17 @@ def init_ros(argv=None) -> None:
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    RCLError = _rclpy.RCLError
     STOP.install()  # before rclpy.init: a signal during DDS start-up is a request like any other
-    rclpy.init(args=argv if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    args = argv if argv is not None else sys.argv
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:  # e.g. '-p name:=' with no value: one line, exit 2
+        STOP.restore()
+        name = Path(args[0]).stem if args else "node"
+        print(f"{name}: bad --ros-args: {exc}".splitlines()[0], file=sys.stderr)
+        sys.exit(2)
 
 
 def running() -> bool:

@@ -1,0 +1,25 @@
+"""The flakiness check in CI (issue 15): the ROS-graph tests that a busy machine used to break -- the live chain
+(lost fixes) and the replay node (SIGINT exit) -- run once more while a busy loop loads every core
+(``bench/flaky.py -n 1``); each must pass.  ``python bench/flaky.py -n 20`` is the full check, every ROS test."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = ["test/test_live_chain.py", "test/test_replay_node.py"]
+
+pytest.importorskip("rclpy")
+
+
+def test_ros_graph_tests_pass_with_every_core_loaded(tmp_path):
+    proc = subprocess.run([sys.executable, "bench/flaky.py", "-n", "1", "--out", str(tmp_path), *TESTS], cwd=ROOT,
+                          capture_output=True, text=True, timeout=900)
+    print(proc.stdout)
+    rows = [ln for ln in proc.stdout.splitlines() if ln.startswith("| test/")]
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert any("test_live_chain_agrees_with_offline_validation | 1/1" in r for r in rows), proc.stdout
+    assert any("test_replay_loops_until_interrupted | 1/1" in r for r in rows), proc.stdout
+    assert rows and all(r.endswith("| 1/1 |") for r in rows), proc.stdout
