@@ -312,12 +312,12 @@ def test_raising_cmd_timeout_does_not_revive_a_stale_command(sim):
     sim.wait(1.0)
     t_last = sim.release()
     sim.wait_until(t_last + TIMEOUT + 0.5)  # stopped
-    res = sim.set_param("cmd_timeout", 0.0)
-    assert not res.successful and res.reason == "parameter cmd_timeout = 0.0; expected a finite number > 0 s"
     assert sim.set_param("cmd_timeout", 1000.0).successful
     t0 = sim.now()
     sim.wait(1.0)
     assert max(speed(m) for _, m in sim.window("/ground_truth/odom", t0, t0 + 1.0)) < 0.05  # not revived
+    res = sim.set_param("cmd_timeout", 0.0)
+    assert not res.successful and res.reason == "parameter cmd_timeout = 0.0; expected a finite number > 0 s"
     assert sim.set_param("cmd_timeout", TIMEOUT).successful
 
 
