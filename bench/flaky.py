@@ -59,7 +59,8 @@ def outcomes(xml_path: Path) -> dict[str, tuple[bool, str]]:
 
 def run_once(tests: list[str], xml_path: Path, log_path: Path, timeout: float) -> tuple[dict, float, int]:
     t0 = time.monotonic()
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={xml_path}", *tests]
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "junit_logging=system-out",
+           f"--junitxml={xml_path}", *tests]
     with open(log_path, "w") as fh:
         try:
             rc = subprocess.run(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, timeout=timeout).returncode

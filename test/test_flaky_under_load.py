@@ -1,6 +1,7 @@
-"""The flakiness check in CI (issue 15): the ROS-graph tests that a busy machine used to break -- the live chain
-(lost fixes) and the replay node (SIGINT exit) -- run once more while a busy loop loads every core
-(``bench/flaky.py -n 1``); each must pass.  ``python bench/flaky.py -n 20`` is the full check, every ROS test."""
+"""The flakiness check in CI (issue 15): the two ROS-graph tests that a busy machine used to break -- the live
+chain (lost fixes) and the replay node's SIGINT exit -- run once more while a busy loop loads every core
+(``bench/flaky.py -n 1``, about 100 s on the 2-core CI machine); each must pass.  ``python bench/flaky.py -n 20``
+is the full check, on every ROS-graph test."""
 import subprocess
 import sys
 from pathlib import Path
@@ -9,7 +10,8 @@ import pytest
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
-TESTS = ["test/test_live_chain.py", "test/test_replay_node.py"]
+TESTS = ["test/test_live_chain.py::test_live_chain_agrees_with_offline_validation",
+         "test/test_replay_node.py::test_replay_loops_until_interrupted"]
 
 pytest.importorskip("rclpy")
 
@@ -22,4 +24,4 @@ def test_ros_graph_tests_pass_with_every_core_loaded(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert any("test_live_chain_agrees_with_offline_validation | 1/1" in r for r in rows), proc.stdout
     assert any("test_replay_loops_until_interrupted | 1/1" in r for r in rows), proc.stdout
-    assert rows and all(r.endswith("| 1/1 |") for r in rows), proc.stdout
+    assert len(rows) == 2, proc.stdout

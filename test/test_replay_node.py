@@ -191,3 +191,18 @@ def test_wait_for_subscribers_that_never_come_publishes_nothing(tmp_path, case):
     assert "published 0 messages" not in log and "pass 1" not in log
     if case == "unmatched":
         assert "0 of 3" in errors[0]
+
+
+@pytest.mark.parametrize("after", [0.3, 1.0, 2.0])
+def test_sigint_at_any_moment_of_the_start_exits_0(tmp_path, after):
+    """A SIGINT during the imports, DDS start-up or the bag's opening (the old test's fixed 4 s wait, on a busy
+    machine, landed there: Python's KeyboardInterrupt, exit -2) is a shutdown request like any other: exit 0."""
+    import signal
+    bag = make_bag(tmp_path / "run", T=0.5)
+    proc = subprocess.Popen([sys.executable, "-m", "polibot_sim.nodes.replay", "--ros-args", "-p", f"bag:={bag}",
+                             "-p", "rate:=10.0", "-p", "loop:=true"], cwd=ROOT, env=env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    time.sleep(after)  # some moment of the start; any moment must do
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "Traceback" not in out, out

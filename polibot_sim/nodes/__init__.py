@@ -18,14 +18,16 @@ class _Stop:
         self.signal = signum
 
     def install(self) -> None:
-        self.signal = None
+        """Handle SIGINT and SIGTERM here (again: a request that came meanwhile is kept)."""
         for sig in (_signal.SIGINT, _signal.SIGTERM):
-            self._previous[sig] = _signal.signal(sig, self._on_signal)
+            previous = _signal.signal(sig, self._on_signal)
+            self._previous.setdefault(sig, previous)
 
     def restore(self) -> None:
         for sig, handler in self._previous.items():
             _signal.signal(sig, handler)
         self._previous.clear()
+        self.signal = None
 
 
 STOP = _Stop()
@@ -40,7 +42,9 @@ def init_ros(argv=None) -> None:
     clean-up, so a SIGINT ended in a traceback or in death by signal (exit -2) depending on which came first.
     Here a signal only records the request; the nodes' loops test :func:`running` between steps (their
     waits are at most 0.1 s), return, and :func:`close_node` then destroys the node and shuts rclpy down,
-    in that order, on the main thread.
+    in that order, on the main thread.  Run as ``python -m polibot_sim.nodes.NAME``, a node installs the
+    handler before its (seconds-long) imports, so a SIGINT that comes that early is a request too; the same
+    imports before a console script's ``main`` are not covered (Python's default: KeyboardInterrupt).
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions

@@ -35,6 +35,10 @@ error line and exit status 2.  A truncated bag: its readable part is published, 
 """
 from __future__ import annotations
 
+if __name__ == "__main__":  # before the heavy imports: a SIGINT while they run is a shutdown request as well
+    from polibot_sim.nodes import STOP
+    STOP.install()
+
 import importlib
 import math
 import sys

@@ -38,6 +38,10 @@ replay-driven: ``... --ros-args -p drive_source:=joint_states -p noise:=false`` 
 """
 from __future__ import annotations
 
+if __name__ == "__main__":  # before the heavy imports: a SIGINT while they run is a shutdown request as well
+    from polibot_sim.nodes import STOP
+    STOP.install()
+
 import math
 import sys
 import time
@@ -71,9 +75,10 @@ from ..validation.live import FixInitialiser, SprocketSpeedEstimator, stamp_seco
 
 RELIABLE = QoSProfile(depth=10)  # reliable, volatile, keep last 10
 # The sensor topics: reliable, so that a reliable subscriber (the validator) misses nothing, while the best-effort
-# (sensor-data) subscriptions of the robot's clients match them as well; deep enough for a burst of
-# MAX_STEPS_REPLAY periods many times over while a subscriber is slow to acknowledge.
-SENSORS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# (sensor-data) subscriptions of the robot's clients match them as well.  Deep, because a reliable writer's full
+# history drops its oldest unacknowledged sample: with 1000, a validator starved for 2.5 s (load average 11 on
+# 2 cores) lost 444 simulated IMU messages; 20000 are 50 s of the IMU at the replay-driven pace of 4x.
+SENSORS = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
 # joint_states mode: the replayed topics, reliable and deep (the burst that queues while the twin is built at the
 # first fix, or while a loaded machine starves this process, must not be lost): 20000 encoder messages are 133 s
 # of a 50 Hz topic replayed at 3x.

@@ -37,7 +37,8 @@ folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used`
 lost (the metrics are then not the bag's), 1 when there were no paired samples (nothing was validated).
 ``start_timeout`` > 0: give up (exit 1) when no measured message came within that many seconds.
 
-Nothing lost, or said so: the four topics are subscribed reliable and deep (:data:`DEPTH`).  A measured
+Nothing lost, or said so: the four topics are subscribed reliable (parameter ``reliability``) and deep
+(:data:`DEPTH`).  A measured
 message lost anyway shows as a shortfall against the counts the replay announces on ``replay_counts_topic``
 (``/replay/counts``); a simulated one as a gap in the simulated stamps, which the simulator spaces evenly
 (a step over 1.5 times the usual spacing counts the missing samples).  ``lost_messages`` gives the count
@@ -47,6 +48,10 @@ status (WARN) and the JSON (``complete`` false) say that the metrics are not tho
 executor, which is too slow here on a loaded machine: it fell 1743 IMU messages behind a 3x replay.)
 """
 from __future__ import annotations
+
+if __name__ == "__main__":  # before the heavy imports: a SIGINT while they run is a shutdown request as well
+    from polibot_sim.nodes import STOP
+    STOP.install()
 
 import json
 import math
@@ -86,6 +91,9 @@ PARAMS: dict[str, tuple] = {
     "settle": (10.0, "once the run is over: wall s without simulated data after which the validator stops waiting "
                      "for the simulation to reach the last measured fix"),
     "replay_counts_topic": ("/replay/counts", "the replay's announced message counts per topic (empty = not used)"),
+    "reliability": ("reliable", "QoS of the four subscriptions: 'reliable' (matches reliable publishers only, as the "
+                                "replay and simulator nodes; nothing lost) or 'best_effort' (matches any publisher, "
+                                "e.g. ros2 bag play of sensor-data topics; losses are then counted, not prevented)"),
     "start_timeout": (0.0, "wall s to wait for the first measured message (0 = for ever)"),
     "publish_period": (1.0, "wall s between /validation/metrics messages"),
     "exit_when_done": (True, "exit when the run is over (false: stay up, publishing the final values)"),
@@ -94,6 +102,7 @@ PARAMS: dict[str, tuple] = {
 # on a loaded machine the validator can be starved for many seconds; 20000 IMU messages are 67 s of a 100 Hz
 # topic replayed at 3x, more than the bundled bags hold.
 DEPTH = 20000
+RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 SETTLE_MAX = 12  # times settle: the longest wait for the simulation to reach the last measured fix
 
 
@@ -161,6 +170,8 @@ class Validator(Node):
         p = declare_params(self, PARAMS)
         if not p["publish_period"] > 0 or not p["end_timeout"] > 0 or not p["settle"] > 0:
             raise ValueError("publish_period, end_timeout and settle must be > 0")
+        if p["reliability"] not in RELIABILITY:
+            raise ValueError(f"reliability = {p['reliability']!r}; expected one of {tuple(RELIABILITY)}")
         self.p = p
         self.lm = LiveMetrics()
         self.counts = {"measured_fix": 0, "measured_imu": 0, "sim_fix": 0, "sim_imu": 0}
@@ -176,7 +187,7 @@ class Validator(Node):
         self.gaps = {p[f"{k}_topic"]: StampGaps() for k in ("sim_fix", "sim_imu")}
         self.announced: dict[str, int] = {}  # topic -> messages the replay published (or will, this pass)
         self.callbacks = 0
-        deep = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        deep = QoSProfile(depth=DEPTH, reliability=RELIABILITY[p["reliability"]])
         self.create_subscription(NavSatFix, p["measured_fix_topic"], self._on_fix(True), deep)
         self.create_subscription(Imu, p["measured_imu_topic"], self._on_imu(True), deep)
         self.create_subscription(NavSatFix, p["sim_fix_topic"], self._on_fix(False), deep)
