@@ -369,11 +369,12 @@ def test_nan_command_rejected_last_valid_kept(sim):
 
 def test_pwm_wrong_length_and_nan_rejected(sim):
     t0 = sim.now()
+    # first (the warning is throttled to one a second): issue 14 cause 10, printed whole it was a 60 KB log line
+    sim.hold(Float32MultiArray(data=[0.25] * 10_000))
+    sim.wait(0.3)
     sim.hold(Float32MultiArray(data=[0.5, 0.5, 0.5]))
     sim.wait(0.3)
     sim.hold(Float32MultiArray(data=[float("nan"), 0.5]))
-    sim.wait(0.3)
-    sim.hold(Float32MultiArray(data=[0.25] * 10_000))  # issue 14 cause 10: printed whole, a 60 KB log line
     sim.wait(0.3)
     sim.release()
     alive(sim)
