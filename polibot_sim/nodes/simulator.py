@@ -23,6 +23,8 @@ fixes share the ENU origin of the first field fix.  Time is the replayed /clock 
 header stamps' base): a period is stepped only when the clock has reached its end and the encoder sample
 at or after its end has arrived, so the twin never runs ahead of the replay (``real_time_factor`` is not
 used; the node publishes no /clock of its own).  Encoders silent for ``drive_timeout`` s of replayed clock
+(and for :data:`ENCODER_WAIT` s of wall time: on a loaded machine the replayed clock, a shallow queue whose
+newest message wins, runs ahead of the queued encoder messages)
 stop the sprockets until samples come again.  The twin's topics are published as usual, unprefixed.  The
 terrain is the ``terrain`` parameter (set it as the bag needs: the offline validation takes it from the
 bag's name); a fitted model's physical effects (its config's ``effects:``) are built in, its measurement
@@ -36,24 +38,27 @@ replay-driven: ``... --ros-args -p drive_source:=joint_states -p noise:=false`` 
 """
 from __future__ import annotations
 
+if __name__ == "__main__":  # before the heavy imports: a SIGINT while they run is a shutdown request as well
+    from polibot_sim.nodes import STOP
+    STOP.install()
+
 import math
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 
 try:  # a C++ event queue: spin_once(0) costs ~60 us here against ~450 us for the wait-set executor
     from rclpy.experimental import EventsExecutor as _Executor
 except ImportError:  # pragma: no cover - older rclpy
     _Executor = SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix, NavSatStatus
 from std_msgs.msg import Float32MultiArray, Header
@@ -61,7 +66,7 @@ from std_srvs.srv import Trigger
 
 from ..config import load_config
 from ..errors import UserError
-from . import close_node, declare_params
+from . import close_node, declare_params, init_ros, running
 from ..physics.core import Twin
 from ..physics.drive import SPEED_CONTROLS, DriveController
 from ..sensors import SensorSuite
@@ -69,6 +74,17 @@ from ..terrain.terrains import TRACK_START
 from ..validation.live import FixInitialiser, SprocketSpeedEstimator, stamp_seconds, world_origin_for
 
 RELIABLE = QoSProfile(depth=10)  # reliable, volatile, keep last 10
+# The sensor topics: reliable, so that a reliable subscriber (the validator) misses nothing, while the best-effort
+# (sensor-data) subscriptions of the robot's clients match them as well.  Deep, because a reliable writer's full
+# history drops its oldest unacknowledged sample: with 1000, a validator starved for 2.5 s (load average 11 on
+# 2 cores) lost 444 simulated IMU messages; 20000 are 50 s of the IMU at the replay-driven pace of 4x.
+SENSORS = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
+# joint_states mode: the replayed topics, reliable and deep (the burst that queues while the twin is built at the
+# first fix, or while a loaded machine starves this process, must not be lost): 20000 encoder messages are 133 s
+# of a 50 Hz topic replayed at 3x.
+REPLAYED = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
+ENCODER_WAIT = 2.0  # s wall without an encoder sample before the replayed encoders count as silent
+MAX_WAIT = 0.1  # s wall: the longest wait inside spin_once, so a shutdown request is seen promptly
 
 # name -> (default, description).  Defaults None are filled from the robot config.
 PARAMS: dict[str, tuple] = {
@@ -117,6 +133,52 @@ MAX_STEPS_REPLAY = 20  # joint_states mode: control periods stepped between two 
 SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 ORIGIN_PARAMS = ("origin.latitude", "origin.longitude", "origin.altitude")
 RUNTIME_PARAMS = {"real_time_factor", "cmd_timeout", "diagnostics_period"}
+# The numeric parameters' ranges, checked once for both the start and set_parameters: name -> (test, expected).
+RANGES = {
+    "real_time_factor": (lambda v: v >= 0.0, ">= 0 (0 = as fast as possible)"),
+    "cmd_timeout": (lambda v: v > 0.0, "> 0 s"),
+    "diagnostics_period": (lambda v: v > 0.0, "> 0 s"),
+    "drive_timeout": (lambda v: v > 0.0, "> 0 s"),
+    "initial_pose.x": (lambda v: True, "(m)"),
+    "initial_pose.y": (lambda v: True, "(m)"),
+    "initial_pose.yaw": (lambda v: True, "(rad)"),
+    "origin.latitude": (lambda v: -90.0 <= v <= 90.0, "in [-90, 90] deg"),
+    "origin.longitude": (lambda v: -180.0 <= v <= 180.0, "in [-180, 180] deg"),
+    "origin.altitude": (lambda v: True, "(m)"),
+    **{f"rates.{k}": (lambda v: v >= 0.0, ">= 0 Hz (0 = off)") for k in
+       ("imu", "gps", "joint_states", "motors_current", "battery", "ground_truth", "clock")},
+}
+# ~/reset: requests (and responses) queued per client before the middleware drops the oldest; rclpy's default
+# is 10, which answered 22 of 300 asynchronous calls.  A client sending bursts needs as deep a queue of its own.
+SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+PWM_SHOWN = 4  # values of a rejected /motors/pwm quoted in its warning
+
+
+def check_param(name: str, value) -> str | None:
+    """Why *value* is not allowed for parameter *name* (None when it is, or when the parameter has no range)."""
+    if name not in RANGES:
+        return None
+    test, want = RANGES[name]
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and test(float(value)):
+        return None
+    return f"parameter {name} = {value!r}; expected a finite number {want}"
+
+
+def _summary(values: list) -> str:
+    """A message's values for a log line: all of them when few, else the count and the first few."""
+    if len(values) <= PWM_SHOWN:
+        return str(values)
+    return f"{len(values)} values [{', '.join(f'{v:g}' for v in values[:PWM_SHOWN])}, ...]"
+
+
+def _load_config(path: str):
+    """The robot config of parameter ``config``; a file that cannot be read as one is a UserError."""
+    try:
+        return load_config(path or None)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"parameter config = {path!r}: cannot read it as a robot config "
+                        f"({type(exc).__name__}: {exc})") from None
 
 
 def to_stamp(t: float) -> Time:
@@ -146,19 +208,18 @@ class Simulator(Node):
         super().__init__("simulator")
         # the config first: the geodetic origin's defaults come from it
         p = declare_params(self, {"config": PARAMS["config"]}, runtime=RUNTIME_PARAMS)
-        cfg = load_config(p["config"] or None)
+        cfg = _load_config(p["config"])
         p |= declare_params(self, {k: v for k, v in PARAMS.items() if k != "config"}, runtime=RUNTIME_PARAMS,
                             defaults=dict(zip(ORIGIN_PARAMS, cfg["sensors.geodetic_origin"])))
         if p["speed_control"] not in SPEED_CONTROLS:
             raise UserError(f"parameter speed_control = {p['speed_control']!r}; expected one of {SPEED_CONTROLS}")
         if p["suspension"] not in ("locked", "unlocked"):
             raise UserError(f"parameter suspension = {p['suspension']!r}; expected 'locked' or 'unlocked'")
-        if not p["real_time_factor"] >= 0.0:
-            raise UserError(f"parameter real_time_factor = {p['real_time_factor']}; expected >= 0")
+        for name, value in p.items():  # the same check as set_parameters
+            if (why := check_param(name, value)) is not None:
+                raise UserError(why)
         if p["drive_source"] not in DRIVE_SOURCES:
             raise UserError(f"parameter drive_source = {p['drive_source']!r}; expected one of {DRIVE_SOURCES}")
-        if not p["drive_timeout"] > 0.0:
-            raise UserError(f"parameter drive_timeout = {p['drive_timeout']}; expected > 0")
         self.cfg, self.p = cfg, p
         self.replay_mode = p["drive_source"] == "joint_states"
         self.twin = Twin(cfg, terrain=p["terrain"], suspension=p["suspension"],
@@ -184,7 +245,7 @@ class Simulator(Node):
             r["clock"] = 0.0  # the replay owns /clock
         self.rates = r
         self.sched = {k: Schedule(v, self.period) for k, v in r.items()}
-        sd = qos_profile_sensor_data
+        sd = SENSORS
         self.pub_imu = self.create_publisher(Imu, "/imu/data", sd)
         self.pub_fix = self.create_publisher(NavSatFix, "/gps/fix", sd)
         self.pub_aux = self.create_publisher(NavSatFix, "/gps/aux/fix", sd)
@@ -204,7 +265,7 @@ class Simulator(Node):
         if not self.replay_mode:
             self.create_subscription(Float32MultiArray, "/motors/pwm", lambda m: self._guard(self._on_pwm, m),
                                      RELIABLE)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(Trigger, "~/reset", self._on_reset, qos_profile=SERVICE_QOS)
         self.add_on_set_parameters_callback(self._on_params)
         self._init_messages()
         drive = (f"driven by the encoder angles on {p['drive_topic']} (ignoring /cmd_vel and /motors/pwm), following "
@@ -245,7 +306,7 @@ class Simulator(Node):
         if len(d) != 2 or not all(math.isfinite(v) for v in d):
             self.counts["pwm_rejected"] += 1
             why = f"expected 2 values [left, right], got {len(d)}" if len(d) != 2 else "non-finite value"
-            self.get_logger().warning(f"/motors/pwm rejected: {why}: {d}", throttle_duration_sec=1.0)
+            self.get_logger().warning(f"/motors/pwm rejected: {why}: {_summary(d)}", throttle_duration_sec=1.0)
             return
         if any(abs(v) > 1.0 for v in d):
             self.counts["pwm_clamped"] += 1
@@ -280,19 +341,16 @@ class Simulator(Node):
         return response
 
     def _on_params(self, params) -> SetParametersResult:
+        for prm in params:  # all or nothing: check every one before applying any
+            if (why := check_param(prm.name, prm.value)) is not None:
+                return SetParametersResult(successful=False, reason=why)
         for prm in params:
             if prm.name == "real_time_factor":
-                if not (isinstance(prm.value, (int, float)) and prm.value >= 0):
-                    return SetParametersResult(successful=False, reason="real_time_factor must be >= 0")
                 self.rtf_target = float(prm.value)
                 self._pace_reset = True
-            elif prm.name == "cmd_timeout":
-                if not (isinstance(prm.value, (int, float)) and prm.value > 0):
-                    return SetParametersResult(successful=False, reason="cmd_timeout must be > 0")
-                self.drive.watchdog.timeout = float(prm.value)
+            elif prm.name == "cmd_timeout":  # an expired command stays expired (Watchdog.set_timeout)
+                self.drive.watchdog.set_timeout(float(prm.value), self.now)
             elif prm.name == "diagnostics_period":
-                if not (isinstance(prm.value, (int, float)) and prm.value > 0):
-                    return SetParametersResult(successful=False, reason="diagnostics_period must be > 0")
                 self.diag_period = float(prm.value)
         return SetParametersResult(successful=True)
 
@@ -309,9 +367,8 @@ class Simulator(Node):
         self._js_wall = -math.inf  # wall time of the newest usable encoder sample
         self._stopped = False
         self._rearm, self._pending_init, self._init_subs = False, None, []
-        # deep: the burst that queues while the twin is built at the first fix must not be lost
-        deep_be = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(JointState, p["drive_topic"], lambda m: self._guard(self._on_joint_state, m), deep_be)
+        self.create_subscription(JointState, p["drive_topic"], lambda m: self._guard(self._on_joint_state, m),
+                                 REPLAYED)
         self.create_subscription(Clock, "/clock", lambda m: self._guard(self._on_clock, m), QoSProfile(depth=100))
         self._arm_init()
 
@@ -321,11 +378,11 @@ class Simulator(Node):
             self.destroy_subscription(sub)
         self.initialiser = FixInitialiser()
         self.t0, self._pending_init, self._rearm = None, None, False
-        be = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._init_subs = [
             self.create_subscription(NavSatFix, self.p["init_fix_topic"], lambda m: self._guard(self._on_init_fix, m),
-                                     be),
-            self.create_subscription(Imu, self.p["init_imu_topic"], lambda m: self._guard(self._on_init_imu, m), be)]
+                                     REPLAYED),
+            self.create_subscription(Imu, self.p["init_imu_topic"], lambda m: self._guard(self._on_init_imu, m),
+                                     REPLAYED)]
 
     @staticmethod
     def _stamp_s(stamp) -> float:
@@ -408,7 +465,7 @@ class Simulator(Node):
             return sp
         # the encoders are behind the clock: wait for them, unless they have been silent too long
         if (self.clock_latest - max(self.estimator.latest, ta) > self.p["drive_timeout"]
-                and time.monotonic() - self._js_wall > 0.05):
+                and time.monotonic() - self._js_wall > ENCODER_WAIT):
             if not self._stopped:
                 self._stopped = True
                 self.get_logger().warning(
@@ -430,7 +487,7 @@ class Simulator(Node):
     def run_replay(self, executor) -> None:
         """joint_states mode: serve the callbacks, then step as far as the replayed clock and encoders allow."""
         diag_wall, diag_k = time.monotonic(), self.k
-        while rclpy.ok():
+        while running():
             for _ in range(MAX_CALLBACKS_REPLAY):
                 seen = self.callbacks
                 executor.spin_once(timeout_sec=0.0)
@@ -582,7 +639,7 @@ class Simulator(Node):
             return self.run_replay(executor)
         diag_wall, diag_k = time.monotonic(), self.k
         last_poll = 0.0
-        while rclpy.ok():
+        while running():
             if self._pace_reset:
                 wall0, k0, self._pace_reset = time.monotonic(), self.k, False
             now = time.monotonic()
@@ -601,7 +658,7 @@ class Simulator(Node):
                     rem = target - time.monotonic()
                     if rem <= 0:
                         break
-                    executor.spin_once(timeout_sec=rem)
+                    executor.spin_once(timeout_sec=min(rem, MAX_WAIT))
                 if rem < -0.5:  # far behind: do not try to catch up in a burst
                     self._pace_reset = True
             now = time.monotonic()
@@ -611,7 +668,7 @@ class Simulator(Node):
 
 
 def main(argv=None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    init_ros(argv)
     node = None
     try:
         node = Simulator()
@@ -621,12 +678,6 @@ def main(argv=None) -> int:
     except UserError as exc:
         print(f"simulator: {exc}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # shut down by a signal in the middle of a step (a publish on the dead context): a normal exit
     finally:
         close_node(node)
     return 0
