@@ -163,8 +163,9 @@ def cmd_validate(args) -> int:
     from .validation.validate import append_history, json_safe, validate_bag
     from .scenarios.report import write_json
 
+    from .cli_bags import bag_profile
     cfg = _load_cfg(args.model)
-    v = validate_bag(args.bag, cfg, terrain=args.terrain)
+    v = validate_bag(args.bag, cfg, terrain=args.terrain, profile=bag_profile(args))
     m = v.metrics
     print(f"{v.name}: E = {m['E']:.2f} %, E_p = {m['E_p']:.2f} %, E_psi = {m['E_psi_deg']:.2f} deg "
           f"(d_mea {m['d_mea_m']:.2f} m; {m['samples_used']} samples used, {m['samples_excluded_near_origin']} "
@@ -190,10 +191,12 @@ def cmd_validate(args) -> int:
     return 0
 
 
-def _cases(bags, terrain):
-    from .bags import read_field_bag
+def _cases(bags, terrain, args=None):
+    from .bags.profile import read_profiled
+    from .cli_bags import bag_profile
     from .diagnosis.diagnose import BagCase
-    return [BagCase(Path(b).name, read_field_bag(b), terrain) for b in bags]
+    prof = bag_profile(args)
+    return [BagCase(Path(b).name, read_profiled(b, prof), terrain) for b in bags]
 
 
 def cmd_diagnose(args) -> int:
@@ -204,7 +207,7 @@ def cmd_diagnose(args) -> int:
     from .validation.validate import json_safe
 
     cfg = _load_cfg(args.model)
-    cases = _cases(args.bag, args.terrain)
+    cases = _cases(args.bag, args.terrain, args)
     t0 = _time.perf_counter()
     res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers)
     wall = _time.perf_counter() - t0
@@ -239,7 +242,7 @@ def cmd_fit(args) -> int:
     import yaml
 
     cfg = _load_cfg(args.model)
-    cases = _cases(args.bag, args.terrain)
+    cases = _cases(args.bag, args.terrain, args)
     base = model_effects(cfg)
     effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, args.effect, base)
     for k, v in params.items():
@@ -250,7 +253,7 @@ def cmd_fit(args) -> int:
               + (f", torque {m['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in m else ""))
     if args.check:
         from .validation.validate import validate_data
-        for c in _cases(args.check, args.terrain):
+        for c in _cases(args.check, args.terrain, args):
             b = validate_data(c.fd, cfg, base, name=c.name, terrain=c.terrain).metrics
             f = validate_data(c.fd, cfg, base + effs, name=c.name, terrain=c.terrain).metrics
             print(f"check on {c.name} (not fitted): " + ", ".join(
@@ -279,6 +282,7 @@ def cmd_effects(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .cli_bags import add_bag_options
     p = argparse.ArgumentParser(prog="polibot-sim", description="POLIBOT digital twin")
     p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
     p.add_argument("--version", action="version", version="polibot-sim 0.1.0")
@@ -309,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default=None, help="terrain of the run (default: from the bag's name; flat)")
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
     s.add_argument("--json", default=None)
+    add_bag_options(s)
     s.set_defaults(func=cmd_validate)
     s = sub.add_parser("diagnose", help="rank the catalog's effects by how much of the validation error each removes")
     s.add_argument("bag", nargs="+")
@@ -318,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=2, help="parallel processes for the candidate fits")
     s.add_argument("--report", default=None)
     s.add_argument("--json", default=None)
+    add_bag_options(s)
     s.set_defaults(func=cmd_diagnose)
     s = sub.add_parser("fit", help="fit effects to bags and save a model config that includes them")
     s.add_argument("bag", nargs="+")
@@ -326,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default=None)
     s.add_argument("--save", required=True)
     s.add_argument("--check", nargs="*", default=[], help="bags to validate the fitted model on (not fitted)")
+    add_bag_options(s)
     s.set_defaults(func=cmd_fit)
     s = sub.add_parser("effects", help="list the effects catalog")
     s.set_defaults(func=cmd_effects)

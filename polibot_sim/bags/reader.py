@@ -513,10 +513,10 @@ def _x_fix(m, notes):
     return _hns(m.header), (m.latitude, m.longitude, alt, int(m.status.status))
 
 
-def _x_joints(m, notes):
+def _x_joints(m, notes, joint_names=SPROCKET_JOINTS):
     names = list(m.name)
     try:
-        idx = [names.index(j) for j in SPROCKET_JOINTS]
+        idx = [names.index(j) for j in joint_names]
     except ValueError:
         raise _Drop("missing_joint") from None
     out = []
@@ -663,13 +663,15 @@ class FieldData:
 
 
 def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
-                   require: tuple[str, ...] = ("joints", "gps"), skip: tuple[str, ...] = ()) -> FieldData:
+                   require: tuple[str, ...] = ("joints", "gps"), skip: tuple[str, ...] = (),
+                   joint_names: tuple[str, str] = SPROCKET_JOINTS) -> FieldData:
     """Read a field bag into :class:`FieldData`.
 
     *topics* overrides stream -> topic names (defaults :data:`STREAM_TOPICS`); *require* lists the streams
     without which the bag is unusable (default: ``joints`` and ``gps``, i.e. /joint_states and a valid fix
     on /gps/fix), raising :class:`BagError`.  Streams in *skip* are counted but not decoded (they come out
-    None): decoding is most of the reading time.
+    None): decoding is most of the reading time.  *joint_names* are the bag's names of the left and right
+    sprocket joints (default :data:`SPROCKET_JOINTS`).
     """
     src = BagSource(path)
     names = dict(STREAM_TOPICS, **(topics or {}))
@@ -699,7 +701,7 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         if rep.get("ignored"):
             continue
         hs, rs, vs = raw[stream]
-        for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep):
+        for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep, tuple(joint_names)):
             if h:
                 offsets.append(stamp - h)
             hs.append(h)
@@ -788,15 +790,16 @@ _BULK = {
 }
 
 
-def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas: list, rep: dict):
+def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas: list, rep: dict,
+                   joint_names: tuple[str, str] = SPROCKET_JOINTS):
     """(header ns, recording ns, values) of every usable message of one stream, in bag order.  Drops and
     notes are counted into *rep*.  IMU and joint-state streams are read in bulk (:mod:`.bulk`) where their
     messages share the first one's layout and need none of the extractor's special cases."""
     out: list = [None] * len(datas)
     done = np.zeros(len(datas), dtype=bool)
     if stream in ("imu", "joints") and len(datas) > 16 and len(set(types)) == 1:
-        _decode_bulk(src, stream, types[0], stamps, datas, out, done, rep["notes"])
-    extract = _EXTRACT[stream]
+        _decode_bulk(src, stream, types[0], stamps, datas, out, done, rep["notes"], joint_names)
+    extract = _EXTRACT[stream] if stream != "joints" else functools.partial(_x_joints, joint_names=joint_names)
     for i in np.flatnonzero(~done).tolist():
         try:
             msg = src.deserialize(datas[i], types[i])
@@ -811,7 +814,7 @@ def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas
     return [o for o in out if o is not None]
 
 
-def _decode_bulk(src, stream, msgtype, stamps, datas, out, done, notes) -> None:
+def _decode_bulk(src, stream, msgtype, stamps, datas, out, done, notes, joint_names=SPROCKET_JOINTS) -> None:
     from . import bulk
     absent: list[str] = []  # joint arrays the messages leave empty (velocity, effort): NaN and a note, as _x_joints
     try:
@@ -823,13 +826,13 @@ def _decode_bulk(src, stream, msgtype, stamps, datas, out, done, notes) -> None:
             fields = _BULK["imu"]
         else:  # the sprocket joints' position, velocity, effort: each full, or (velocity, effort) empty
             names = list(msg0.name)
-            if not all(j in names for j in SPROCKET_JOINTS):
+            if not all(j in names for j in joint_names):
                 return
             fields = []
             for f in ("position", "velocity", "effort"):
                 n = len(getattr(msg0, f))
                 if n == len(names):
-                    fields += [f"{f}[{names.index(j)}]" for j in SPROCKET_JOINTS]
+                    fields += [f"{f}[{names.index(j)}]" for j in joint_names]
                 elif n == 0 and f != "position":
                     absent.append(f)
                 else:

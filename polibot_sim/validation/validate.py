@@ -224,10 +224,13 @@ def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
-def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None) -> Validation:
+def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None,
+                 profile=None) -> Validation:
+    """Validate the model against the bag at *path*; *profile* (:class:`~polibot_sim.bags.profile.BagProfile`)
+    says how the bag names its topics and joints and which units it uses (default: interface.md's)."""
     import threading
 
-    from ..bags import read_field_bag
+    from ..bags.profile import read_profiled
     from ..physics.core import prepare
     cfg = cfg if cfg is not None else load_config()
     effects = model_effects(cfg) if effects is None else list(effects)
@@ -236,7 +239,7 @@ def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: st
     warm.start()
     # validation needs the IMU, the primary fixes, the encoders and the battery; the rest is not decoded
     try:
-        fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
+        fd = read_profiled(path, profile, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
     finally:
         # joined on every path: an interpreter that exits (a bad bag's error) while the thread is inside
         # MuJoCo's C code crashes at finalisation; the wait is the static analysis, about 0.2 s
