@@ -165,7 +165,8 @@ def cmd_validate(args) -> int:
 
     from .cli_bags import bag_profile
     cfg = _load_cfg(args.model)
-    v = validate_bag(args.bag, cfg, terrain=args.terrain, profile=bag_profile(args))
+    prof = bag_profile(args)
+    v = validate_bag(args.bag, cfg, terrain=args.terrain, profile=prof)
     m = v.metrics
     print(f"{v.name}: E = {m['E']:.2f} %, E_p = {m['E_p']:.2f} %, E_psi = {m['E_psi_deg']:.2f} deg "
           f"(d_mea {m['d_mea_m']:.2f} m; {m['samples_used']} samples used, {m['samples_excluded_near_origin']} "
@@ -185,6 +186,10 @@ def cmd_validate(args) -> int:
         hist = append_history(rd, v, str(args.model or "nominal"))
         write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
         print(f"wrote {rd / 'report.html'}", file=sys.stderr)
+    if args.mcap:
+        from .validation.mcap_export import write_mcap
+        print(f"wrote {write_mcap(args.mcap, v, frame=prof.frames['world'])} (Foxglove: config/foxglove_layout.json)",
+              file=sys.stderr)
     if args.json:
         write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag),
                    "effects": m.get("effects", [])}), Path(args.json))
@@ -313,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default=None, help="terrain of the run (default: from the bag's name; flat)")
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
     s.add_argument("--json", default=None)
+    s.add_argument("--mcap", default=None, metavar="FILE",
+                   help="write the comparison as one MCAP for Foxglove (paths, fixes, errors, phases)")
     add_bag_options(s)
     s.set_defaults(func=cmd_validate)
     s = sub.add_parser("diagnose", help="rank the catalog's effects by how much of the validation error each removes")

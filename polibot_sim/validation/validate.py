@@ -51,6 +51,9 @@ class Validation:
     t_az: np.ndarray | None = None
     az_mea: np.ndarray | None = None
     az_sim: np.ndarray | None = None
+    origin: tuple | None = None  # (lat, lon, alt) of the first valid fix: the ENU origin
+    llh_mea: np.ndarray | None = None  # (N, 3) the measured fixes at t (lat, lon deg; alt m)
+    clock_offset_s: float = 0.0  # the bag's recording time minus header time (see bags.reader)
 
 
 def model_effects(cfg: RobotConfig) -> list:
@@ -107,6 +110,9 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
                          "heading_deg": M.error_by_phase(phases, head_err_at_gps)}
     metrics["worst_windows_position"] = [list(w) for w in M.worst_windows(tg, pos_err)]
     v = Validation(name, metrics, tg, r_mea, r_sim, ti, psi_mea, psi_sim, phases, sim)
+    v.origin = origin
+    v.llh_mea = np.stack([fd.gps.lat[keep], fd.gps.lon[keep], fd.gps.alt[keep]], axis=1)
+    v.clock_offset_s = float(getattr(fd, "report", {}).get("clock_offset_s", 0.0) or 0.0)
     v.residuals = {"t": tg, "pos_err": pos_err, "head_err_deg": head_err_at_gps, "yaw_rate": yaw_rate,
                    "speed": speed, "dx": r_mea[:, 0] - r_sim[:, 0], "dy": r_mea[:, 1] - r_sim[:, 1]}
     # attitude: the IMU's pitch and roll against the simulated IMU's (a grade, a displaced CoG tilt the hull)
