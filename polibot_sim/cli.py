@@ -3,7 +3,7 @@
     polibot-sim scenario NAME [--suspension locked|unlocked|both] [--speed V] [--out DIR] [--json FILE]
     polibot-sim scenario --all [--out DIR] [--json FILE]
     polibot-sim static [--json FILE]
-    polibot-sim model [--terrain T] [--suspension S] [--xml FILE]
+    polibot-sim model [--terrain T] [--suspension S] [--xml FILE] [--urdf FILE]
     polibot-sim terrain NAME [--iso-class F] [--seed N] [--length L]
 
 Bad input prints one line ``polibot-sim: error: ...`` and exits with status 2.
@@ -125,6 +125,14 @@ def cmd_model(args) -> int:
         xml = build_xml(cfg, terrain, args.suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"])
         Path(args.xml).write_text(xml)
         print(f"wrote {args.xml}")
+    if args.urdf:
+        from .model.urdf import urdf_from_model
+        from .sensors.suite import SPROCKET_JOINTS
+        out = Path(args.urdf)
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(urdf_from_model(m, list(SPROCKET_JOINTS) + list(info.suspension_joints)))
+        tmp.replace(out)
+        print(f"wrote {out} (URDF: base_link, imu_link, gps_link, gps_aux_link, sprocket and suspension joints)")
     return 0
 
 
@@ -311,6 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default="flat")
     s.add_argument("--suspension", choices=("locked", "unlocked"), default="unlocked")
     s.add_argument("--xml", default=None, help="write the MJCF to this file")
+    s.add_argument("--urdf", default=None, help="write the URDF (as the simulator's /robot_description) to this file")
     s.set_defaults(func=cmd_model)
     s = sub.add_parser("validate", help="validate the model against a field bag: E, E_p, E_psi (paper 3.2)")
     s.add_argument("bag")

@@ -62,6 +62,7 @@ from std_srvs.srv import Trigger
 from ..config import load_config
 from ..errors import UserError
 from . import close_node, declare_params
+from .description import DescriptionPublisher
 from ..physics.core import Twin
 from ..physics.drive import SPEED_CONTROLS, DriveController
 from ..sensors import SensorSuite
@@ -194,6 +195,8 @@ class Simulator(Node):
         self.pub_gt = self.create_publisher(Odometry, "/ground_truth/odom", RELIABLE)
         self.pub_clock = self.create_publisher(Clock, "/clock", RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        # /robot_description (transient local) and, where tf2_msgs is installed, /tf and /tf_static
+        self.description = DescriptionPublisher(self, self.twin.model, self.sensors.joint_names)
         if self.replay_mode:
             self._init_replay_mode()
         elif p["cmd_vel_stamped"]:
@@ -512,6 +515,7 @@ class Simulator(Node):
             m.header.stamp = stamp
             m.position, m.velocity, m.effort = js.position.tolist(), js.velocity.tolist(), js.effort.tolist()
             self.pub_js.publish(m)
+            self.description.joints(stamp, m.name, m.position)
         if s["motors_current"].due(k):
             self.m_cur.data = self.sensors.read_currents().current.tolist()
             self.pub_cur.publish(self.m_cur)
@@ -535,6 +539,7 @@ class Simulator(Node):
             tl.x, tl.y, tl.z = g.linear_velocity.tolist()
             ta.x, ta.y, ta.z = g.angular_velocity.tolist()
             self.pub_gt.publish(m)
+            self.description.odom(stamp, g.position, g.orientation)
 
     # ------------------------------------------------------------------ loop
     def step(self) -> None:
