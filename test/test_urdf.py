@@ -51,8 +51,8 @@ def test_mujoco_parses_the_urdf_with_the_robots_mass_and_joints(cfg, urdf):
         np.testing.assert_allclose(m.jnt_axis[j.id], [0, 1, 0], atol=1e-12)
         assert m.body_pos[m.jnt_bodyid[j.id]][1] == pytest.approx(sign * cfg["geometry.track_gauge"] / 2)
     # the sensor frames sit where the config puts them (sensors.*_position, in base_link)
-    for frame, key in (("imu_link", "imu_position"), ("gps_link", "gps_position"), ("gps_aux_link", "gps_aux_position")):
-        np.testing.assert_allclose(m.body(frame).pos, cfg[f"sensors.{key}"], atol=1e-9)
+    for frame in ("imu_link", "gps_link", "gps_aux_link"):
+        np.testing.assert_allclose(m.body(frame).pos, cfg[f"sensors.{frame.replace('_link', '_position')}"], atol=1e-9)
 
 
 def _rel(d, parent_body, child_body):
