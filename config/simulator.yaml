@@ -23,7 +23,8 @@ simulator:
       battery: 10.0  # /battery rate, Hz of simulation time (0 = off)
       ground_truth: 50.0  # /ground_truth/odom rate, Hz of simulation time (0 = off)
       clock: 100.0  # /clock rate, Hz of simulation time (at most one per control period; 0 = off)
-    cmd_timeout: 0.5  # command watchdog, s of simulation time: no /cmd_vel or /motors/pwm for this long drives the motors to zero
+    cmd_timeout: 0.5  # command watchdog, s (of the clock cmd_timeout_clock names): no /cmd_vel or /motors/pwm for this long drives the motors to zero
+    cmd_timeout_clock: wall  # clock of the command watchdog: 'wall' (real time at any real_time_factor, as the robot's own watchdog) or 'sim' (simulation time)
     cmd_vel_stamped: false  # subscribe /cmd_vel as geometry_msgs/TwistStamped instead of Twist
     speed_control: servo  # how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM duty through the DC motor model; 'servo' = the twin's ideal sprocket speed servo
     real_time_factor: 1.0  # simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible

@@ -1,7 +1,8 @@
 """The simulator node over real DDS: one node process shared by the module's tests (they run in order and
 build on each other's state: rest, drive, watchdog stop, turn, bad input, PWM, reset).
 
-Times are simulation times from /clock and the header stamps; the node runs at real_time_factor 2."""
+Times are simulation times from /clock and the header stamps; the node runs at real_time_factor 2, its
+watchdog on simulation time (cmd_timeout_clock:=sim; test_cmd_timeout_clock.py tests the wall-clock default)."""
 import contextlib
 import math
 import os
@@ -180,7 +181,7 @@ def simulator(log: Path, domain_id: int, **params):
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     with simulator(tmp_path_factory.mktemp("sim") / "simulator.log", DOMAIN_ID, real_time_factor=RTF, noise=True,
-                   seed=1, cmd_timeout=TIMEOUT, **{"initial_pose.x": X0, "initial_pose.y": Y0,
+                   seed=1, cmd_timeout=TIMEOUT, cmd_timeout_clock="sim", **{"initial_pose.x": X0, "initial_pose.y": Y0,
                                                   "initial_pose.yaw": YAW0, "origin.latitude": ORIGIN[0],
                                                   "origin.longitude": ORIGIN[1], "origin.altitude": ORIGIN[2],
                                                   "diagnostics_period": 1.0}) as client:
@@ -369,7 +370,8 @@ def test_twist_stamped_at_full_speed(tmp_path, sim):
     # cmd_timeout counts simulation time: at real_time_factor 0 the twin runs > 12x real time, so 0.5 s of
     # it is < 40 ms of wall time, two periods of the 50 Hz sender -- a stalled sender thread would trip it
     with simulator(tmp_path / "stamped.log", DOMAIN_ID_STAMPED, real_time_factor=0.0, cmd_vel_stamped=True,
-                   noise=False, cmd_timeout=5.0, **{"rates.imu": 0.0, "rates.gps": 0.0}) as fast:
+                   noise=False, cmd_timeout=5.0, cmd_timeout_clock="sim",
+                   **{"rates.imu": 0.0, "rates.gps": 0.0}) as fast:
         msg = Twist()
         msg.linear.x = 0.5
         fast.hold(msg)

@@ -93,8 +93,10 @@ PARAMS: dict[str, tuple] = {
     "rates.battery": (10.0, "/battery rate, Hz of simulation time (0 = off)"),
     "rates.ground_truth": (50.0, "/ground_truth/odom rate, Hz of simulation time (0 = off)"),
     "rates.clock": (100.0, "/clock rate, Hz of simulation time (at most one per control period; 0 = off)"),
-    "cmd_timeout": (0.5, "command watchdog, s of simulation time: no /cmd_vel or /motors/pwm for this long "
-                         "drives the motors to zero"),
+    "cmd_timeout": (0.5, "command watchdog, s (of the clock cmd_timeout_clock names): no /cmd_vel or /motors/pwm "
+                         "for this long drives the motors to zero"),
+    "cmd_timeout_clock": ("wall", "clock of the command watchdog: 'wall' (real time at any real_time_factor, as the "
+                                  "robot's own watchdog) or 'sim' (simulation time)"),
     "cmd_vel_stamped": (False, "subscribe /cmd_vel as geometry_msgs/TwistStamped instead of Twist"),
     "speed_control": ("servo", "how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM duty "
                                "through the DC motor model; 'servo' = the twin's ideal sprocket speed servo"),
@@ -111,6 +113,7 @@ PARAMS: dict[str, tuple] = {
                             "sprockets are stopped rather than waited for"),
 }
 DRIVE_SOURCES = ("commands", "joint_states")
+CMD_TIMEOUT_CLOCKS = ("wall", "sim")
 POLL_INTERVAL = 0.002  # s wall: at real_time_factor 0, serve callbacks this often (a poll costs ~0.07 ms)
 MAX_CALLBACKS_PER_PERIOD = 20
 MAX_CALLBACKS_REPLAY = 400  # joint_states mode: callbacks served before each burst of steps
@@ -160,6 +163,10 @@ class Simulator(Node):
             raise UserError(f"parameter drive_source = {p['drive_source']!r}; expected one of {DRIVE_SOURCES}")
         if not p["drive_timeout"] > 0.0:
             raise UserError(f"parameter drive_timeout = {p['drive_timeout']}; expected > 0")
+        if p["cmd_timeout_clock"] not in CMD_TIMEOUT_CLOCKS:
+            raise UserError(f"parameter cmd_timeout_clock = {p['cmd_timeout_clock']!r}; expected one of "
+                            f"{CMD_TIMEOUT_CLOCKS}")
+        self.cmd_wall_clock = p["cmd_timeout_clock"] == "wall"
         self.cfg, self.p = cfg, p
         self.replay_mode = p["drive_source"] == "joint_states"
         self.twin = Twin(cfg, terrain=p["terrain"], suspension=p["suspension"],
@@ -225,6 +232,10 @@ class Simulator(Node):
         """Simulation time, s (monotonic across resets)."""
         return self.t_offset + self.twin.time
 
+    def cmd_clock(self) -> float:
+        """The command watchdog's clock, s: the wall clock (monotonic) or simulation time (cmd_timeout_clock)."""
+        return time.monotonic() if self.cmd_wall_clock else self.now
+
     # ------------------------------------------------------------------ inputs
     def _guard(self, fn, msg) -> None:
         self.callbacks += 1
@@ -241,7 +252,7 @@ class Simulator(Node):
             self.get_logger().warning(f"/cmd_vel rejected: non-finite value in linear {vals[:3]} angular {vals[3:]}; "
                                       "keeping the last valid command", throttle_duration_sec=1.0)
             return
-        self.drive.set_velocity(m.linear.x, m.angular.z, self.now)
+        self.drive.set_velocity(m.linear.x, m.angular.z, self.cmd_clock())
 
     def _on_pwm(self, m: Float32MultiArray) -> None:
         d = list(m.data)
@@ -255,7 +266,7 @@ class Simulator(Node):
             if not self._clamp_logged:
                 self._clamp_logged = True
                 self.get_logger().warning(f"/motors/pwm {d} clamped to [-1, 1] (logged once; counted in /diagnostics)")
-        self.drive.set_pwm(d[0], d[1], self.now)
+        self.drive.set_pwm(d[0], d[1], self.cmd_clock())
 
     def _on_reset(self, request, response):
         self.callbacks += 1
@@ -545,7 +556,7 @@ class Simulator(Node):
     def step(self) -> None:
         """One control period: drive logic, physics, then the sensors that are due."""
         tw = self.twin
-        out = self.drive.update(self.now, tw.sprocket_speed(), tw.battery.V_term, self.period)
+        out = self.drive.update(self.cmd_clock(), tw.sprocket_speed(), tw.battery.V_term, self.period)
         out.apply(tw)
         tw.step()
         self.k += 1
@@ -575,7 +586,8 @@ class Simulator(Node):
         st = DiagnosticStatus(level=level, name="simulator: physics", message=msg, hardware_id="polibot_twin")
         vals = {"real_time_factor": f"{rtf:.3f}", "target_real_time_factor": f"{tgt:g}",
                 "sim_time": f"{self.now:.3f}", "command_source": self.drive.source,
-                "watchdog_stopped": str(self.drive.watchdog.expired(self.now)), **{k: str(v) for k, v in self.counts.items()},
+                "watchdog_stopped": str(self.drive.watchdog.expired(self.cmd_clock())),
+                **{k: str(v) for k, v in self.counts.items()},
                 **extra}
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         self.pub_diag.publish(DiagnosticArray(header=Header(stamp=to_stamp(self.now)),

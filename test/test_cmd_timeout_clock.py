@@ -1,0 +1,80 @@
+"""cmd_timeout_clock: the command watchdog on the wall clock (default) or on simulation time, at
+real_time_factor 0 (the twin runs several times faster than real time), over real DDS."""
+import time
+
+import pytest
+from conftest import ros_domain
+
+pytestmark = pytest.mark.slow
+pytest.importorskip("rclpy")
+from geometry_msgs.msg import Twist  # noqa: E402
+from test_simulator_node import simulator, speed  # noqa: E402
+
+DOMAIN_ID = ros_domain(200)
+TIMEOUT = 0.5  # cmd_timeout, s
+GAP_WALL = 0.3  # s of wall time without a command (a key repeat that comes late)
+V = 0.5  # m/s
+
+
+def _odom_until(node, t_end: float, wall_timeout: float = 30.0) -> list:
+    """The ground-truth speeds up to simulation time *t_end*, once the client has them all (at
+    real_time_factor 0 its callbacks can lag the clock)."""
+    end = time.monotonic() + wall_timeout
+    while not node.window("/ground_truth/odom", t_end, 1e9):
+        if time.monotonic() > end:
+            raise TimeoutError(f"no /ground_truth/odom past t = {t_end:.2f} s")
+        time.sleep(0.02)
+    return node.window("/ground_truth/odom", 0.0, t_end)
+
+
+def _drive_then_pause(node, pause_wall: float):
+    """Hold V until it is reached, stop sending for *pause_wall* s of wall time, send again; return the
+    simulation times of the last command before the pause and of the first after it."""
+    msg = Twist()
+    msg.linear.x = V
+    node.hold(msg)
+    node.wait(1.5)  # up to speed (max_accel 1 m/s^2)
+    t_last = node.release()
+    time.sleep(pause_wall)
+    t_back = node.now()
+    node.hold(msg)
+    node.wait(0.2)
+    return t_last, t_back
+
+
+def test_wall_clock_watchdog_keeps_a_command_through_a_short_wall_gap(tmp_path):
+    with simulator(tmp_path / "wall.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=TIMEOUT,
+                   **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:  # cmd_timeout_clock: the default, wall
+        t_last, t_back = _drive_then_pause(node, GAP_WALL)
+        gt = [speed(m) for t, m in _odom_until(node, t_back) if t >= t_last]
+        print(f"{GAP_WALL} s of wall time = {t_back - t_last:.2f} s of simulation; {len(gt)} odometry samples")
+        assert len(gt) > 10
+        # 0.3 s of wall time < cmd_timeout 0.5 s of wall time: the robot never stops in the gap, however much
+        # simulation time the gap holds (max_accel: a stop from 0.5 m/s would show within 0.1 s)
+        assert min(gt) > 0.9 * V
+        # and the watchdog still stops it when the commands stay away for longer than cmd_timeout of wall time
+        t_last = node.release()
+        time.sleep(TIMEOUT + 0.3)
+        t_end = node.now()
+        late = [speed(m) for t, m in _odom_until(node, t_end) if t >= t_end - 0.2]
+        assert late and max(late) < 0.05
+        assert t_end > t_last
+
+
+def test_sim_clock_watchdog_stops_in_simulation_time(tmp_path):
+    """The contrast: on simulation time the same pause stops the robot once cmd_timeout of simulation time
+    has passed (at real_time_factor 0 that is a fraction of the wall gap)."""
+    with simulator(tmp_path / "sim.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=TIMEOUT,
+                   cmd_timeout_clock="sim", **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:
+        msg = Twist()
+        msg.linear.x = V
+        node.hold(msg)
+        node.wait(1.5)
+        t_last = node.release()
+        node.wait_until(t_last + TIMEOUT + 1.0)  # sim time: however fast the twin runs
+        gt = [(t, m) for t, m in _odom_until(node, t_last + TIMEOUT + 1.0) if t >= t_last]
+        before = [speed(m) for t, m in gt if t <= t_last + TIMEOUT - 0.1]
+        # t_last is the client's clock when it sent; the node gets the command a little later, which at
+        # real_time_factor 0 is tens of ms of simulation: 0.5 s of simulation allowed for that and the stop
+        after = [speed(m) for t, m in gt if t >= t_last + TIMEOUT + 0.5]
+        assert min(before) > 0.9 * V and max(after) < 0.05
