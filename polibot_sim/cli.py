@@ -171,10 +171,13 @@ def cmd_validate(args) -> int:
     from .validation.validate import append_history, json_safe, validate_bag
     from .scenarios.report import write_json
 
-    from .cli_bags import bag_profile
-    cfg = _load_cfg(args.model)
+    from .cli_bags import bag_profile, validate_batch
+    from .validation.batch import is_batch
     prof = bag_profile(args)
-    v = validate_bag(args.bag, cfg, terrain=args.terrain, profile=prof)
+    if is_batch(args.bag):
+        return validate_batch(args, prof)
+    cfg = _load_cfg(args.model)
+    v = validate_bag(args.bag[0], cfg, terrain=args.terrain, profile=prof)
     m = v.metrics
     print(f"{v.name}: E = {m['E']:.2f} %, E_p = {m['E_p']:.2f} %, E_psi = {m['E_psi_deg']:.2f} deg "
           f"(d_mea {m['d_mea_m']:.2f} m; {m['samples_used']} samples used, {m['samples_excluded_near_origin']} "
@@ -199,7 +202,7 @@ def cmd_validate(args) -> int:
         print(f"wrote {write_mcap(args.mcap, v, frame=prof.frames['world'])} (Foxglove: config/foxglove_layout.json)",
               file=sys.stderr)
     if args.json:
-        write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag),
+        write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag[0]),
                    "effects": m.get("effects", [])}), Path(args.json))
     return 0
 
@@ -219,8 +222,9 @@ def cmd_diagnose(args) -> int:
     from .scenarios.report import write_json
     from .validation.validate import json_safe
 
+    from .validation.batch import baseline_summary, expand_bags, summary_table
     cfg = _load_cfg(args.model)
-    cases = _cases(args.bag, args.terrain, args)
+    cases = _cases(expand_bags(args.bag), args.terrain, args)
     t0 = _time.perf_counter()
     res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers)
     wall = _time.perf_counter() - t0
@@ -228,6 +232,9 @@ def cmd_diagnose(args) -> int:
     print(f"baseline ({', '.join(c.name for c in cases)}): E {b['E']:.2f} %, E_p {b['E_p']:.2f} %, "
           f"E_psi {b['E_psi_deg']:.2f} deg" + (f", torque {b['torque_rms_error_pct']:.1f} %"
                                               if 'torque_rms_error_pct' in b else ""))
+    if len(cases) > 1:  # one row a bag plus the totals
+        summary = baseline_summary([c.name for c in cases], res["baseline"])
+        print(summary_table(summary))
     print(f"{'rank':<5}{'effect':<24}{'metric':<22}{'improvement':>12}  significant  fitted (95 % CI)")
     for i, e in enumerate(res["ranking"], 1):
         ps = ", ".join(f"{k} = {v:.4g} [{e['ci'][k][0]:.3g}, {e['ci'][k][1]:.3g}]" for k, v in e["params"].items())
@@ -245,6 +252,8 @@ def cmd_diagnose(args) -> int:
     if args.json:
         out = {k: v for k, v in res.items() if not k.startswith("_")}
         out["wall_s"] = wall
+        if len(cases) > 1:
+            out["summary"] = summary
         write_json(json_safe(out), Path(args.json))
     return 0
 
@@ -322,7 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--urdf", default=None, help="write the URDF (as the simulator's /robot_description) to this file")
     s.set_defaults(func=cmd_model)
     s = sub.add_parser("validate", help="validate the model against a field bag: E, E_p, E_psi (paper 3.2)")
-    s.add_argument("bag")
+    s.add_argument("bag", nargs="+", help="a bag; several bags or a folder of bags give one summary table")
+    s.add_argument("--workers", type=int, default=None,
+                   help="several bags: local processes (default: one per core, at most one a bag)")
     s.add_argument("--model", default=None, help="model config (default: the nominal config/polibot.yaml)")
     s.add_argument("--terrain", default=None, help="terrain of the run (default: from the bag's name; flat)")
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
@@ -332,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bag_options(s)
     s.set_defaults(func=cmd_validate)
     s = sub.add_parser("diagnose", help="rank the catalog's effects by how much of the validation error each removes")
-    s.add_argument("bag", nargs="+")
+    s.add_argument("bag", nargs="+", help="bags (or folders of bags), diagnosed together; a row a bag in the summary")
     s.add_argument("--model", default=None)
     s.add_argument("--terrain", default=None)
     s.add_argument("--effect", action="append", default=None, help="only these effects")

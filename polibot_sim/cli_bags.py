@@ -17,3 +17,27 @@ def bag_profile(args):
     """The :class:`~polibot_sim.bags.profile.BagProfile` of the parsed options (UserError on a bad one)."""
     from .bags.profile import make_profile
     return make_profile(getattr(args, "profile", None), getattr(args, "remap", None))
+
+
+def validate_batch(args, prof) -> int:
+    """``validate`` on several bags or a folder: one summary table, one row a bag plus the totals, and the
+    same as JSON (``--json``); ``--report DIR`` and ``--mcap DIR`` get one report / MCAP per bag."""
+    import sys
+    from pathlib import Path
+
+    from .errors import UserError
+    from .scenarios.report import write_json
+    from .validation.batch import expand_bags, summary_table, validate_many
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers {args.workers}: expected at least 1")
+    bags = expand_bags(args.bag)
+    res = validate_many(bags, model=args.model, terrain=args.terrain, profile=prof, workers=args.workers,
+                        report=args.report, mcap=args.mcap)
+    print(summary_table(res))
+    print(f"({len(bags)} bags on {res['workers']} local processes)", file=sys.stderr)
+    if args.json:
+        write_json(res, Path(args.json))
+    failed = [r for r in res["bags"] if "error" in r]
+    for r in failed:
+        print(f"polibot-sim: error: {r['error']}", file=sys.stderr)
+    return 2 if failed else 0
