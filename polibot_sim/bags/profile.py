@@ -246,7 +246,7 @@ def read_profiled(path: str | Path, profile: BagProfile | None = None, *, skip: 
     src = BagSource(path)
     plan = resolve(src, prof)
     try:
-        fd = read_field_bag(path, topics=dict(plan.topics), joint_names=plan.joints,
+        fd = read_field_bag(path, topics=dict(plan.topics), joint_names=plan.joints, source=src,
                             require=REQUIRED, skip=tuple(s for s in skip if s not in REQUIRED))
     except BagError:
         if (err := _joint_error(src, plan)) is not None:

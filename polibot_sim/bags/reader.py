@@ -664,16 +664,17 @@ class FieldData:
 
 def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
                    require: tuple[str, ...] = ("joints", "gps"), skip: tuple[str, ...] = (),
-                   joint_names: tuple[str, str] = SPROCKET_JOINTS) -> FieldData:
+                   joint_names: tuple[str, str] = SPROCKET_JOINTS, source: BagSource | None = None) -> FieldData:
     """Read a field bag into :class:`FieldData`.
 
     *topics* overrides stream -> topic names (defaults :data:`STREAM_TOPICS`); *require* lists the streams
     without which the bag is unusable (default: ``joints`` and ``gps``, i.e. /joint_states and a valid fix
     on /gps/fix), raising :class:`BagError`.  Streams in *skip* are counted but not decoded (they come out
     None): decoding is most of the reading time.  *joint_names* are the bag's names of the left and right
-    sprocket joints (default :data:`SPROCKET_JOINTS`).
+    sprocket joints (default :data:`SPROCKET_JOINTS`).  *source*: the bag already opened (a
+    :class:`BagSource` of *path*), so that it is not opened twice.
     """
-    src = BagSource(path)
+    src = source if source is not None else BagSource(path)
     names = dict(STREAM_TOPICS, **(topics or {}))
     by_topic = {topic: stream for stream, topic in names.items()}
     raw: dict[str, tuple[list, list, list]] = {s: ([], [], []) for s in names}  # header ns, rec ns, values
