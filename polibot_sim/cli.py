@@ -176,6 +176,8 @@ def cmd_validate(args) -> int:
     prof = bag_profile(args)
     if is_batch(args.bag):
         return validate_batch(args, prof)
+    if args.mcap and Path(args.mcap).is_dir():  # before the work, not after
+        raise UserError(f"--mcap {args.mcap}: is a folder; expected the name of the .mcap file to write")
     cfg = _load_cfg(args.model)
     v = validate_bag(args.bag[0], cfg, terrain=args.terrain, profile=prof)
     m = v.metrics

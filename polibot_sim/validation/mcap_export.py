@@ -92,13 +92,15 @@ def write_mcap(path: str | Path, v, *, frame: str = "map", metrics: dict | None 
     atomically (a temporary sibling renamed into place; nothing is left on an error)."""
     from mcap.writer import CompressionType, Writer
     out = Path(path)
+    if out.is_dir():
+        raise UserError(f"--mcap {out}: is a folder; expected the name of the .mcap file to write")
     s = _series(v)
     m = _Msgs(frame)
     offset_ns = int(round(getattr(v, "clock_offset_s", 0.0) * 1e9))
     ns = np.round(s["t"] * 1e9).astype(np.int64)
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
         with tmp.open("wb") as fh:
             w = Writer(fh, compression=CompressionType.ZSTD)
             w.start(profile="ros2", library="polibot_sim")
@@ -115,6 +117,9 @@ def write_mcap(path: str | Path, v, *, frame: str = "map", metrics: dict | None 
             _write_messages(put, m, s, ns, metrics if metrics is not None else v.metrics)
             w.finish()
         tmp.replace(out)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"--mcap {out}: cannot write ({err.strerror or err})") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
