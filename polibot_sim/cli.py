@@ -341,7 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
     s.add_argument("--json", default=None)
     s.add_argument("--mcap", default=None, metavar="FILE",
-                   help="write the comparison as one MCAP for Foxglove (paths, fixes, errors, phases)")
+                   help="write the comparison as one MCAP for Foxglove (paths, fixes, errors, phases); "
+                        "several bags: a folder, one BAG.mcap each")
     add_bag_options(s)
     s.set_defaults(func=cmd_validate)
     s = sub.add_parser("diagnose", help="rank the catalog's effects by how much of the validation error each removes")
