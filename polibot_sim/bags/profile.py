@@ -165,8 +165,9 @@ def _fix(default: str, candidates: list[str]) -> str:
 
 def _listing(topics: dict[str, str], limit: int = 6) -> str:
     items = [f"{t} ({ty.split('/')[-1]})" for t, ty in sorted(topics.items())]
-    return ", ".join(items[:limit]) + (f", ... ({len(items) - limit} more)" if len(items) > limit else "") \
-        if items else "no topics"
+    if not items:
+        return "no topics"
+    return ", ".join(items[:limit]) + (f", ... ({len(items) - limit} more)" if len(items) > limit else "")
 
 
 def resolve(src: BagSource, prof: BagProfile) -> Plan:
@@ -204,7 +205,7 @@ def resolve(src: BagSource, prof: BagProfile) -> Plan:
                          f"(auto-detected; --remap {default}:={cands[0]} says so explicitly)")
         elif stream in REQUIRED:
             what = (f"it has {len(cands)} {_kind(stream)} topics: {', '.join(cands)}" if cands else
-                    f"nor any {_types(stream)} topic (it has {_listing(src.topics)})")
+                    f"and no other {_types(stream)} topic (it has {_listing(src.topics)})")
             raise BagError(f"{src.path}: no {topic} in the bag, {what} ({_fix(default, cands)})")
         else:
             notes.append(f"optional {topic} absent: {OPTIONAL_USE[stream]}")
