@@ -1,5 +1,6 @@
 """cmd_timeout_clock: the command watchdog on the wall clock (default) or on simulation time, at
 real_time_factor 0 (the twin runs several times faster than real time), over real DDS."""
+import math
 import time
 
 import pytest
@@ -34,30 +35,34 @@ def _drive_then_pause(node, pause_wall: float):
     msg.linear.x = V
     node.hold(msg)
     node.wait(1.5)  # up to speed (max_accel 1 m/s^2)
-    t_last = node.release()
+    node.held = None  # the sender (50 Hz) stops now: the gap is pause_wall plus at most one send period
+    t_last = node.last_sent
     time.sleep(pause_wall)
     t_back = node.now()
-    node.hold(msg)
+    node.held = msg
     node.wait(0.2)
     return t_last, t_back
 
 
 def test_wall_clock_watchdog_keeps_a_command_through_a_short_wall_gap(tmp_path):
+    # cmd_timeout_clock: the default, wall; the locked suspension and the sensors off make the twin fastest
     with simulator(tmp_path / "wall.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=TIMEOUT,
-                   **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:  # cmd_timeout_clock: the default, wall
+                   suspension="locked", **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:
         t_last, t_back = _drive_then_pause(node, GAP_WALL)
         gt = [speed(m) for t, m in _odom_until(node, t_back) if t >= t_last]
         print(f"{GAP_WALL} s of wall time = {t_back - t_last:.2f} s of simulation; {len(gt)} odometry samples")
         assert len(gt) > 10
         # 0.3 s of wall time < cmd_timeout 0.5 s of wall time: the robot never stops in the gap, however much
-        # simulation time the gap holds (max_accel: a stop from 0.5 m/s would show within 0.1 s)
-        assert min(gt) > 0.9 * V
+        # simulation time the gap holds (max_accel: a stop from 0.5 m/s would show within 0.1 s).  On a quiet
+        # machine the gap holds over 1 s of simulation, where the simulation-time watchdog stops the robot
+        # (next test); on a loaded one the twin may run near real time and the gap hold less.
+        assert min(gt) > 0.9 * V, f"slowed to {min(gt):.3f} m/s in the gap ({t_back - t_last:.2f} s of simulation)"
         # and the watchdog still stops it when the commands stay away for longer than cmd_timeout of wall time
         t_last = node.release()
-        time.sleep(TIMEOUT + 0.3)
+        time.sleep(TIMEOUT + 1.0)  # the last command may reach the node a little after it was sent
         t_end = node.now()
         late = [speed(m) for t, m in _odom_until(node, t_end) if t >= t_end - 0.2]
-        assert late and max(late) < 0.05
+        assert late and max(late) < 0.05, f"still at {max(late or [math.nan]):.3f} m/s"
         assert t_end > t_last
 
 
@@ -65,7 +70,7 @@ def test_sim_clock_watchdog_stops_in_simulation_time(tmp_path):
     """The contrast: on simulation time the same pause stops the robot once cmd_timeout of simulation time
     has passed (at real_time_factor 0 that is a fraction of the wall gap)."""
     with simulator(tmp_path / "sim.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=TIMEOUT,
-                   cmd_timeout_clock="sim", **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:
+                   cmd_timeout_clock="sim", suspension="locked", **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:
         msg = Twist()
         msg.linear.x = V
         node.hold(msg)
