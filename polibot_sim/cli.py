@@ -3,7 +3,7 @@
     polibot-sim scenario NAME [--suspension locked|unlocked|both] [--speed V] [--out DIR] [--json FILE]
     polibot-sim scenario --all [--out DIR] [--json FILE]
     polibot-sim static [--json FILE]
-    polibot-sim model [--terrain T] [--suspension S] [--xml FILE]
+    polibot-sim model [--terrain T] [--suspension S] [--xml FILE] [--urdf FILE]
     polibot-sim terrain NAME [--iso-class F] [--seed N] [--length L]
 
 Bad input prints one line ``polibot-sim: error: ...`` and exits with status 2.
@@ -212,6 +212,14 @@ def cmd_model(args) -> int:
         from .scenarios.report import write_text_atomic
         write_text_atomic(Path(args.xml), xml)
         print(f"wrote {args.xml}")
+    if args.urdf:
+        from .model.urdf import urdf_from_model
+        from .sensors.suite import SPROCKET_JOINTS
+        out = Path(args.urdf)
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(urdf_from_model(m, list(SPROCKET_JOINTS) + list(info.suspension_joints)))
+        tmp.replace(out)
+        print(f"wrote {out} (URDF: base_link, imu_link, gps_link, gps_aux_link, sprocket and suspension joints)")
     return 0
 
 
@@ -250,8 +258,15 @@ def cmd_validate(args) -> int:
     from .validation.validate import append_history, history_record, json_safe, validate_bag
     from .scenarios.report import write_json
 
+    from .cli_bags import bag_profile, validate_batch
+    from .validation.batch import is_batch
+    prof = bag_profile(args)
+    if is_batch(args.bag):
+        return validate_batch(args, prof)
+    if args.mcap and Path(args.mcap).is_dir():  # before the work, not after
+        raise UserError(f"--mcap {args.mcap}: is a folder; expected the name of the .mcap file to write")
     cfg = _load_cfg(args.model)
-    v = validate_bag(args.bag, cfg, terrain=args.terrain)
+    v = validate_bag(args.bag[0], cfg, terrain=args.terrain, profile=prof)
     m = v.metrics
     print(f"{v.name}: E = {m['E']:.2f} %, E_p = {m['E_p']:.2f} %, E_psi = {m['E_psi_deg']:.2f} deg "
           f"(d_mea {m['d_mea_m']:.2f} m; {m['samples_used']} samples used, {m['samples_excluded_near_origin']} "
@@ -271,23 +286,30 @@ def cmd_validate(args) -> int:
         hist, rec = history_record(rd, v, str(args.model or "nominal"))
         write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
         print(f"wrote {rd / 'report.html'}", file=sys.stderr)
+    if args.mcap:
+        from .validation.mcap_export import write_mcap
+        print(f"wrote {write_mcap(args.mcap, v, frame=prof.frames['world'])} (Foxglove: config/foxglove_layout.json)",
+              file=sys.stderr)
     if args.json:
-        write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag),
+        write_json(json_safe({k: m[k] for k in m if k not in ("effects",)} | {"bag": str(args.bag[0]),
                    "effects": m.get("effects", [])}), Path(args.json))
     if args.report:
         append_history(rd, rec)
     return 0
 
 
-def _cases(bags, terrain):
-    """The bags, read, each limited to its longest stretch of encoder data; the reader's word on what it
-    skipped (truncation, corrupt chunks, clocks, gaps) is printed for each."""
-    from .bags import read_field_bag
+def _cases(bags, terrain, args=None):
+    """The bags, read through the bag profile of *args* (--remap, --profile), each limited to its longest
+    stretch of encoder data; the reader's word on what it skipped (truncation, corrupt chunks, clocks, gaps)
+    is printed for each."""
+    from .bags.profile import read_profiled
+    from .cli_bags import bag_profile
     from .diagnosis.diagnose import BagCase
     from .validation.validate import longest_encoder_stretch
+    prof = bag_profile(args)
     cases = []
     for b in bags:
-        fd, note = longest_encoder_stretch(read_field_bag(b))
+        fd, note = longest_encoder_stretch(read_profiled(b, prof))
         for line in fd.summary():
             if line.lstrip().startswith(("truncated:", "note:")):
                 print(f"  bag {Path(b).name}: {line.strip()}")
@@ -304,8 +326,9 @@ def cmd_diagnose(args) -> int:
     from .scenarios.report import write_json
     from .validation.validate import json_safe
 
+    from .validation.batch import baseline_summary, expand_bags, summary_table
     cfg = _load_cfg(args.model)
-    cases = _cases(args.bag, args.terrain)
+    cases = _cases(expand_bags(args.bag), args.terrain, args)
     t0 = _time.perf_counter()
     res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers)
     wall = _time.perf_counter() - t0
@@ -313,6 +336,9 @@ def cmd_diagnose(args) -> int:
     print(f"baseline ({', '.join(c.name for c in cases)}): E {b['E']:.2f} %, E_p {b['E_p']:.2f} %, "
           f"E_psi {b['E_psi_deg']:.2f} deg" + (f", torque {b['torque_rms_error_pct']:.1f} %"
                                               if 'torque_rms_error_pct' in b else ""))
+    if len(cases) > 1:  # one row a bag plus the totals
+        summary = baseline_summary([c.name for c in cases], res["baseline"])
+        print(summary_table(summary))
     print(f"{'rank':<5}{'effect':<24}{'metric':<22}{'improvement':>12}  significant  fitted (95 % CI)")
     for i, e in enumerate(res["ranking"], 1):
         ps = ", ".join(f"{k} = {v:.4g} [{e['ci'][k][0]:.3g}, {e['ci'][k][1]:.3g}]" for k, v in e["params"].items())
@@ -330,6 +356,8 @@ def cmd_diagnose(args) -> int:
     if args.json:
         out = {k: v for k, v in res.items() if not k.startswith("_")}
         out["wall_s"] = wall
+        if len(cases) > 1:
+            out["summary"] = summary
         write_json(json_safe(out), Path(args.json))
     return 0
 
@@ -341,8 +369,8 @@ def cmd_fit(args) -> int:
     import yaml
 
     cfg = _load_cfg(args.model)
-    cases = _cases(args.bag, args.terrain)
-    checks = _cases(args.check, args.terrain) if args.check else []  # a bad --check bag fails before the fit
+    cases = _cases(args.bag, args.terrain, args)
+    checks = _cases(args.check, args.terrain, args) if args.check else []  # a bad --check bag fails before the fit
     base = model_effects(cfg)
     effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, args.effect, base)
     for k, v in params.items():
@@ -379,6 +407,7 @@ def cmd_effects(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .cli_bags import add_bag_options
     p = _Parser(prog="polibot-sim", description="POLIBOT digital twin")
     p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
     p.add_argument("--version", action="version", version="polibot-sim 0.1.0")
@@ -402,22 +431,30 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default="flat")
     s.add_argument("--suspension", choices=("locked", "unlocked"), default="unlocked")
     s.add_argument("--xml", default=None, help="write the MJCF to this file")
+    s.add_argument("--urdf", default=None, help="write the URDF (as the simulator's /robot_description) to this file")
     s.set_defaults(func=cmd_model)
     s = sub.add_parser("validate", help="validate the model against a field bag: E, E_p, E_psi (paper 3.2)")
-    s.add_argument("bag")
+    s.add_argument("bag", nargs="+", help="a bag; several bags or a folder of bags give one summary table")
+    s.add_argument("--workers", type=int, default=None,
+                   help="several bags: local processes (default: one per core, at most one a bag)")
     s.add_argument("--model", default=None, help="model config (default: the nominal config/polibot.yaml)")
     s.add_argument("--terrain", default=None, help="terrain of the run (default: from the bag's name; flat)")
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")
     s.add_argument("--json", default=None)
+    s.add_argument("--mcap", default=None, metavar="FILE",
+                   help="write the comparison as one MCAP for Foxglove (paths, fixes, errors, phases); "
+                        "several bags: a folder, one BAG.mcap each")
+    add_bag_options(s)
     s.set_defaults(func=cmd_validate)
     s = sub.add_parser("diagnose", help="rank the catalog's effects by how much of the validation error each removes")
-    s.add_argument("bag", nargs="+")
+    s.add_argument("bag", nargs="+", help="bags (or folders of bags), diagnosed together; a row a bag in the summary")
     s.add_argument("--model", default=None)
     s.add_argument("--terrain", default=None)
     s.add_argument("--effect", action="append", default=None, help="only these effects")
     s.add_argument("--workers", type=_workers, default=2, help="parallel processes for the candidate fits")
     s.add_argument("--report", default=None)
     s.add_argument("--json", default=None)
+    add_bag_options(s)
     s.set_defaults(func=cmd_diagnose)
     s = sub.add_parser("fit", help="fit effects to bags and save a model config that includes them")
     s.add_argument("bag", nargs="+")
@@ -426,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default=None)
     s.add_argument("--save", required=True)
     s.add_argument("--check", nargs="*", default=[], help="bags to validate the fitted model on (not fitted)")
+    add_bag_options(s)
     s.set_defaults(func=cmd_fit)
     s = sub.add_parser("effects", help="list the effects catalog")
     s.set_defaults(func=cmd_effects)

@@ -75,6 +75,9 @@ class Validation:
     t_az: np.ndarray | None = None
     az_mea: np.ndarray | None = None
     az_sim: np.ndarray | None = None
+    origin: tuple | None = None  # (lat, lon, alt) of the first valid fix: the ENU origin
+    llh_mea: np.ndarray | None = None  # (N, 3) the measured fixes at t (lat, lon deg; alt m)
+    clock_offset_s: float = 0.0  # the bag's recording time minus header time (see bags.reader)
 
 
 def model_effects(cfg: RobotConfig) -> list:
@@ -160,6 +163,9 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
                          "heading_deg": M.error_by_phase(phases, head_err_at_gps)}
     metrics["worst_windows_position"] = [list(w) for w in M.worst_windows(tg, pos_err)]
     v = Validation(name, metrics, tg, r_mea, r_sim, ti, psi_mea, psi_sim, phases, sim)
+    v.origin = origin
+    v.llh_mea = np.stack([fd.gps.lat[keep], fd.gps.lon[keep], fd.gps.alt[keep]], axis=1)
+    v.clock_offset_s = float(getattr(fd, "report", {}).get("clock_offset_s", 0.0) or 0.0)
     v.residuals = {"t": tg, "pos_err": pos_err, "head_err_deg": head_err_at_gps, "yaw_rate": yaw_rate,
                    "speed": speed, "dx": r_mea[:, 0] - r_sim[:, 0], "dy": r_mea[:, 1] - r_sim[:, 1]}
     # attitude: the IMU's pitch and roll against the simulated IMU's (a grade, a displaced CoG tilt the hull)
@@ -280,10 +286,13 @@ def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
-def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None) -> Validation:
+def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None,
+                 profile=None) -> Validation:
+    """Validate the model against the bag at *path*; *profile* (:class:`~polibot_sim.bags.profile.BagProfile`)
+    says how the bag names its topics and joints and which units it uses (default: interface.md's)."""
     import threading
 
-    from ..bags import read_field_bag
+    from ..bags.profile import read_profiled
     from ..physics.core import prepare
     cfg = cfg if cfg is not None else load_config()
     effects = model_effects(cfg) if effects is None else list(effects)
@@ -292,7 +301,7 @@ def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: st
     warm.start()
     # validation needs the IMU, the primary fixes, the encoders and the battery; the rest is not decoded
     try:
-        fd = read_field_bag(path, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
+        fd = read_profiled(path, profile, skip=("gps_aux", "currents", "pwm", "cmd_vel"))
     finally:
         # joined on every path: an interpreter that exits (a bad bag's error) while the thread is inside
         # MuJoCo's C code crashes at finalisation; the wait is the static analysis, about 0.2 s
