@@ -91,9 +91,9 @@ def model_effects(cfg: RobotConfig) -> list:
     return out
 
 
-def _measured_path(fd, name: str) -> np.ndarray:
-    """The measured antenna path (N, 2), local ENU around the first fix; a UserError for a bag that cannot be
-    validated at all (too few fixes, no IMU orientation, no encoders, a path of no length)."""
+def _measured_path(fd, name: str) -> tuple[np.ndarray, tuple]:
+    """The measured antenna path (N, 2), local ENU around the first fix, and that origin (lat, lon, alt);
+    a UserError for a bag that cannot be validated at all (too few fixes, no IMU orientation, no encoders, a path of no length)."""
     if fd.gps is None or len(fd.gps.t) < 2:
         raise UserError(f"{name}: fewer than two valid GNSS fixes; cannot validate positions")
     if fd.imu is None or np.count_nonzero(np.isfinite(fd.imu.quat).all(axis=1)) < 2:
@@ -108,7 +108,7 @@ def _measured_path(fd, name: str) -> np.ndarray:
     if not M.path_length(r_mea) > 0.0:  # before simulating: nothing to compare with
         raise UserError(f"{name}: the measured path has no length (all {len(r_mea)} fixes at one place); "
                         "E and E_p need a run that moves")
-    return r_mea
+    return r_mea, origin
 
 
 def _require_defined(name: str, d_mea: float, n_used: int, values: dict) -> None:
@@ -128,7 +128,7 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
                   sim: SimTrace | None = None) -> Validation:
     cfg = cfg if cfg is not None else load_config()
     effects = model_effects(cfg) if effects is None else list(effects)
-    r_mea = _measured_path(fd, name or "bag")
+    r_mea, origin = _measured_path(fd, name or "bag")
     if sim is None:
         sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
     terr = terrain or terrain_for_bag(name)[0]
