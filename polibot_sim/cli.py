@@ -74,7 +74,8 @@ def _effect_names(names: list[str] | None) -> list[str] | None:
     return list(names)
 
 
-OUTPUTS = {"json": "file", "report": "folder", "out": "folder", "save": "file", "xml": "file"}  # option -> kind
+OUTPUTS = {"json": "file", "report": "folder", "out": "folder", "save": "file", "xml": "file", "urdf": "file",
+           "mcap": "file"}  # option -> kind
 
 
 def _check_writable(option: str, path: str, kind: str) -> None:
@@ -216,9 +217,8 @@ def cmd_model(args) -> int:
         from .model.urdf import urdf_from_model
         from .sensors.suite import SPROCKET_JOINTS
         out = Path(args.urdf)
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(urdf_from_model(m, list(SPROCKET_JOINTS) + list(info.suspension_joints)))
-        tmp.replace(out)
+        from .scenarios.report import write_text_atomic
+        write_text_atomic(out, urdf_from_model(m, list(SPROCKET_JOINTS) + list(info.suspension_joints)))
         print(f"wrote {out} (URDF: base_link, imu_link, gps_link, gps_aux_link, sprocket and suspension joints)")
     return 0
 
