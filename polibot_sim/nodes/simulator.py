@@ -363,7 +363,7 @@ class Simulator(Node):
                 self.rtf_target = float(prm.value)
                 self._pace_reset = True
             elif prm.name == "cmd_timeout":  # an expired command stays expired (Watchdog.set_timeout)
-                self.drive.watchdog.set_timeout(float(prm.value), self.now)
+                self.drive.watchdog.set_timeout(float(prm.value), self.cmd_clock())
             elif prm.name == "diagnostics_period":
                 self.diag_period = float(prm.value)
         return SetParametersResult(successful=True)
