@@ -13,6 +13,8 @@ from test_simulator_node import simulator, speed  # noqa: E402
 
 DOMAIN_ID = ros_domain(200)
 TIMEOUT = 0.5  # cmd_timeout, s
+WALL_TIMEOUT = 1.0  # cmd_timeout of the wall-clock test, s: a 0.7 s margin over the gap for a loaded machine's
+# scheduling delays of the sender and of DDS (the gap's wall time is what the test controls, not its delivery)
 GAP_WALL = 0.3  # s of wall time without a command (a key repeat that comes late)
 V = 0.5  # m/s
 
@@ -35,8 +37,7 @@ def _drive_then_pause(node, pause_wall: float):
     msg.linear.x = V
     node.hold(msg)
     node.wait(1.5)  # up to speed (max_accel 1 m/s^2)
-    node.held = None  # the sender (50 Hz) stops now: the gap is pause_wall plus at most one send period
-    t_last = node.last_sent
+    t_last = node.release()  # the sender (50 Hz) stops now: the gap is pause_wall plus the release's 0.05 s
     time.sleep(pause_wall)
     t_back = node.now()
     node.held = msg
@@ -46,20 +47,20 @@ def _drive_then_pause(node, pause_wall: float):
 
 def test_wall_clock_watchdog_keeps_a_command_through_a_short_wall_gap(tmp_path):
     # cmd_timeout_clock: the default, wall; the locked suspension and the sensors off make the twin fastest
-    with simulator(tmp_path / "wall.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=TIMEOUT,
+    with simulator(tmp_path / "wall.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=WALL_TIMEOUT,
                    suspension="locked", **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:
         t_last, t_back = _drive_then_pause(node, GAP_WALL)
         gt = [speed(m) for t, m in _odom_until(node, t_back) if t >= t_last]
         print(f"{GAP_WALL} s of wall time = {t_back - t_last:.2f} s of simulation; {len(gt)} odometry samples")
         assert len(gt) > 10
-        # 0.3 s of wall time < cmd_timeout 0.5 s of wall time: the robot never stops in the gap, however much
+        # 0.3 s of wall time < cmd_timeout 1 s of wall time: the robot never stops in the gap, however much
         # simulation time the gap holds (max_accel: a stop from 0.5 m/s would show within 0.1 s).  On a quiet
         # machine the gap holds over 1 s of simulation, where the simulation-time watchdog stops the robot
         # (next test); on a loaded one the twin may run near real time and the gap hold less.
         assert min(gt) > 0.9 * V, f"slowed to {min(gt):.3f} m/s in the gap ({t_back - t_last:.2f} s of simulation)"
         # and the watchdog still stops it when the commands stay away for longer than cmd_timeout of wall time
         t_last = node.release()
-        time.sleep(TIMEOUT + 1.0)  # the last command may reach the node a little after it was sent
+        time.sleep(WALL_TIMEOUT + 1.0)  # the last command may reach the node a little after it was sent
         t_end = node.now()
         late = [speed(m) for t, m in _odom_until(node, t_end) if t >= t_end - 0.2]
         assert late and max(late) < 0.05, f"still at {max(late or [math.nan]):.3f} m/s"

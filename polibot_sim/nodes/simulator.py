@@ -183,6 +183,8 @@ def _load_config(path: str):
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"parameter config = {path!r}: cannot read it as a robot config "
                         f"({type(exc).__name__}: {exc})") from None
+    except UserError as exc:  # the loader's own word (not YAML, unknown key, out of range)
+        raise UserError(f"parameter config = {path!r}: {exc}") from None
 
 
 def to_stamp(t: float) -> Time:
