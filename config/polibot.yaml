@@ -115,3 +115,15 @@ simulation:
   timestep: {value: 0.0025, unit: s, source: "assumed: chosen with bench/rtf.py (stable, >20x real time on flat ground, 4 steps per control period)"}
   control_period: {value: 0.01, unit: s, source: "assumed: 100 Hz, the IMU rate of the robot interface"}
   solver_iterations: {value: 30, unit: "-", source: "assumed"}
+
+track_ground:
+  # The track-ground interaction (issue 10; polibot_sim.physics.track).  model 1: MuJoCo normal contacts
+  # under the belt (condim 1) plus the Janosi-Hanamoto shear law applied at every physics step; model 0:
+  # the earlier per-pad modified Coulomb friction (MuJoCo friction, mu set once per control period).
+  model: {value: 1, unit: "-", source: "issue 10: 1 = Janosi-Hanamoto shear (Wong and Chiang, firm ground), 0 = per-pad Coulomb pads (before issue 10)"}
+  shear_modulus_K: {value: 0.01, unit: m, source: "assumed, of the order the issue gives (centimetres): Wong's firm sand 1 cm, Chrono's SCM default 0.01 m; no verified figure for rubber belts on asphalt (physics-notes.md); a pull-slip test identifies it"}
+  shear_damping_ratio: {value: 0.5, unit: "-", source: "assumed: tread hysteresis damping the robot's stick mode on its shear springs (omega = sqrt(mu_s g / K), 30 rad/s at K = 1 cm) to half critical; it vanishes in steady states"}
+  shear_limit: {value: 5.0, unit: K, source: "assumed: elasto-plastic bound on the shear displacement, 5 K, where 1 - exp(-5) = 99.3 % of mu p"}
+  sample_spacing: {value: 0.05, unit: m, source: "assumed: spacing of the belt's sample points along the patch (22 a side on the 1.1 m patch)"}
+  lateral_mu_factor: {value: 1.0, unit: "-", source: "assumed: isotropic rubber on asphalt (1); the skid_resistance effect sets mu_t / mu across the belt"}
+  contact_timeconst: {value: 0.005, unit: s, source: "derived: 2 x the default 2.5 ms step (the stiffest contact MuJoCo holds at it), fixed so the normal contact does not change with simulation.timestep"}

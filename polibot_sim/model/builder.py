@@ -21,6 +21,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..terrain import Terrain, make_terrain
 from . import templates as T
+from ..physics.track import track_model
 from .contact import map_contact
 
 SUSPENSION_STATES = ("locked", "unlocked")
@@ -78,6 +79,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     locked = suspension == "locked"
     dt = cfg["simulation.timestep"]
     cm = map_contact(cfg, dt)
+    shear = track_model(cfg) == "janosi"
     tc, dr = cm.solref()
     solimp = _f(cm.solimp)
     mu = cfg["contact.mu_static"]
@@ -100,6 +102,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     yaw = start[1] or 0.0
     shoe_cls = (f'{ROBOT_GEOM} condim="3" friction="{mu} 0.005 0.0001" solref="{tc:.6g} {dr:.6g}" '
                 f'solimp="{solimp}" priority="1"')
+    # the belt geoms: with the shear law (polibot_sim.physics.track) MuJoCo gives their normal force only
+    belt_cls = shoe_cls.replace('condim="3"', 'condim="1"') if shear else shoe_cls
     vis = 'contype="0" conaffinity="0" group="1" mass="0"'
 
     body: list[str] = []
@@ -150,7 +154,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
             p0 = a_pt + n * (ra + t_b / 2)
             p1 = b_pt + n * (rb + t_b / 2)
             b(f'<geom name="{s}_{run}" type="capsule" size="{t_b:.4f}" '
-              f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {shoe_cls} rgba="0.1 0.1 0.1 1"/>')
+              f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {belt_cls} rgba="0.1 0.1 0.1 1"/>')
         pts = {"s0": np.array([r_s * 0.8, 0.0 - r_s * 0.6]), "s1": np.array([-r_s * 0.8, -r_s * 0.6])}
         sites_hull.append(f'<site name="{s}_belt_s0" pos="{pts["s0"][0]:.5f} {y:.5f} {pts["s0"][1]:.5f}" size="0.005"/>')
         sites_hull.append(f'<site name="{s}_belt_s1" pos="{pts["s1"][0]:.5f} {y:.5f} {pts["s1"][1]:.5f}" size="0.005"/>')
@@ -197,7 +201,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                     b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                       f'pos="{_f(rel2(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
                 for i, wc in enumerate(u.wheels):
-                    b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], shoe_cls, r_shoe))
+                    b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], belt_cls, r_shoe))
                 w0, w1 = u.wheels
                 d = w0 - np.array([0.0, 0.0])
                 n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
@@ -217,7 +221,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                 b(f'<geom type="capsule" size="0.015" fromto="0 0 0 {_f(rel(wc))}" rgba="0.5 0.5 0.55 1" {vis}/>')
                 b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                   f'pos="{_f(rel(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
-                b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], shoe_cls, r_shoe))
+                b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], belt_cls, r_shoe))
                 if key == "rear":
                     b(f'<site name="{uname}_shock_arm" pos="{_f(rel(cfg["suspension.rear.shock_arm"]))}" size="0.008"/>')
                     b(f'<site name="{s}_belt_r0" pos="{_f(rel(wc + np.array([0, -r_w])))}" size="0.005"/>')

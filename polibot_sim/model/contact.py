@@ -105,7 +105,12 @@ def map_contact(cfg, timestep: float, n_contacts: int = 8) -> ContactMapping:
     c0 = step_cubic(delta0, 0.0, 0.0, d_max, c_max)
     zeta = c0 / (2.0 * math.sqrt(k_lin * m_c))
     tc_paper = 1.0 / omega
-    tc = max(tc_paper, 2.0 * timestep)
+    # the stiffest contact MuJoCo integrates stably is timeconst = 2 x timestep.  The shear track model
+    # (issue 10) fixes the floor in the config instead, so the contact law does not change with the step.
+    floor = 2.0 * timestep
+    if "track_ground.model" in cfg and int(round(cfg["track_ground.model"])) == 1:
+        floor = max(floor, cfg["track_ground.contact_timeconst"])
+    tc = max(tc_paper, floor)
     dr = max(zeta, 1.0)
     solimp = (0.9, 0.95, d_max, 0.5, 2.0)
     # MuJoCo's reference acceleration a = -b v - k x with k = 1/(dmax^2 tc^2 dr^2);

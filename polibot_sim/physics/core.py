@@ -28,6 +28,7 @@ from ..config import RobotConfig, load_config
 from ..model.builder import build_model, static_setup
 from ..terrain import Terrain, make_terrain
 from .motor import Battery, MotorConstants
+from .track import ShearTrack, track_model
 
 SIDES = ("left", "right")
 _NO_SENSORS = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
@@ -104,6 +105,8 @@ class Twin:
         self.traction = np.zeros(2)
         self.voltage = np.zeros(2)
         self.current = np.zeros(2)
+        self.track_model = track_model(self.cfg)
+        self.shear = ShearTrack(m, self.data, self.info, self.cfg, SIDES) if self.track_model == "janosi" else None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -118,6 +121,8 @@ class Twin:
         self.traction[:] = 0.0
         self.belt_scale = np.ones(2)
         self.data.xfrc_applied[:] = 0.0
+        if self.shear is not None:
+            self.shear.reset()
         self.battery = Battery.from_config(self.cfg)
         self._traction_stale = True
         self._electrical_stale = True
@@ -183,6 +188,8 @@ class Twin:
 
     def traction_now(self) -> np.ndarray:
         """Ground friction along each belt now (N, positive pushes the robot forward)."""
+        if self.shear is not None:
+            return self.shear.traction.copy()
         if self._mode != "voltage" and self._traction_stale:
             c = self.__dict__.get("_belt_cache")  # _belt_update's views and indices, when current
             if c is not None and c[1] is self.data and c[2] is self._belt_ids:
@@ -353,11 +360,18 @@ class Twin:
 
     def step(self, record=None) -> None:
         """Advance one control period; *record(data)*, if given, is called after every physics step."""
+        if self.shear is not None:
+            self.shear.restore_base()
         if self.effects:  # each effect multiplies the belt scale and adds its forces
             self.belt_scale = np.ones(2)
             self.data.xfrc_applied[self.info.hull_body] = 0.0
             for e in self.effects:
                 e.on_control(self)
+        if self.shear is not None:
+            self.shear.capture_base()
+            self._shear_steps(record)
+            self._electrical()
+            return
         self._belt_update()
         if record is None:
             m = self.model
@@ -374,6 +388,33 @@ class Twin:
                 mujoco.mj_step(self.model, self.data)
                 record(self.data)
         self._electrical()
+
+    def _shear_steps(self, record) -> None:
+        """The control period with the shear law: its forces are updated before every physics step."""
+        m, d, sh = self.model, self.data, self.shear
+        dof, scale, r = self._dof, self.belt_scale, self.r_s
+        voltage = self._mode == "voltage"
+        if not voltage:
+            d.qfrc_applied[dof] = 0.0
+        if sh.c is not None and record is None:  # the whole period in C
+            sh.c.period(self.n_sub, voltage, scale, r, dof)
+            self.traction[:] = sh.traction
+            return
+        flags = m.opt.disableflags
+        for i in range(self.n_sub):
+            sh.step_update(self.dt, d.qvel[dof] * scale * r)
+            if voltage:  # the belt's traction loads the sprocket (the motor must supply it)
+                d.qfrc_applied[dof] = -sh.traction * r
+            last = i == self.n_sub - 1
+            if record is None and not last:  # nothing reads the sensors between sub-steps
+                m.opt.disableflags = flags | _NO_SENSORS
+            try:
+                mujoco.mj_step(m, d)
+            finally:
+                m.opt.disableflags = flags
+            if record is not None:
+                record(d)
+        self.traction[:] = sh.traction
 
     def advance(self, duration: float) -> None:
         for _ in range(max(0, int(round(duration / self.control_period)))):

@@ -1,0 +1,139 @@
+"""The C build of the shear law (``_shear.c``): compiled on first use, loaded with ctypes.
+
+A Python update before every physics step costs several times the step itself (measured: bench/rtf.py), so
+the control period's loop (belt speeds, shear forces, mj_step) runs in C.  The library is built once per
+source, mujoco release and Python, against the headers the mujoco wheel ships, into
+``$POLIBOT_CACHE`` (default ``~/.cache/polibot_sim``).  Without a C compiler the numpy implementation
+(:class:`polibot_sim.physics.track.ShearTrack`) runs instead, with the same results; ``POLIBOT_SHEAR=numpy``
+forces it.
+"""
+from __future__ import annotations
+
+import ctypes as C
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+_SRC = Path(__file__).with_name("_shear.c")
+_LIB = None
+_FAILED = False
+
+_I = C.POINTER(C.c_int)
+_D = C.POINTER(C.c_double)
+
+
+class _Ctx(C.Structure):
+    _fields_ = ([(n, C.c_int) for n in ("n", "nside", "hull", "nk")]
+                + [(n, _I) for n in ("gid", "geomk", "side", "vbody", "root", "up_fwd", "up_rev")]
+                + [(n, _D) for n in ("u", "radius", "ds_fwd", "ds_rev")]
+                + [(n, _I) for n in ("kgeom", "kstart", "kcount")] + [("ksign", _D), ("geom_to_k", _I)]
+                + [(n, C.c_double) for n in ("K", "tau_d", "j_max", "mu_s", "mu_d", "v_s", "v_d", "mu_lat")]
+                + [(n, _D) for n in ("j", "jnew", "N", "nrm", "force", "traction", "xfrc_base")])
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get("POLIBOT_CACHE") or Path.home() / ".cache" / "polibot_sim")
+
+
+def _build() -> Path:
+    mj = Path(mujoco.__file__).parent
+    libs = sorted(mj.glob("libmujoco.so*"))
+    if not libs:
+        raise OSError(f"no libmujoco.so in {mj}")
+    key = hashlib.sha1(_SRC.read_bytes() + mujoco.__version__.encode() + sys.version.encode()).hexdigest()[:16]
+    out = _cache_dir() / f"shear-{key}.so"
+    if out.exists():
+        return out
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise OSError("no C compiler (cc, gcc) on PATH")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        tmp_out = Path(tmp) / out.name
+        cmd = [cc, "-O2", "-shared", "-fPIC", "-std=c99", f"-I{mj / 'include'}", str(_SRC), "-o", str(tmp_out),
+               str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise OSError(f"compiling {_SRC.name} failed: {r.stderr.strip().splitlines()[-1] if r.stderr else r.returncode}")
+        os.replace(tmp_out, out)  # atomic: a concurrent build sees either nothing or the whole library
+    return out
+
+
+def library():
+    """The loaded C library, or None (no compiler, POLIBOT_SHEAR=numpy): the numpy path then runs."""
+    global _LIB, _FAILED
+    if _LIB is not None or _FAILED:
+        return _LIB
+    if os.environ.get("POLIBOT_SHEAR", "").lower() == "numpy":
+        _FAILED = True
+        return None
+    try:
+        lib = C.CDLL(str(_build()))
+        lib.shear_update.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(_Ctx), C.c_double, _D]
+        lib.shear_update.restype = None
+        lib.shear_period.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(_Ctx), C.c_int, C.c_int, _D, C.c_double, _I]
+        lib.shear_period.restype = None
+        _LIB = lib
+    except OSError as exc:
+        warnings.warn(f"the C shear law is unavailable ({exc}); using the numpy implementation (slower)")
+        _FAILED = True
+    return _LIB
+
+
+class CShear:
+    """Binds a ShearTrack's arrays to the C library (the arrays stay owned by the ShearTrack)."""
+
+    def __init__(self, track, lib):
+        self.lib, self.t = lib, track
+        t = track
+        self._keep = {}
+
+        def ip(name, a):
+            a = np.ascontiguousarray(a, dtype=np.int32)
+            self._keep[name] = a
+            return a.ctypes.data_as(_I)
+
+        def dp(a):
+            assert a.dtype == np.float64 and a.flags.c_contiguous
+            return a.ctypes.data_as(_D)
+
+        def dconst(name, a):
+            a = np.ascontiguousarray(a, dtype=np.float64)
+            self._keep[name] = a
+            return a.ctypes.data_as(_D)
+
+        p = t.p
+        t.jnew = np.zeros_like(t.j)
+        t.nrm = np.zeros((t.n, 3))
+        self.ctx = _Ctx(
+            t.n, len(t.belt_speed), int(t.hull), t.n_geom,
+            ip("gid", t.pt_gid), ip("geomk", t.pt_geom), ip("side", t.pt_side), ip("vbody", t.pt_vbody),
+            ip("root", t.pt_root), ip("up_fwd", t.up_fwd), ip("up_rev", t.up_rev),
+            dconst("u", t.pt_u), dconst("radius", t.pt_radius), dconst("ds_fwd", t.ds_fwd), dconst("ds_rev", t.ds_rev),
+            ip("kgeom", t.geoms), ip("kstart", t.start), ip("kcount", t.count), dconst("ksign", t.gsign),
+            ip("geom_to_k", t.geom_to_k),
+            p["K"], p["tau_d"], p["j_max"] * 1.0, p["mu_s"], p["mu_d"], p["v_s"], p["v_d"], p["mu_lat"],
+            dp(t.j), dp(t.jnew), dp(t.load), dp(t.nrm), dp(t.force), dp(t.traction), dp(t.xfrc_base))
+        self._m, self._d = t.m._address, t.d._address
+        self._vb = np.zeros(2)
+        self._scale = np.ones(2)
+        self._dof = np.zeros(2, dtype=np.int32)
+        self._pctx = C.pointer(self.ctx)
+
+    def update(self, dt: float, belt_speed) -> None:
+        self._vb[:] = belt_speed
+        self.lib.shear_update(self._m, self._d, self._pctx, dt, self._vb.ctypes.data_as(_D))
+
+    def period(self, nsub: int, voltage: bool, scale, r: float, dof) -> None:
+        self._scale[:] = scale
+        self._dof[:] = dof
+        self.lib.shear_period(self._m, self._d, self._pctx, nsub, int(voltage), self._scale.ctypes.data_as(_D), r,
+                              self._dof.ctypes.data_as(_I))

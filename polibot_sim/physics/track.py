@@ -1,0 +1,264 @@
+"""Track-ground shear: the Janosi-Hanamoto law over MuJoCo's normal contacts (issue 10).
+
+The belt geoms (pads and runs) touch the ground through frictionless MuJoCo contacts (``condim=1``): MuJoCo
+gives the normal pressure, from the suspension's real load distribution.  The tangential force is ours, a
+continuous function of the state, applied at every physics step:
+
+* The belt carries *sample points* at a fixed spacing along each belt geom (config
+  ``track_ground.sample_spacing``), ordered along the belt from the front run to the rear run.
+* Each contact's normal force is shared between the two sample points either side of it (linear hat
+  functions along the geom's axis), so a point's load N is continuous in the contact's position and force.
+* Each loaded point carries a shear displacement j (a vector in the ground plane), Wong and Chiang's
+  integral of the slip velocity along the belt element's path since it entered the patch, as the PDE
+  dj/dt + V_b dj/ds = v_slip along the belt coordinate s (upwind difference; belt speed V_b = omega r).
+  A point that carries no load has j = 0 (the belt element lifted off and recovered).
+* Janosi-Hanamoto: the shear force on a point is F = -N mu(|v_slip|) (1 - exp(-|x|/K)) x/|x| with
+  x = j + tau_d dj/dt: the shear displacement plus a Kelvin-Voigt lead that damps the robot's stick mode
+  (tread hysteresis; it vanishes in any steady state, where dj/dt = 0 at each point).  mu(v) is the paper's
+  modified Coulomb law, so mu_s 0.9 / mu_d 0.7 is the large-slip limit.  |j| is held below
+  ``shear_limit`` K (elasto-plastic: beyond it the stress is within 1 % of mu N and the state stays bounded).
+* The force acts at the ground point of the sample, on the hull (through the belt's tension and the
+  sprocket along the belt, through the wheel guides and the arm hinges across it), so it neither pitches
+  the freely hinged pads nor jacks the suspension arms.
+
+Every quantity is read from MuJoCo after a step (contacts, constraint forces, kinematics of that state) and
+applied during the next: an explicit coupling one physics step late, consistent in the time step.
+"""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from ..errors import ConfigError
+
+MODELS = {0: "coulomb_pads", 1: "janosi"}
+
+
+def track_model(cfg) -> str:
+    """'janosi' (the shear law here) or 'coulomb_pads' (MuJoCo friction on the pads, mu set per period)."""
+    v = int(round(cfg["track_ground.model"])) if "track_ground.model" in cfg else 0
+    if v not in MODELS:
+        raise ConfigError(f"'track_ground.model' = {cfg['track_ground.model']!r} is unknown; expected "
+                          f"{', '.join(f'{k} ({n})' for k, n in MODELS.items())}")
+    return MODELS[v]
+
+
+def shear_params(cfg) -> dict:
+    """The law's parameters from the config, checked."""
+    p = {"K": cfg["track_ground.shear_modulus_K"], "zeta": cfg["track_ground.shear_damping_ratio"],
+         "j_max": cfg["track_ground.shear_limit"], "ds": cfg["track_ground.sample_spacing"],
+         "mu_s": cfg["contact.mu_static"], "mu_d": cfg["contact.mu_dynamic"],
+         "v_s": cfg["contact.v_stiction"], "v_d": cfg["contact.v_friction"],
+         "mu_lat": cfg["track_ground.lateral_mu_factor"]}
+    for k, lo, hi in (("K", 1e-4, 0.5), ("zeta", 0.0, 5.0), ("j_max", 2.0, 50.0), ("ds", 0.005, 0.5),
+                      ("mu_lat", 0.1, 3.0)):
+        if not lo <= p[k] <= hi:
+            raise ConfigError(f"track_ground parameter {k} = {p[k]!r} is out of range; allowed {lo:g} .. {hi:g}")
+    # Kelvin-Voigt lead: damping ratio zeta of the stick mode omega = sqrt(mu_s g / K) of the robot on its springs
+    p["tau_d"] = 2.0 * p["zeta"] / math.sqrt(p["mu_s"] * 9.81 / p["K"])
+    return p
+
+
+class ShearTrack:
+    """Sample points, their shear state and the per-step force update for one Twin."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, info, cfg, sides=("left", "right"),
+                 order=("front_run", "front_pad0", "front_pad1", "middle_front_pad0", "middle_rear_pad0",
+                        "rear_pad0", "rear_run")):
+        self.p = shear_params(cfg)
+        m = model
+        self.m, self.d = m, data
+        ds = self.p["ds"]
+        geoms, gsign, pt_geom, pt_u, pt_side, start, count = [], [], [], [], [], [], []
+        for si, s in enumerate(sides):
+            for name in order:
+                g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_{name}")
+                if g < 0:
+                    raise ConfigError(f"belt geom '{s}_{name}' is missing from the model")
+                h = float(m.geom_size[g, 1])  # capsule half length along its z axis
+                n = max(2, int(math.ceil(2 * h / ds)) + 1)
+                sg = info.belt_axes_sign[g]  # local z * sg = the belt's direction of motion (forward drive)
+                u = np.linspace(-h, h, n) * sg  # ordered along the belt's flow
+                k = len(geoms)
+                geoms.append(g)
+                gsign.append(sg)
+                start.append(len(pt_u))
+                count.append(n)
+                pt_geom += [k] * n
+                pt_u += u.tolist()
+                pt_side += [si] * n
+        self.geoms = np.array(geoms)
+        self.n_geom = len(geoms)
+        self.gsign = np.array(gsign, dtype=float)
+        self.start = np.array(start)
+        self.count = np.array(count)
+        self.pt_geom = np.array(pt_geom)
+        self.pt_u = np.array(pt_u)  # local z coordinate of each point on its geom's axis
+        self.pt_side = np.array(pt_side)
+        self.pt_gid = self.geoms[self.pt_geom]
+        self.pt_radius = m.geom_size[self.pt_gid, 0].copy()
+        bodies = m.geom_bodyid[self.pt_gid]
+        self.pt_vbody = bodies  # the belt point moves with the geom's own body
+        # The shear force acts at the ground point, on the hull: along the belt it reaches the hull through
+        # the belt's tension and the sprocket (the road wheels roll freely on the belt and pass no
+        # longitudinal force to their arms); across it, through the wheels' guides and the arms' hinges,
+        # which are rigid in that direction.  So no pad is pitched and no arm is jacked by it.
+        self.hull = int(info.hull_body)
+        self.pt_root = m.body_rootid[bodies]
+        self.n = len(pt_u)
+        self.geom_to_k = -np.ones(m.ngeom, dtype=int)
+        self.geom_to_k[self.geoms] = np.arange(self.n_geom)
+        self._neighbours(data)
+        self.j = np.zeros((self.n, 3))
+        self.belt_speed = np.zeros(len(sides))
+        self.traction = np.zeros(len(sides))
+        self.force = np.zeros((self.n, 3))
+        self.load = np.zeros(self.n)
+        self.xfrc_base = np.zeros(6)
+        self.nrm = np.zeros((self.n, 3))
+        from .shear_c import CShear, library
+        lib = library()
+        self.c = CShear(self, lib) if lib is not None else None  # the C build of update(), same law
+
+    def _neighbours(self, data) -> None:
+        """Upstream neighbour of each point for either belt direction and the spacing to it (design pose)."""
+        m = self.m
+        mujoco.mj_kinematics(m, data)
+        pos = self._axis_points(data)
+        n = self.n
+        prev = np.arange(n) - 1
+        nxt = np.arange(n) + 1
+        side = self.pt_side
+        prev_ok = (prev >= 0) & (side[np.clip(prev, 0, n - 1)] == side)
+        next_ok = (nxt < n) & (side[np.clip(nxt, 0, n - 1)] == side)
+        self.up_fwd = np.where(prev_ok, prev, -1)  # forward belt motion: material comes from the point before
+        self.up_rev = np.where(next_ok, nxt, -1)
+        d_prev = np.linalg.norm(pos - pos[np.clip(prev, 0, n - 1)], axis=1)
+        d_next = np.linalg.norm(pos - pos[np.clip(nxt, 0, n - 1)], axis=1)
+        self.ds_fwd = np.where(prev_ok, np.maximum(d_prev, 1e-3), self.p["ds"])
+        self.ds_rev = np.where(next_ok, np.maximum(d_next, 1e-3), self.p["ds"])
+
+    def _axis_points(self, d) -> np.ndarray:
+        g = self.pt_gid
+        return d.geom_xpos[g] + d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2] * self.pt_u[:, None]
+
+    def reset(self) -> None:
+        self.j[:] = 0.0
+        self.force[:] = 0.0
+        self.load[:] = 0.0
+        self.traction[:] = 0.0
+
+    # ------------------------------------------------------------------ the law
+    def loads(self) -> tuple[np.ndarray, np.ndarray]:
+        """Normal load N and the load-weighted ground normal (unit, pointing into the robot) of each point."""
+        m, d = self.m, self.d
+        n = d.ncon
+        N = np.zeros(self.n)
+        nrm = np.zeros((self.n, 3))
+        if n == 0:
+            return N, nrm
+        con = d.contact
+        gg = con.geom[:n]
+        k1, k2 = self.geom_to_k[gg[:, 0]], self.geom_to_k[gg[:, 1]]
+        adr = con.efc_address[:n]
+        sel = ((k1 >= 0) | (k2 >= 0)) & (adr >= 0)
+        if not sel.any():
+            return N, nrm
+        k = np.where(k2 >= 0, k2, k1)[sel]
+        sgn = np.where(k2 >= 0, 1.0, -1.0)[sel]  # contact normal points from geom1 to geom2
+        fn = d.efc_force[adr[sel]]
+        normal = con.frame[:n, 0:3][sel] * sgn[:, None]
+        g = self.geoms[k]
+        axis = d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2]
+        h = m.geom_size[g, 1]
+        z = np.einsum("ij,ij->i", con.pos[:n][sel] - d.geom_xpos[g], axis)
+        # fractional index along the flow-ordered points of geom k (local z * sign runs 0 .. count-1)
+        cnt = self.count[k]
+        f = np.clip((z * self.gsign[k] + h) / (2 * h), 0.0, 1.0) * (cnt - 1)
+        i0 = np.minimum(np.floor(f).astype(int), cnt - 2)
+        w = f - i0
+        a = self.start[k] + i0
+        fn = np.maximum(fn, 0.0)
+        N += np.bincount(a, fn * (1 - w), self.n) + np.bincount(a + 1, fn * w, self.n)
+        for c in range(3):
+            nrm[:, c] = np.bincount(a, normal[:, c] * fn * (1 - w), self.n) + np.bincount(a + 1, normal[:, c] * fn * w, self.n)
+        nn = np.linalg.norm(nrm, axis=1)
+        ok = nn > 0
+        nrm[ok] /= nn[ok, None]
+        return N, nrm
+
+    def step_update(self, dt: float, belt_speed) -> None:
+        """update(), by the C build where there is one."""
+        if self.c is not None:
+            self.c.update(dt, belt_speed)
+        else:
+            self.update(dt, belt_speed)
+
+    def update(self, dt: float, belt_speed: np.ndarray) -> None:
+        """Advance the shear state by dt from the data's current state and write the forces (xfrc_applied)."""
+        m, d, p = self.m, self.d, self.p
+        N, nrm = self.loads()
+        loaded = N > 0
+        g = self.pt_gid
+        xmat = d.geom_xmat[g].reshape(-1, 3, 3)
+        axis = xmat[:, :, 2]
+        P = d.geom_xpos[g] + axis * self.pt_u[:, None] - nrm * self.pt_radius[:, None]  # ground points
+        # velocity of the belt geom's body at P (cvel: [angular, linear] at the root's subtree centre of mass)
+        cv = d.cvel[self.pt_vbody]
+        r = P - d.subtree_com[self.pt_root]
+        w, v = cv[:, 0:3], cv[:, 3:6]
+        vel = v + np.stack([w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1], w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2],
+                            w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]], axis=1)
+        vb = belt_speed[self.pt_side]
+        vel += axis * (self.gsign * 1.0)[self.pt_geom][:, None] * vb[:, None]  # the belt surface moves along it
+        vel -= np.einsum("ij,ij->i", vel, nrm)[:, None] * nrm  # slip in the ground plane
+        fwd = vb >= 0
+        up = np.where(fwd, self.up_fwd, self.up_rev)
+        dsu = np.where(fwd, self.ds_fwd, self.ds_rev)
+        j = self.j
+        j_up = np.where((up >= 0)[:, None], j[np.maximum(up, 0)], 0.0)
+        jdot = vel - (np.abs(vb) / dsu)[:, None] * (j - j_up)
+        jn = j + dt * jdot
+        jn -= np.einsum("ij,ij->i", jn, nrm)[:, None] * nrm
+        K = p["K"]
+        mag = np.linalg.norm(jn, axis=1)
+        lim = p["j_max"] * K
+        over = mag > lim
+        jn[over] *= (lim / mag[over])[:, None]
+        jn[~loaded] = 0.0
+        self.j[:] = jn
+        x = jn + p["tau_d"] * jdot
+        xm = np.linalg.norm(x, axis=1)
+        sp = np.linalg.norm(vel, axis=1)
+        u = np.clip((sp - p["v_s"]) / (p["v_d"] - p["v_s"]), 0.0, 1.0)
+        mu = p["mu_s"] + (p["mu_d"] - p["mu_s"]) * u * u * (3.0 - 2.0 * u)
+        # (1 - exp(-|x|/K)) / |x|, finite at x = 0 (its limit 1/K)
+        small = xm < 1e-12 * K
+        gain = np.where(small, 1.0 / K, -np.expm1(-xm / K) / np.where(small, 1.0, xm))
+        F = -(N * mu * gain)[:, None] * x
+        t_dir = axis * self.gsign[self.pt_geom][:, None]
+        if p["mu_lat"] != 1.0:  # anisotropic: the component across the belt scaled
+            lat = np.cross(nrm, t_dir)
+            ln2 = np.einsum("ij,ij->i", lat, lat)
+            fl = np.einsum("ij,ij->i", F, lat) / np.where(ln2 > 0, ln2, 1.0)
+            F += (p["mu_lat"] - 1.0) * fl[:, None] * lat
+        F[~loaded] = 0.0
+        self.force[:] = F
+        self.load[:] = N
+        self.nrm[:] = nrm
+        # traction along each belt (positive pushes the robot forward): minus the force along the belt's motion
+        self.traction[:] = -np.bincount(self.pt_side, np.einsum("ij,ij->i", F, t_dir), len(self.belt_speed))
+        # the wrench on the hull about its centre of mass
+        tq = np.cross(P - d.xipos[self.hull], F)
+        d.xfrc_applied[self.hull, 0:3] = self.xfrc_base[0:3] + F.sum(axis=0)
+        d.xfrc_applied[self.hull, 3:6] = self.xfrc_base[3:6] + tq.sum(axis=0)
+
+    def restore_base(self) -> None:
+        """Take the belt's forces out of xfrc_applied (before the effects write theirs for a control period)."""
+        self.d.xfrc_applied[self.hull] = self.xfrc_base
+
+    def capture_base(self) -> None:
+        """Keep what others (effects) put in xfrc_applied on the force bodies this control period."""
+        self.xfrc_base[:] = self.d.xfrc_applied[self.hull]
