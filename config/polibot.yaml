@@ -127,3 +127,5 @@ track_ground:
   sample_spacing: {value: 0.05, unit: m, source: "assumed: spacing of the belt's sample points along the patch (22 a side on the 1.1 m patch)"}
   lateral_mu_factor: {value: 1.0, unit: "-", source: "assumed: isotropic rubber on asphalt (1); the skid_resistance effect sets mu_t / mu across the belt"}
   contact_timeconst: {value: 0.005, unit: s, source: "derived: 2 x the default 2.5 ms step (the stiffest contact MuJoCo holds at it), fixed so the normal contact does not change with simulation.timestep"}
+  unload_relaxation: {value: 0.01, unit: s, source: "assumed: time in which an unloaded belt element recovers its shear (lift-off); short beside the patch residence time l/V (2 s at 0.55 m/s)"}
+  unload_load: {value: 1.0, unit: N, source: "assumed: load below which a belt point's shear recovers (a point carries about 20 N at rest); continuous in the load"}

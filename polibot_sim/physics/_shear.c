@@ -12,7 +12,7 @@ typedef struct {
   const int *kgeom, *kstart, *kcount;
   const double *ksign;
   const int *geom_to_k;
-  double K, tau_d, j_max, mu_s, mu_d, v_s, v_d, mu_lat;
+  double K, tau_d, j_max, mu_s, mu_d, v_s, v_d, mu_lat, tau_r, N_r;
   double *j, *jnew, *N, *nrm, *force, *traction, *xfrc_base;
 } ShearCtx;
 
@@ -24,9 +24,14 @@ static void cross3(double* out, const double* a, const double* b) {
   out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* each contact's normal force summed per belt geom (resultant, first moment along the geom, normal), then
+ * spread over the geom's points linearly (clipped at zero, renormalised): ShearTrack.loads / _spread */
 static void loads(const mjModel* m, const mjData* d, ShearCtx* c) {
-  memset(c->N, 0, sizeof(double) * c->n);
-  memset(c->nrm, 0, sizeof(double) * 3 * c->n);
+  int nk = c->nk;
+  double F[nk], M[nk], G[3 * nk];
+  memset(F, 0, sizeof(F));
+  memset(M, 0, sizeof(M));
+  memset(G, 0, sizeof(G));
   for (int i = 0; i < d->ncon; i++) {
     const mjContact* con = d->contact + i;
     int k1 = c->geom_to_k[con->geom[0]], k2 = c->geom_to_k[con->geom[1]];
@@ -40,27 +45,28 @@ static void loads(const mjModel* m, const mjData* d, ShearCtx* c) {
     double rel[3] = {con->pos[0] - d->geom_xpos[3 * g], con->pos[1] - d->geom_xpos[3 * g + 1],
                      con->pos[2] - d->geom_xpos[3 * g + 2]};
     double z = dot3(rel, axis), h = m->geom_size[3 * g + 1];
-    int cnt = c->kcount[k];
-    double f = (z * c->ksign[k] + h) / (2 * h);
-    f = (f < 0 ? 0 : f > 1 ? 1 : f) * (cnt - 1);
-    int i0 = (int)floor(f);
-    if (i0 > cnt - 2) i0 = cnt - 2;
-    double w = f - i0;
-    int a = c->kstart[k] + i0;
+    double sc = (z * c->ksign[k] + h) / (2 * h);
+    sc = sc < 0 ? 0 : sc > 1 ? 1 : sc;
     if (fn < 0) fn = 0;
-    double w0 = fn * (1 - w), w1 = fn * w;
-    c->N[a] += w0;
-    c->N[a + 1] += w1;
-    for (int q = 0; q < 3; q++) {
-      double nq = con->frame[q] * sgn;
-      c->nrm[3 * a + q] += nq * w0;
-      c->nrm[3 * (a + 1) + q] += nq * w1;
-    }
+    F[k] += fn;
+    M[k] += fn * sc;
+    for (int q = 0; q < 3; q++) G[3 * k + q] += con->frame[q] * sgn * fn;
   }
-  for (int i = 0; i < c->n; i++) {
-    double* nv = c->nrm + 3 * i;
-    double nn = sqrt(dot3(nv, nv));
-    if (nn > 0) { nv[0] /= nn; nv[1] /= nn; nv[2] /= nn; }
+  for (int k = 0; k < nk; k++) {
+    int n = c->kcount[k], a = c->kstart[k];
+    double nn = sqrt(dot3(G + 3 * k, G + 3 * k));
+    double sbar = F[k] > 0 ? M[k] / F[k] : 0.5;
+    double s2 = n * (n + 1.0) / (12.0 * (n - 1.0)), wsum = 0;
+    for (int i = 0; i < n; i++) {
+      double si = (double)i / (n - 1);
+      double w = 1.0 / n + (sbar - 0.5) * (si - 0.5) / s2;
+      c->N[a + i] = w > 0 ? w : 0;
+      wsum += c->N[a + i];
+    }
+    for (int i = 0; i < n; i++) {
+      c->N[a + i] = F[k] * c->N[a + i] / wsum;
+      for (int q = 0; q < 3; q++) c->nrm[3 * (a + i) + q] = nn > 0 ? G[3 * k + q] / nn : 0.0;
+    }
   }
 }
 
@@ -93,18 +99,24 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     const double* j = c->j + 3 * i;
     double* jn = c->jnew + 3 * i;
     double jdot[3], x[3], F[3];
+    /* dj/dt = v - a (j - j_up), integrated exactly over the step for frozen v and j_up */
     double adv = fabs(v_b) / ds;
+    double phi = adv * dt > 1e-9 ? -expm1(-adv * dt) / adv : dt;
     for (int q = 0; q < 3; q++) {
       double ju = up >= 0 ? c->j[3 * up + q] : 0.0;
-      jdot[q] = vel[q] - adv * (j[q] - ju);
-      jn[q] = j[q] + dt * jdot[q];
+      jn[q] = j[q] + phi * (vel[q] - adv * (j[q] - ju));
+      jdot[q] = (jn[q] - j[q]) / dt;
     }
     double jnn = dot3(jn, nv);
     for (int q = 0; q < 3; q++) jn[q] -= jnn * nv[q];
     double mag = sqrt(dot3(jn, jn));
     if (mag > lim) for (int q = 0; q < 3; q++) jn[q] *= lim / mag;
+    double rel_n = 1.0 - N / c->N_r;
+    if (rel_n > 0) {
+      double dec = exp(-dt / c->tau_r * rel_n);
+      for (int q = 0; q < 3; q++) jn[q] *= dec;
+    }
     if (!(N > 0)) {
-      jn[0] = jn[1] = jn[2] = 0;
       c->force[3 * i] = c->force[3 * i + 1] = c->force[3 * i + 2] = 0;
       continue;
     }

@@ -35,7 +35,7 @@ class _Ctx(C.Structure):
                 + [(n, _I) for n in ("gid", "geomk", "side", "vbody", "root", "up_fwd", "up_rev")]
                 + [(n, _D) for n in ("u", "radius", "ds_fwd", "ds_rev")]
                 + [(n, _I) for n in ("kgeom", "kstart", "kcount")] + [("ksign", _D), ("geom_to_k", _I)]
-                + [(n, C.c_double) for n in ("K", "tau_d", "j_max", "mu_s", "mu_d", "v_s", "v_d", "mu_lat")]
+                + [(n, C.c_double) for n in ("K", "tau_d", "j_max", "mu_s", "mu_d", "v_s", "v_d", "mu_lat", "tau_r", "N_r")]
                 + [(n, _D) for n in ("j", "jnew", "N", "nrm", "force", "traction", "xfrc_base")])
 
 
@@ -120,7 +120,7 @@ class CShear:
             dconst("u", t.pt_u), dconst("radius", t.pt_radius), dconst("ds_fwd", t.ds_fwd), dconst("ds_rev", t.ds_rev),
             ip("kgeom", t.geoms), ip("kstart", t.start), ip("kcount", t.count), dconst("ksign", t.gsign),
             ip("geom_to_k", t.geom_to_k),
-            p["K"], p["tau_d"], p["j_max"] * 1.0, p["mu_s"], p["mu_d"], p["v_s"], p["v_d"], p["mu_lat"],
+            p["K"], p["tau_d"], p["j_max"] * 1.0, p["mu_s"], p["mu_d"], p["v_s"], p["v_d"], p["mu_lat"], p["tau_r"], p["N_r"],
             dp(t.j), dp(t.jnew), dp(t.load), dp(t.nrm), dp(t.force), dp(t.traction), dp(t.xfrc_base))
         self._m, self._d = t.m._address, t.d._address
         self._vb = np.zeros(2)

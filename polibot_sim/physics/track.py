@@ -11,7 +11,8 @@ continuous function of the state, applied at every physics step:
 * Each loaded point carries a shear displacement j (a vector in the ground plane), Wong and Chiang's
   integral of the slip velocity along the belt element's path since it entered the patch, as the PDE
   dj/dt + V_b dj/ds = v_slip along the belt coordinate s (upwind difference; belt speed V_b = omega r).
-  A point that carries no load has j = 0 (the belt element lifted off and recovered).
+  A point whose load falls below ``unload_load`` recovers its shear within ``unload_relaxation`` (the belt
+  element lifted off), continuously in the load.
 * Janosi-Hanamoto: the shear force on a point is F = -N mu(|v_slip|) (1 - exp(-|x|/K)) x/|x| with
   x = j + tau_d dj/dt: the shear displacement plus a Kelvin-Voigt lead that damps the robot's stick mode
   (tread hysteresis; it vanishes in any steady state, where dj/dt = 0 at each point).  mu(v) is the paper's
@@ -51,9 +52,10 @@ def shear_params(cfg) -> dict:
          "j_max": cfg["track_ground.shear_limit"], "ds": cfg["track_ground.sample_spacing"],
          "mu_s": cfg["contact.mu_static"], "mu_d": cfg["contact.mu_dynamic"],
          "v_s": cfg["contact.v_stiction"], "v_d": cfg["contact.v_friction"],
-         "mu_lat": cfg["track_ground.lateral_mu_factor"]}
+         "mu_lat": cfg["track_ground.lateral_mu_factor"], "tau_r": cfg["track_ground.unload_relaxation"],
+         "N_r": cfg["track_ground.unload_load"]}
     for k, lo, hi in (("K", 1e-4, 0.5), ("zeta", 0.0, 5.0), ("j_max", 2.0, 50.0), ("ds", 0.005, 0.5),
-                      ("mu_lat", 0.1, 3.0)):
+                      ("mu_lat", 0.1, 3.0), ("tau_r", 1e-4, 1.0), ("N_r", 1e-3, 100.0)):
         if not lo <= p[k] <= hi:
             raise ConfigError(f"track_ground parameter {k} = {p[k]!r} is out of range; allowed {lo:g} .. {hi:g}")
     # Kelvin-Voigt lead: damping ratio zeta of the stick mode omega = sqrt(mu_s g / K) of the robot on its springs
@@ -71,7 +73,7 @@ class ShearTrack:
         m = model
         self.m, self.d = m, data
         ds = self.p["ds"]
-        geoms, gsign, pt_geom, pt_u, pt_side, start, count = [], [], [], [], [], [], []
+        geoms, gsign, pt_geom, pt_u, pt_s, pt_side, start, count = [], [], [], [], [], [], [], []
         for si, s in enumerate(sides):
             for name in order:
                 g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_{name}")
@@ -88,6 +90,7 @@ class ShearTrack:
                 count.append(n)
                 pt_geom += [k] * n
                 pt_u += u.tolist()
+                pt_s += np.linspace(0.0, 1.0, n).tolist()
                 pt_side += [si] * n
         self.geoms = np.array(geoms)
         self.n_geom = len(geoms)
@@ -97,6 +100,7 @@ class ShearTrack:
         self.pt_geom = np.array(pt_geom)
         self.pt_u = np.array(pt_u)  # local z coordinate of each point on its geom's axis
         self.pt_side = np.array(pt_side)
+        self.pt_s = np.array(pt_s)  # place along the geom's points in flow order, 0 .. 1
         self.pt_gid = self.geoms[self.pt_geom]
         self.pt_radius = m.geom_size[self.pt_gid, 0].copy()
         bodies = m.geom_bodyid[self.pt_gid]
@@ -174,19 +178,29 @@ class ShearTrack:
         axis = d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2]
         h = m.geom_size[g, 1]
         z = np.einsum("ij,ij->i", con.pos[:n][sel] - d.geom_xpos[g], axis)
-        # fractional index along the flow-ordered points of geom k (local z * sign runs 0 .. count-1)
-        cnt = self.count[k]
-        f = np.clip((z * self.gsign[k] + h) / (2 * h), 0.0, 1.0) * (cnt - 1)
-        i0 = np.minimum(np.floor(f).astype(int), cnt - 2)
-        w = f - i0
-        a = self.start[k] + i0
+        # the contact's place along the geom's flow-ordered points, 0 (first) .. 1 (last)
+        sc = np.clip((z * self.gsign[k] + h) / (2 * h), 0.0, 1.0)
         fn = np.maximum(fn, 0.0)
-        N += np.bincount(a, fn * (1 - w), self.n) + np.bincount(a + 1, fn * w, self.n)
-        for c in range(3):
-            nrm[:, c] = np.bincount(a, normal[:, c] * fn * (1 - w), self.n) + np.bincount(a + 1, normal[:, c] * fn * w, self.n)
-        nn = np.linalg.norm(nrm, axis=1)
-        ok = nn > 0
-        nrm[ok] /= nn[ok, None]
+        ng = self.n_geom
+        F = np.bincount(k, fn, ng)
+        M = np.bincount(k, fn * sc, ng)
+        gn = np.stack([np.bincount(k, normal[:, c] * fn, ng) for c in range(3)], axis=1)
+        N[:], nrm[:] = self._spread(F, M, gn)
+        return N, nrm
+
+    def _spread(self, F, M, gn):
+        """Each geom's load over its points: the linear distribution with the contacts' resultant F and centre
+        (M / F), clipped at zero and renormalised (a rigid pad on the ground; for two points, the hat functions)."""
+        k = self.pt_geom
+        n = self.count[k].astype(float)
+        si = self.pt_s
+        sbar = np.where(F > 0, M / np.where(F > 0, F, 1.0), 0.5)[k]
+        s2 = n * (n + 1) / (12 * (n - 1))
+        w = np.maximum(0.0, 1.0 / n + (sbar - 0.5) * (si - 0.5) / s2)
+        wsum = np.bincount(k, w, self.n_geom)[k]
+        N = F[k] * w / wsum
+        gl = np.linalg.norm(gn, axis=1)
+        nrm = (gn / np.where(gl > 0, gl, 1.0)[:, None])[k]
         return N, nrm
 
     def step_update(self, dt: float, belt_speed) -> None:
@@ -219,15 +233,21 @@ class ShearTrack:
         dsu = np.where(fwd, self.ds_fwd, self.ds_rev)
         j = self.j
         j_up = np.where((up >= 0)[:, None], j[np.maximum(up, 0)], 0.0)
-        jdot = vel - (np.abs(vb) / dsu)[:, None] * (j - j_up)
-        jn = j + dt * jdot
+        # dj/dt = v - a (j - j_up), a = |V_b| / ds, integrated exactly over the step for frozen v and j_up
+        # (stable whatever a: two points may nearly coincide where pads meet)
+        a = np.abs(vb) / dsu
+        phi = np.where(a * dt > 1e-9, -np.expm1(-a * dt) / np.where(a > 0, a, 1.0), dt)
+        jn = j + phi[:, None] * (vel - a[:, None] * (j - j_up))
+        jdot = (jn - j) / dt
         jn -= np.einsum("ij,ij->i", jn, nrm)[:, None] * nrm
         K = p["K"]
         mag = np.linalg.norm(jn, axis=1)
         lim = p["j_max"] * K
         over = mag > lim
         jn[over] *= (lim / mag[over])[:, None]
-        jn[~loaded] = 0.0
+        # a point that loses its load recovers its shear (the belt element lifts off): j relaxes at the rate
+        # 1/tau_r times how far N is below N_r; continuous in N (no reset at N = 0, whose timing would jump)
+        jn *= np.exp(-dt / p["tau_r"] * np.maximum(0.0, 1.0 - N / p["N_r"]))[:, None]
         self.j[:] = jn
         x = jn + p["tau_d"] * jdot
         xm = np.linalg.norm(x, axis=1)
