@@ -275,6 +275,18 @@ class ShearTrack:
         d.xfrc_applied[self.hull, 0:3] = self.xfrc_base[0:3] + F.sum(axis=0)
         d.xfrc_applied[self.hull, 3:6] = self.xfrc_base[3:6] + tq.sum(axis=0)
 
+    def ground_points(self) -> np.ndarray:
+        """Each point's ground point now (world frame, m)."""
+        d = self.d
+        return self._axis_points(d) - self.nrm * self.pt_radius[:, None]
+
+    def cell_lengths(self) -> np.ndarray:
+        """The belt length each point stands for: half the spacing to each neighbour (design pose)."""
+        fwd_ok, rev_ok = self.up_fwd >= 0, self.up_rev >= 0
+        a = np.where(fwd_ok, self.ds_fwd, np.where(rev_ok, self.ds_rev, self.p["ds"]))
+        b = np.where(rev_ok, self.ds_rev, a)
+        return (np.where(fwd_ok, a, b) + b) / 2
+
     def restore_base(self) -> None:
         """Take the belt's forces out of xfrc_applied (before the effects write theirs for a control period)."""
         self.d.xfrc_applied[self.hull] = self.xfrc_base
