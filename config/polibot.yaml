@@ -129,3 +129,4 @@ track_ground:
   contact_timeconst: {value: 0.005, unit: s, source: "derived: 2 x the default 2.5 ms step (the stiffest contact MuJoCo holds at it), fixed so the normal contact does not change with simulation.timestep"}
   unload_relaxation: {value: 0.01, unit: s, source: "assumed: time in which an unloaded belt element recovers its shear (lift-off); short beside the patch residence time l/V (2 s at 0.55 m/s)"}
   unload_load: {value: 1.0, unit: N, source: "assumed: load below which a belt point's shear recovers (a point carries about 20 N at rest); continuous in the load"}
+  pad_tension_lever: {value: 1.0, unit: "-", source: "assumed: a pad's rocking stiffness is initial_tension x pad length x this (the tensioned belt keeps itself straight between the wheels; a pad turned by theta deflects the belt at its ends by theta L/2, restoring about T L theta / 2 .. T L theta); with it the belt bridges the 100 mm strip gaps (test_belt_bridges_the_strips)"}

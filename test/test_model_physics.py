@@ -74,7 +74,11 @@ def test_uphill_traction_balances_gravity_component():
 
 
 def test_traction_sensors_equal_contact_list_sum():
-    tw = Twin(terrain="flat")
+    """The per-pad Coulomb track (track_ground.model 0, MuJoCo friction on the pads): its fast traction sum equals
+    the sum over MuJoCo's contact list (the shear law computes its traction from its own forces)."""
+    cfg = load_config()
+    cfg.set("track_ground.model", 0)
+    tw = Twin(cfg, terrain="flat")
     tw.set_sprocket_speed(6.0, 2.0)
     tw.advance(1.0)
     zax = tw.data.geom_xmat[tw._belt_ids][:, 2::3]

@@ -72,8 +72,10 @@ def _quat_y(a: float) -> str:
 
 
 def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref: dict | None = None,
-              locked_pose: dict | None = None, start=(None, 0.0, None)) -> str:
-    """The MJCF text.  *locked_pose* maps '<side>_<unit>' to (angle, slide) for the locked build."""
+              locked_pose: dict | None = None, start=(None, 0.0, None), pad_ref: dict | None = None) -> str:
+    """The MJCF text.  *locked_pose* maps '<side>_<unit>' to (angle, slide) for the locked build; *pad_ref*
+    maps each pad joint to its settled angle (the rest angle of its rocking spring; None: no spring, as in
+    the static analysis, where the pads settle flat on the ground)."""
     if suspension not in SUSPENSION_STATES:
         raise ConfigError(f"suspension '{suspension}' is unknown; expected one of {', '.join(SUSPENSION_STATES)}")
     locked = suspension == "locked"
@@ -201,7 +203,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                     b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                       f'pos="{_f(rel2(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
                 for i, wc in enumerate(u.wheels):
-                    b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], belt_cls, r_shoe))
+                    b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], belt_cls, r_shoe, pad_ref))
                 w0, w1 = u.wheels
                 d = w0 - np.array([0.0, 0.0])
                 n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
@@ -221,7 +223,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                 b(f'<geom type="capsule" size="0.015" fromto="0 0 0 {_f(rel(wc))}" rgba="0.5 0.5 0.55 1" {vis}/>')
                 b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                   f'pos="{_f(rel(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
-                b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], belt_cls, r_shoe))
+                b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], belt_cls, r_shoe, pad_ref))
                 if key == "rear":
                     b(f'<site name="{uname}_shock_arm" pos="{_f(rel(cfg["suspension.rear.shock_arm"]))}" size="0.008"/>')
                     b(f'<site name="{s}_belt_r0" pos="{_f(rel(wc + np.array([0, -r_w])))}" size="0.005"/>')
@@ -323,14 +325,20 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
 PAD_RANGE = 0.5  # rad, pad pitch travel relative to its arm (assumed: belt wrap limit)
 
 
-def _pad(cfg, name: str, pos: np.ndarray, xw: float, span: tuple, shoe_cls: str, r_shoe: float) -> str:
+def _pad(cfg, name: str, pos: np.ndarray, xw: float, span: tuple, shoe_cls: str, r_shoe: float,
+         pad_ref: dict | None = None) -> str:
     """A belt pad hinged at a road-wheel axle: capsule along x from span[0] to span[1] (base_link x)."""
     mp = T.pad_mass(cfg)
     a, c = span[0] - xw, span[1] - xw
     ip = T.box_inertia(mp, c - a, 0.12, 0.02)
+    # with the shear law no contact friction holds a pad's rocking about its axle; the belt's tension does, by
+    # keeping the belt straight between the wheels: a restoring moment of about T0 x the pad's length per rad
+    spring = pad_ref is not None and 'condim="1"' in shoe_cls
+    k = cfg["track.initial_tension"] * (c - a) * cfg["track_ground.pad_tension_lever"] if spring else 0.0
+    ref = pad_ref.get(f"{name}_joint", 0.0) if spring else 0.0
     return (f'<body name="{name}" pos="{_f(pos)}">'
             f'<joint name="{name}_joint" type="hinge" axis="0 1 0" range="{-PAD_RANGE} {PAD_RANGE}" damping="0.3" '
-            f'armature="0.002"/>'
+            f'armature="0.002" stiffness="{k:.6g}" springref="{ref:.6g}"/>'
             f'<inertial pos="{(a + c) / 2:.5f} 0 0" mass="{mp:.6g}" diaginertia="{_f(ip)}"/>'
             f'<geom name="{name}" type="capsule" size="{r_shoe:.5f}" fromto="{a:.5f} 0 0 {c:.5f} 0 0" {shoe_cls} '
             f'rgba="0.05 0.05 0.05 0.7"/></body>')
@@ -457,7 +465,7 @@ def build_model(cfg, terrain: Terrain | str = "flat", suspension: str = "unlocke
     yaw = 0.0 if start is None else (start[1] or 0.0)
     z0 = st["hull_z"] + terrain.start_z + (0.0 if start is None or start[2] is None else start[2])
     xml = build_xml(cfg, terrain, suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"],
-                    start=(x0, yaw, z0 + 1e-4))
+                    start=(x0, yaw, z0 + 1e-4), pad_ref=st["joint_q"])
     m = _compile(xml)
     info = _make_info(m, cfg, terrain, suspension, st)
     # initial state: the settled pose of the static analysis, moved to the start

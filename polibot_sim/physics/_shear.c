@@ -121,6 +121,8 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
       continue;
     }
     for (int q = 0; q < 3; q++) x[q] = jn[q] + c->tau_d * jdot[q];
+    double xn = dot3(x, nv);
+    for (int q = 0; q < 3; q++) x[q] -= xn * nv[q];
     double xmag = sqrt(dot3(x, x)), sp = sqrt(dot3(vel, vel));
     double uu = (sp - c->v_s) / (c->v_d - c->v_s);
     uu = uu < 0 ? 0 : uu > 1 ? 1 : uu;

@@ -104,7 +104,10 @@ class ShearTrack:
         self.pt_gid = self.geoms[self.pt_geom]
         self.pt_radius = m.geom_size[self.pt_gid, 0].copy()
         bodies = m.geom_bodyid[self.pt_gid]
-        self.pt_vbody = bodies  # the belt point moves with the geom's own body
+        # the belt point moves with the body that carries the road wheel's axle (a pad's parent), plus the belt
+        # speed: a pad's rocking about the axle stands for the belt wrapping the wheel, not for the belt sliding
+        is_pad = np.array(["_pad" in mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in self.pt_gid])
+        self.pt_vbody = np.where(is_pad, m.body_parentid[bodies], bodies)
         # The shear force acts at the ground point, on the hull: along the belt it reaches the hull through
         # the belt's tension and the sprocket (the road wheels roll freely on the belt and pass no
         # longitudinal force to their arms); across it, through the wheels' guides and the arms' hinges,
@@ -250,6 +253,7 @@ class ShearTrack:
         jn *= np.exp(-dt / p["tau_r"] * np.maximum(0.0, 1.0 - N / p["N_r"]))[:, None]
         self.j[:] = jn
         x = jn + p["tau_d"] * jdot
+        x -= np.einsum("ij,ij->i", x, nrm)[:, None] * nrm
         xm = np.linalg.norm(x, axis=1)
         sp = np.linalg.norm(vel, axis=1)
         u = np.clip((sp - p["v_s"]) / (p["v_d"] - p["v_s"]), 0.0, 1.0)

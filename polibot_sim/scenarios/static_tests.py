@@ -113,6 +113,11 @@ def composite_inertia(m: mujoco.MjModel, d: mujoco.MjData) -> tuple[float, np.nd
 
 def run_static_tests(cfg: RobotConfig | None = None, alpha_deg: float = 15.0) -> StaticResult:
     cfg = cfg if cfg is not None else load_config()
+    if "track_ground.model" in cfg and cfg["track_ground.model"] != 0:
+        # the plates hold the robot by contact friction (the belt's shear law lives in the Twin, which these
+        # bare MuJoCo settles do not run); mass, CoG and inertia do not depend on the track-ground law
+        cfg = cfg.copy()
+        cfg.set("track_ground.model", 0, source="static tests: MuJoCo contact friction on the plates")
     units = T.unit_layout(cfg)
     g = cfg["geometry.track_gauge"]
     # locked pose: wheel centres in base_link, from the model's geometry
