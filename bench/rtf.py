@@ -1,19 +1,33 @@
-"""Benchmark: real-time factor (simulated s per wall s, one process) of every scenario at the default fidelity.
+"""Benchmark: real-time factor (simulated s per wall s, one process) of every scenario, the track-ground models
+side by side, and the cost of one Twin.step against the bare mj_step of the same model.
 
-    python bench/rtf.py            # every scenario, both suspension states, plus flat driving
+    python bench/rtf.py            # every scenario, both suspension states, both track models
     python bench/rtf.py flat iso   # some of them
 
 Targets (issue 2): >= 20x on flat ground and >= 10x on the ISO profile on the 2-core reference machine.
-The figure is the physics loop only (Twin.step, as the scenario runner drives it), after the model is built.
+Issue 10: the shear track (track_ground.model 1) at no more than 1.5x the cost of the per-pad Coulomb track
+(model 0) per simulated second.  The figure is the physics loop only (Twin.step, as the scenario runner drives
+it), after the model is built; old and new run alternately, each the best of three, so a busy machine moves
+both alike.
 """
 import math
 import sys
 import time
 
+import mujoco
+
 from polibot_sim.config import load_config
 from polibot_sim.physics.core import Twin
 from polibot_sim.scenarios.runner import SCENARIOS, get_scenario
 from polibot_sim.terrain import make_terrain
+
+MODELS = {0: "coulomb", 1: "shear"}
+
+
+def _cfg(model: int):
+    cfg = load_config()
+    cfg.set("track_ground.model", model)
+    return cfg
 
 
 def rtf(name: str, suspension: str, cfg, sim_seconds: float | None = None) -> float:
@@ -31,14 +45,42 @@ def rtf(name: str, suspension: str, cfg, sim_seconds: float | None = None) -> fl
     return n * tw.control_period / wall
 
 
+def step_cost(cfg, n: int = 500) -> tuple[float, float]:
+    """(Twin.step, bare mj_step x n_sub) in microseconds per control period, flat ground, turning at 0.4/0.5 m/s."""
+    tw = Twin(cfg, "flat")
+    tw.set_sprocket_speed(0.4 / tw.r_s, 0.5 / tw.r_s)
+    tw.advance(1.0)
+    best_tw = best_mj = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            tw.step()
+        best_tw = min(best_tw, (time.perf_counter() - t0) / n)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(tw.model, tw.data, nstep=tw.n_sub)
+        best_mj = min(best_mj, (time.perf_counter() - t0) / n)
+    return best_tw * 1e6, best_mj * 1e6
+
+
 def main(argv):
-    cfg = load_config()
+    cfgs = {k: _cfg(k) for k in MODELS}
     names = argv or list(SCENARIOS)
-    print(f"timestep {cfg['simulation.timestep']} s, control period {cfg['simulation.control_period']} s")
-    print(f"{'scenario':<12} {'suspension':<10} {'RTF':>7}")
+    c = cfgs[1]
+    print(f"timestep {c['simulation.timestep']} s, control period {c['simulation.control_period']} s, "
+          f"mujoco {mujoco.__version__}")
+    print(f"{'scenario':<12} {'suspension':<10} {'RTF coulomb':>12} {'RTF shear':>10} {'cost shear/coulomb':>19}")
     for name in names:
         for s in ("unlocked", "locked"):
-            print(f"{name:<12} {s:<10} {rtf(name, s, cfg):7.1f}x", flush=True)
+            best = {k: 0.0 for k in MODELS}
+            for _ in range(3):
+                for k in MODELS:
+                    best[k] = max(best[k], rtf(name, s, cfgs[k]))
+            print(f"{name:<12} {s:<10} {best[0]:11.1f}x {best[1]:9.1f}x {best[0] / best[1]:18.2f}x", flush=True)
+    print("\nper 10 ms control period, flat ground, turning (best of 3 x 500):")
+    for k, label in MODELS.items():
+        a, b = step_cost(cfgs[k])
+        print(f"  {label:<8} Twin.step {a:7.1f} us   bare mj_step x n_sub {b:7.1f} us   Twin/bare {a / b:.2f}")
 
 
 if __name__ == "__main__":

@@ -81,16 +81,32 @@ class Effect:
 
 
 # ---------------------------------------------------------------- physical effects
+def _shear(cfg) -> bool:
+    from ..physics.track import track_model
+    return track_model(cfg) == "janosi"
+
+
 class TrackSlip(Effect):
     name = "track_slip"
     meaning = ("longitudinal slip of the tracks growing with traction: the belt moves over the ground at "
-               "r omega (1 - i), i = k F_x sign(omega) / (W/2) per track (slip ratio grows with the traction ratio)")
+               "r omega (1 - i), i = k F_x sign(omega) / (W/2) per track (slip ratio grows with the traction ratio). "
+               "With the shear track law it is the law's K: Wong-Chiang's straight-line slip at small traction is "
+               "i = (2 K / (mu l)) F_x / (W/2), so k adds k mu_s l / 2 to the shear modulus K")
     metric = "E"
     params = (Param("k", "-", 0.0, 0.5, 0.0, "slip ratio per unit traction ratio"),)
 
+    def modify_config(self, cfg):
+        if self.is_off or not _shear(cfg):
+            return cfg
+        from ..model.templates import wheelbase
+        new = cfg.copy()
+        dK = self.values["k"] * cfg["contact.mu_static"] * wheelbase(cfg) / 2
+        new.set("track_ground.shear_modulus_K", cfg["track_ground.shear_modulus_K"] + dK, source="effect track_slip")
+        return new
+
     def on_control(self, twin) -> None:
         k = self.values["k"]
-        if k == 0.0:
+        if k == 0.0 or twin.shear is not None:
             return
         w_half = twin.cfg["inertia.mass"] * G / 2
         # the traction is low-passed (tau = 0.2 s, the belt's creep settling): with rigid friction the
@@ -109,13 +125,23 @@ class TrackSlip(Effect):
 class SkidResistance(Effect):
     name = "skid_resistance"
     meaning = ("lateral resistance to skid steering (Wong's turning resistance moment M = mu_t W l / 4): the "
-               "yaw rate falls short of the kinematic one, the tracks' centres of rotation spread outwards")
+               "yaw rate falls short of the kinematic one, the tracks' centres of rotation spread outwards. With "
+               "the shear track law the turning resistance emerges from the shear across the belt: mu_t adds to "
+               "its coefficient (lateral mu = mu_s + mu_t; config track_ground.lateral_mu_factor)")
     metric = "E_psi"
     params = (Param("mu_t", "-", 0.0, 0.5, 0.0, "lateral resistance coefficient"),)
 
+    def modify_config(self, cfg):
+        if self.is_off or not _shear(cfg):
+            return cfg
+        new = cfg.copy()
+        f = cfg["track_ground.lateral_mu_factor"] + self.values["mu_t"] / cfg["contact.mu_static"]
+        new.set("track_ground.lateral_mu_factor", f, source="effect skid_resistance")
+        return new
+
     def on_control(self, twin) -> None:
         mu_t = self.values["mu_t"]
-        if mu_t == 0.0:
+        if mu_t == 0.0 or twin.shear is not None:
             return
         m_max = getattr(twin, "_skid_moment", None)  # W l / 4: config-only, computed once per twin
         if m_max is None:

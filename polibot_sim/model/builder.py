@@ -385,9 +385,19 @@ def _compile(xml: str) -> mujoco.MjModel:
         raise ConfigError(f"the robot model does not compile with this config: {str(exc).splitlines()[0]}") from None
 
 
+# the shear law's parameters act in the Twin only, not in the static analysis (bare MuJoCo settling): a fit of
+# K or of the lateral mu reuses one analysis
+_NOT_STATIC = ("shear_modulus_K", "shear_damping_ratio", "shear_limit", "sample_spacing", "lateral_mu_factor",
+               "unload_relaxation", "unload_load", "pad_tension_lever")
+
+
 def _cfg_key(cfg) -> str:
     # json, not yaml: the same canonical text for this purpose, 20x faster (the key is made per Twin)
-    return hashlib.sha1(json.dumps(cfg.to_yaml_dict(), sort_keys=True, default=repr).encode()).hexdigest()
+    doc = cfg.to_yaml_dict()
+    tg = doc.get("track_ground")
+    if tg is not None:
+        doc["track_ground"] = {k: v for k, v in tg.items() if k not in _NOT_STATIC}
+    return hashlib.sha1(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
 
 
 _STATIC_CACHE: dict[str, dict] = {}
