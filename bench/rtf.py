@@ -46,20 +46,25 @@ def rtf(name: str, suspension: str, cfg, sim_seconds: float | None = None) -> fl
 
 
 def step_cost(cfg, n: int = 500) -> tuple[float, float]:
-    """(Twin.step, bare mj_step x n_sub) in microseconds per control period, flat ground, turning at 0.4/0.5 m/s."""
+    """(Twin.step, bare mj_step x n_sub) in microseconds per control period, flat ground, turning at 0.4/0.5 m/s.
+    The bare steps start from a copy of the Twin's state before each period (copy untimed), so both see the
+    same contacts; with the shear law the bare steps hold its forces fixed."""
     tw = Twin(cfg, "flat")
     tw.set_sprocket_speed(0.4 / tw.r_s, 0.5 / tw.r_s)
     tw.advance(1.0)
+    m, d2 = tw.model, mujoco.MjData(tw.model)
     best_tw = best_mj = math.inf
     for _ in range(3):
-        t0 = time.perf_counter()
+        t_tw = t_mj = 0.0
         for _ in range(n):
+            mujoco.mj_copyData(d2, m, tw.data)
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, d2, nstep=tw.n_sub)
+            t1 = time.perf_counter()
             tw.step()
-        best_tw = min(best_tw, (time.perf_counter() - t0) / n)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            mujoco.mj_step(tw.model, tw.data, nstep=tw.n_sub)
-        best_mj = min(best_mj, (time.perf_counter() - t0) / n)
+            t_tw += time.perf_counter() - t1
+            t_mj += t1 - t0
+        best_tw, best_mj = min(best_tw, t_tw / n), min(best_mj, t_mj / n)
     return best_tw * 1e6, best_mj * 1e6
 
 

@@ -78,33 +78,41 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
   double K = c->K, lim = c->j_max * c->K;
   for (int i = 0; i < c->n; i++) {
     int g = c->gid[i], k = c->geomk[i], sd = c->side[i];
+    double N = c->N[i];
+    double v_b = vb[sd];
+    int up = v_b >= 0 ? c->up_fwd[i] : c->up_rev[i];
+    const double* j = c->j + 3 * i;
+    double* jn = c->jnew + 3 * i;
+    if (!(N > 0) && j[0] == 0 && j[1] == 0 && j[2] == 0 &&
+        (up < 0 || (c->j[3 * up] == 0 && c->j[3 * up + 1] == 0 && c->j[3 * up + 2] == 0))) {
+      jn[0] = jn[1] = jn[2] = 0;  /* in the air with no shear to carry: stays exactly zero (as the full update) */
+      c->force[3 * i] = c->force[3 * i + 1] = c->force[3 * i + 2] = 0;
+      continue;
+    }
     const double* xm = d->geom_xmat + 9 * g;
     const double* nv = c->nrm + 3 * i;
     double axis[3] = {xm[2], xm[5], xm[8]}, P[3], vel[3], r[3], wr[3], t[3];
-    double N = c->N[i];
     for (int q = 0; q < 3; q++) P[q] = d->geom_xpos[3 * g + q] + axis[q] * c->u[i] - nv[q] * c->radius[i];
     const double* cv = d->cvel + 6 * c->vbody[i];
     const double* com = d->subtree_com + 3 * c->root[i];
     for (int q = 0; q < 3; q++) r[q] = P[q] - com[q];
     cross3(wr, cv, r);
-    double v_b = vb[sd];
     for (int q = 0; q < 3; q++) {
       t[q] = axis[q] * c->ksign[k];
       vel[q] = cv[3 + q] + wr[q] + t[q] * v_b;
     }
     double vn = dot3(vel, nv);
     for (int q = 0; q < 3; q++) vel[q] -= vn * nv[q];
-    int up = v_b >= 0 ? c->up_fwd[i] : c->up_rev[i];
     double ds = v_b >= 0 ? c->ds_fwd[i] : c->ds_rev[i];
-    const double* j = c->j + 3 * i;
-    double* jn = c->jnew + 3 * i;
     double jdot[3], x[3], F[3];
     /* dj/dt = v - a (j - j_up), integrated exactly over the step for frozen v and j_up */
     double adv = fabs(v_b) / ds;
     double phi = adv * dt > 1e-9 ? -expm1(-adv * dt) / adv : dt;
+    double sN = N / c->N_r;
+    sN = sN < 0 ? 0 : sN > 1 ? 1 : sN;
     for (int q = 0; q < 3; q++) {
       double ju = up >= 0 ? c->j[3 * up + q] : 0.0;
-      jn[q] = j[q] + phi * (vel[q] - adv * (j[q] - ju));
+      jn[q] = j[q] + phi * (vel[q] * sN - adv * (j[q] - ju));
       jdot[q] = (jn[q] - j[q]) / dt;
     }
     double jnn = dot3(jn, nv);

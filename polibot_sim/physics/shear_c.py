@@ -127,13 +127,16 @@ class CShear:
         self._scale = np.ones(2)
         self._dof = np.zeros(2, dtype=np.int32)
         self._pctx = C.pointer(self.ctx)
+        # pointers made once (a ctypes conversion per call costs more than the law's arithmetic)
+        self._vb_p, self._scale_p = self._vb.ctypes.data_as(_D), self._scale.ctypes.data_as(_D)
+        self._dof_p = self._dof.ctypes.data_as(_I)
+        self._upd, self._per = lib.shear_update, lib.shear_period
 
     def update(self, dt: float, belt_speed) -> None:
         self._vb[:] = belt_speed
-        self.lib.shear_update(self._m, self._d, self._pctx, dt, self._vb.ctypes.data_as(_D))
+        self._upd(self._m, self._d, self._pctx, dt, self._vb_p)
 
     def period(self, nsub: int, voltage: bool, scale, r: float, dof) -> None:
         self._scale[:] = scale
         self._dof[:] = dof
-        self.lib.shear_period(self._m, self._d, self._pctx, nsub, int(voltage), self._scale.ctypes.data_as(_D), r,
-                              self._dof.ctypes.data_as(_I))
+        self._per(self._m, self._d, self._pctx, nsub, int(voltage), self._scale_p, r, self._dof_p)

@@ -11,8 +11,8 @@ continuous function of the state, applied at every physics step:
 * Each loaded point carries a shear displacement j (a vector in the ground plane), Wong and Chiang's
   integral of the slip velocity along the belt element's path since it entered the patch, as the PDE
   dj/dt + V_b dj/ds = v_slip along the belt coordinate s (upwind difference; belt speed V_b = omega r).
-  A point whose load falls below ``unload_load`` recovers its shear within ``unload_relaxation`` (the belt
-  element lifted off), continuously in the load.
+  Below ``unload_load`` a point accumulates shear in proportion to its load and recovers it within
+  ``unload_relaxation`` (the belt element lifts off): continuous in the load, and zero in the air.
 * Janosi-Hanamoto: the shear force on a point is F = -N mu(|v_slip|) (1 - exp(-|x|/K)) x/|x| with
   x = j + tau_d dj/dt: the shear displacement plus a Kelvin-Voigt lead that damps the robot's stick mode
   (tread hysteresis; it vanishes in any steady state, where dj/dt = 0 at each point).  mu(v) is the paper's
@@ -240,7 +240,9 @@ class ShearTrack:
         # (stable whatever a: two points may nearly coincide where pads meet)
         a = np.abs(vb) / dsu
         phi = np.where(a * dt > 1e-9, -np.expm1(-a * dt) / np.where(a > 0, a, 1.0), dt)
-        jn = j + phi[:, None] * (vel - a[:, None] * (j - j_up))
+        # a point accumulates shear in proportion to its load up to N_r (an unloaded point in the air none)
+        src = vel * np.minimum(1.0, N / p["N_r"])[:, None]
+        jn = j + phi[:, None] * (src - a[:, None] * (j - j_up))
         jdot = (jn - j) / dt
         jn -= np.einsum("ij,ij->i", jn, nrm)[:, None] * nrm
         K = p["K"]
