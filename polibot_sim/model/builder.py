@@ -156,7 +156,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
             p0 = a_pt + n * (ra + t_b / 2)
             p1 = b_pt + n * (rb + t_b / 2)
             b(f'<geom name="{s}_{run}" type="capsule" size="{t_b:.4f}" '
-              f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {belt_cls} rgba="0.1 0.1 0.1 1"/>')
+              f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {belt_cls} '
+              f'rgba="0.1 0.1 0.1 1"/>')
         pts = {"s0": np.array([r_s * 0.8, 0.0 - r_s * 0.6]), "s1": np.array([-r_s * 0.8, -r_s * 0.6])}
         sites_hull.append(f'<site name="{s}_belt_s0" pos="{pts["s0"][0]:.5f} {y:.5f} {pts["s0"][1]:.5f}" size="0.005"/>')
         sites_hull.append(f'<site name="{s}_belt_s1" pos="{pts["s1"][0]:.5f} {y:.5f} {pts["s1"][1]:.5f}" size="0.005"/>')

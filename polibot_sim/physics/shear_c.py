@@ -30,12 +30,15 @@ _I = C.POINTER(C.c_int)
 _D = C.POINTER(C.c_double)
 
 
+_LAW = ("K", "tau_d", "j_max", "mu_s", "mu_d", "v_s", "v_d", "mu_lat", "tau_r", "N_r")
+
+
 class _Ctx(C.Structure):
     _fields_ = ([(n, C.c_int) for n in ("n", "nside", "hull", "nk")]
                 + [(n, _I) for n in ("gid", "geomk", "side", "vbody", "root", "up_fwd", "up_rev")]
                 + [(n, _D) for n in ("u", "radius", "ds_fwd", "ds_rev")]
                 + [(n, _I) for n in ("kgeom", "kstart", "kcount")] + [("ksign", _D), ("geom_to_k", _I)]
-                + [(n, C.c_double) for n in ("K", "tau_d", "j_max", "mu_s", "mu_d", "v_s", "v_d", "mu_lat", "tau_r", "N_r")]
+                + [(n, C.c_double) for n in _LAW]
                 + [(n, _D) for n in ("j", "jnew", "N", "nrm", "force", "traction", "xfrc_base")])
 
 
@@ -62,7 +65,8 @@ def _build() -> Path:
                str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"]
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
-            raise OSError(f"compiling {_SRC.name} failed: {r.stderr.strip().splitlines()[-1] if r.stderr else r.returncode}")
+            why = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit status {r.returncode}"
+            raise OSError(f"compiling {_SRC.name} failed: {why}")
         os.replace(tmp_out, out)  # atomic: a concurrent build sees either nothing or the whole library
     return out
 
@@ -120,7 +124,7 @@ class CShear:
             dconst("u", t.pt_u), dconst("radius", t.pt_radius), dconst("ds_fwd", t.ds_fwd), dconst("ds_rev", t.ds_rev),
             ip("kgeom", t.geoms), ip("kstart", t.start), ip("kcount", t.count), dconst("ksign", t.gsign),
             ip("geom_to_k", t.geom_to_k),
-            p["K"], p["tau_d"], p["j_max"] * 1.0, p["mu_s"], p["mu_d"], p["v_s"], p["v_d"], p["mu_lat"], p["tau_r"], p["N_r"],
+            *(float(p[k]) for k in _LAW),
             dp(t.j), dp(t.jnew), dp(t.load), dp(t.nrm), dp(t.force), dp(t.traction), dp(t.xfrc_base))
         self._m, self._d = t.m._address, t.d._address
         self._vb = np.zeros(2)

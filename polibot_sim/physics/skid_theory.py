@@ -117,4 +117,5 @@ def steady_turn(rows: tuple[TrackRow, TrackRow], V: tuple[float, float], mass: f
     u, v, om = z
     f = [track_forces(r, Vs, u, v, om, xg, yg, law) for r, Vs in zip(rows, V)]
     return {"u": u, "v": v, "yaw_rate": om, "radius": (np.hypot(u, v) / om) if om != 0 else np.inf,
-            "turning_moment": sum(t[3] for t in f), "thrust": (f[0][0], f[1][0]), "residual": float(np.abs(res(z)).max())}
+            "turning_moment": sum(t[3] for t in f), "thrust": (f[0][0], f[1][0]),
+            "residual": float(np.abs(res(z)).max())}
