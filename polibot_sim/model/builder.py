@@ -21,6 +21,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..terrain import Terrain, make_terrain
 from . import templates as T
+from ..physics.track import track_model
 from .contact import map_contact
 
 SUSPENSION_STATES = ("locked", "unlocked")
@@ -71,13 +72,16 @@ def _quat_y(a: float) -> str:
 
 
 def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref: dict | None = None,
-              locked_pose: dict | None = None, start=(None, 0.0, None)) -> str:
-    """The MJCF text.  *locked_pose* maps '<side>_<unit>' to (angle, slide) for the locked build."""
+              locked_pose: dict | None = None, start=(None, 0.0, None), pad_ref: dict | None = None) -> str:
+    """The MJCF text.  *locked_pose* maps '<side>_<unit>' to (angle, slide) for the locked build; *pad_ref*
+    maps each pad joint to its settled angle (the rest angle of its rocking spring; None: no spring, as in
+    the static analysis, where the pads settle flat on the ground)."""
     if suspension not in SUSPENSION_STATES:
         raise ConfigError(f"suspension '{suspension}' is unknown; expected one of {', '.join(SUSPENSION_STATES)}")
     locked = suspension == "locked"
     dt = cfg["simulation.timestep"]
     cm = map_contact(cfg, dt)
+    shear = track_model(cfg) == "janosi"
     tc, dr = cm.solref()
     solimp = _f(cm.solimp)
     mu = cfg["contact.mu_static"]
@@ -100,6 +104,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     yaw = start[1] or 0.0
     shoe_cls = (f'{ROBOT_GEOM} condim="3" friction="{mu} 0.005 0.0001" solref="{tc:.6g} {dr:.6g}" '
                 f'solimp="{solimp}" priority="1"')
+    # the belt geoms: with the shear law (polibot_sim.physics.track) MuJoCo gives their normal force only
+    belt_cls = shoe_cls.replace('condim="3"', 'condim="1"') if shear else shoe_cls
     vis = 'contype="0" conaffinity="0" group="1" mass="0"'
 
     body: list[str] = []
@@ -150,7 +156,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
             p0 = a_pt + n * (ra + t_b / 2)
             p1 = b_pt + n * (rb + t_b / 2)
             b(f'<geom name="{s}_{run}" type="capsule" size="{t_b:.4f}" '
-              f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {shoe_cls} rgba="0.1 0.1 0.1 1"/>')
+              f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {belt_cls} '
+              f'rgba="0.1 0.1 0.1 1"/>')
         pts = {"s0": np.array([r_s * 0.8, 0.0 - r_s * 0.6]), "s1": np.array([-r_s * 0.8, -r_s * 0.6])}
         sites_hull.append(f'<site name="{s}_belt_s0" pos="{pts["s0"][0]:.5f} {y:.5f} {pts["s0"][1]:.5f}" size="0.005"/>')
         sites_hull.append(f'<site name="{s}_belt_s1" pos="{pts["s1"][0]:.5f} {y:.5f} {pts["s1"][1]:.5f}" size="0.005"/>')
@@ -197,7 +204,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                     b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                       f'pos="{_f(rel2(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
                 for i, wc in enumerate(u.wheels):
-                    b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], shoe_cls, r_shoe))
+                    b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], belt_cls, r_shoe, pad_ref))
                 w0, w1 = u.wheels
                 d = w0 - np.array([0.0, 0.0])
                 n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
@@ -217,7 +224,7 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                 b(f'<geom type="capsule" size="0.015" fromto="0 0 0 {_f(rel(wc))}" rgba="0.5 0.5 0.55 1" {vis}/>')
                 b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                   f'pos="{_f(rel(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
-                b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], shoe_cls, r_shoe))
+                b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], belt_cls, r_shoe, pad_ref))
                 if key == "rear":
                     b(f'<site name="{uname}_shock_arm" pos="{_f(rel(cfg["suspension.rear.shock_arm"]))}" size="0.008"/>')
                     b(f'<site name="{s}_belt_r0" pos="{_f(rel(wc + np.array([0, -r_w])))}" size="0.005"/>')
@@ -319,14 +326,20 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
 PAD_RANGE = 0.5  # rad, pad pitch travel relative to its arm (assumed: belt wrap limit)
 
 
-def _pad(cfg, name: str, pos: np.ndarray, xw: float, span: tuple, shoe_cls: str, r_shoe: float) -> str:
+def _pad(cfg, name: str, pos: np.ndarray, xw: float, span: tuple, shoe_cls: str, r_shoe: float,
+         pad_ref: dict | None = None) -> str:
     """A belt pad hinged at a road-wheel axle: capsule along x from span[0] to span[1] (base_link x)."""
     mp = T.pad_mass(cfg)
     a, c = span[0] - xw, span[1] - xw
     ip = T.box_inertia(mp, c - a, 0.12, 0.02)
+    # with the shear law no contact friction holds a pad's rocking about its axle; the belt's tension does, by
+    # keeping the belt straight between the wheels: a restoring moment of about T0 x the pad's length per rad
+    spring = pad_ref is not None and 'condim="1"' in shoe_cls
+    k = cfg["track.initial_tension"] * (c - a) * cfg["track_ground.pad_tension_lever"] if spring else 0.0
+    ref = pad_ref.get(f"{name}_joint", 0.0) if spring else 0.0
     return (f'<body name="{name}" pos="{_f(pos)}">'
             f'<joint name="{name}_joint" type="hinge" axis="0 1 0" range="{-PAD_RANGE} {PAD_RANGE}" damping="0.3" '
-            f'armature="0.002"/>'
+            f'armature="0.002" stiffness="{k:.6g}" springref="{ref:.6g}"/>'
             f'<inertial pos="{(a + c) / 2:.5f} 0 0" mass="{mp:.6g}" diaginertia="{_f(ip)}"/>'
             f'<geom name="{name}" type="capsule" size="{r_shoe:.5f}" fromto="{a:.5f} 0 0 {c:.5f} 0 0" {shoe_cls} '
             f'rgba="0.05 0.05 0.05 0.7"/></body>')
@@ -373,9 +386,19 @@ def _compile(xml: str) -> mujoco.MjModel:
         raise ConfigError(f"the robot model does not compile with this config: {str(exc).splitlines()[0]}") from None
 
 
+# the shear law's parameters act in the Twin only, not in the static analysis (bare MuJoCo settling): a fit of
+# K or of the lateral mu reuses one analysis
+_NOT_STATIC = ("shear_modulus_K", "shear_damping_ratio", "shear_limit", "sample_spacing", "lateral_mu_factor",
+               "unload_relaxation", "unload_load", "pad_tension_lever")
+
+
 def _cfg_key(cfg) -> str:
     # json, not yaml: the same canonical text for this purpose, 20x faster (the key is made per Twin)
-    return hashlib.sha1(json.dumps(cfg.to_yaml_dict(), sort_keys=True, default=repr).encode()).hexdigest()
+    doc = cfg.to_yaml_dict()
+    tg = doc.get("track_ground")
+    if tg is not None:
+        doc["track_ground"] = {k: v for k, v in tg.items() if k not in _NOT_STATIC}
+    return hashlib.sha1(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
 
 
 _STATIC_CACHE: dict[str, dict] = {}
@@ -453,7 +476,7 @@ def build_model(cfg, terrain: Terrain | str = "flat", suspension: str = "unlocke
     yaw = 0.0 if start is None else (start[1] or 0.0)
     z0 = st["hull_z"] + terrain.start_z + (0.0 if start is None or start[2] is None else start[2])
     xml = build_xml(cfg, terrain, suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"],
-                    start=(x0, yaw, z0 + 1e-4))
+                    start=(x0, yaw, z0 + 1e-4), pad_ref=st["joint_q"])
     m = _compile(xml)
     info = _make_info(m, cfg, terrain, suspension, st)
     # initial state: the settled pose of the static analysis, moved to the start
