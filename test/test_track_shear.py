@@ -16,11 +16,12 @@ from polibot_sim.physics.core import Twin
 from polibot_sim.physics.skid_theory import Law, TrackRow, steady_turn
 
 CFG = load_config()
+CFG.set("track_ground.model", 1, source="test: the shear law (issue 10)")
 
 
 def _twin(cfg=CFG):
     tw = Twin(cfg, "flat")
-    assert tw.shear is not None, "the default track model is the shear law"
+    assert tw.shear is not None, "track_ground.model 1 is the shear law"
     tw.advance(0.3)  # settle on the ground
     return tw
 
@@ -125,7 +126,7 @@ def test_steady_skid_steering_follows_the_theory_from_straight_to_pivot(outer):
 @pytest.fixture(scope="module")
 def clean_asphalt(tmp_path_factory):
     from polibot_sim.tools.fieldgen import RUNS, generate
-    return generate(RUNS["asphalt_turns"], tmp_path_factory.mktemp("clean"), effects=[], noise=False)
+    return generate(RUNS["asphalt_turns"], tmp_path_factory.mktemp("clean"), cfg=CFG, effects=[], noise=False)
 
 
 @pytest.mark.slow
