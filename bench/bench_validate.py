@@ -48,7 +48,8 @@ def main(argv):
         dur = runs[0]["duration"]
         med = statistics.median(walls)
         print(f"{Path(b).name}: {dur:.1f} s of field data; validate_bag {med:.2f} s median of {len(walls)} "
-              f"(min {min(walls):.2f}, max {max(walls):.2f}; simulation {statistics.median(r['sim_wall'] for r in runs):.2f} s)"
+              f"(min {min(walls):.2f}, max {max(walls):.2f}; "
+              f"simulation {statistics.median(r['sim_wall'] for r in runs):.2f} s)"
               f" -> {dur / med:.1f}x real time (min {dur / max(walls):.1f}x, max {dur / min(walls):.1f}x)")
 
 

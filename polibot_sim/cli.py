@@ -205,7 +205,8 @@ def cmd_model(args) -> int:
     print(f"model: {m.nbody - 1} bodies, {m.nv} dof, {m.ngeom} geoms, timestep {m.opt.timestep:g} s, "
           f"suspension {args.suspension}, terrain {terrain.name}")
     print(f"mass {sum(m.body_mass):.3f} kg; belt tension at rest {st['belt_tension']['left']:.1f} N "
-          f"(target {cfg['track.initial_tension']:g} N), tensioner reference {st['tensioner_ref']['left'] * 1e3:.1f} mm")
+          f"(target {cfg['track.initial_tension']:g} N), "
+          f"tensioner reference {st['tensioner_ref']['left'] * 1e3:.1f} mm")
     print("contact mapping (Eq. 9-10 -> MuJoCo): "
           + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in cm.items()))
     if args.xml:

@@ -5,7 +5,8 @@ def pytest_configure(config):
 
 def ros_domain(base: int) -> int:
     """The ROS_DOMAIN_ID a test uses: its base shifted by POLIBOT_TEST_DOMAIN_SHIFT (default 0), so up to ten
-    checkouts can run their ROS tests at once on one machine (shifts 0-9; bases are 10 apart); kept within Fast DDS's 0-232 range."""
+    checkouts can run their ROS tests at once on one machine (shifts 0-9; bases are 10 apart); kept within
+    Fast DDS's 0-232 range."""
     import os
     return (base + int(os.environ.get("POLIBOT_TEST_DOMAIN_SHIFT", "0"))) % 233
 

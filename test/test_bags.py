@@ -547,7 +547,8 @@ def test_bulk_layout_offsets_come_from_rosbags(tmp_path):
     assert kind == "<f8" and np.frombuffer(data, "<f8", 1, o)[0] == msg.orientation.w
     o, kind = lay.offsets["header.stamp.nanosec"]
     assert kind == "<u4" and np.frombuffer(data, "<u4", 1, o)[0] == msg.header.stamp.nanosec
-    assert bulk.learn_layout(data + b"\0" * 8, msg, "sensor_msgs/msg/Imu", src.typestore_for("sensor_msgs/msg/Imu")) is None
+    assert bulk.learn_layout(data + b"\0" * 8, msg, "sensor_msgs/msg/Imu",
+                             src.typestore_for("sensor_msgs/msg/Imu")) is None
 
 
 @pytest.mark.parametrize("storage", STORAGES)

@@ -6,7 +6,8 @@ a pivot each way, straight) for the flat-ground effects, ``strips_0.2`` (the pap
 the suspension, ``slip_ramp`` (4 m up a known 10-degree ramp and back down in reverse) for track slip:
 on pivots alone, slip and skid resistance both make the yaw rate fall short and cannot be told apart,
 while on the ramp the tracks pull hard without turning; ``shuttle`` (5 m there and back in reverse, flat)
-for the GNSS latency, which a pivot's scatter would otherwise bury.  The nominal model does not know the effect; ``diagnose`` is run on the whole catalog,
+for the GNSS latency, which a pivot's scatter would otherwise bury.  The nominal model does not know the effect;
+``diagnose`` is run on the whole catalog,
 not told which effect is hidden, and must rank it first, recover its value within 20 % and, with the
 fitted effect added, cut the error on the metric the effect drives by at least 60 %.
 """

@@ -24,7 +24,8 @@ Real bags are untidy, so the reader uses what is usable and says what it skipped
 Times: ``t`` is the header stamp, in seconds.  A message without a header (``Float32MultiArray``,
 ``Twist``), or whose header stamp is zero, takes its recording timestamp, shifted onto the header time
 base by the bag's clock offset: the median of (recording time - header stamp) over the header-stamped
-messages of the reference stream (the joint states; else the fixes, then the IMU; zero when there are none).  For a real robot's bag the offset is the small transport latency;
+messages of the reference stream (the joint states; else the fixes, then the IMU; zero when there are none).
+For a real robot's bag the offset is the small transport latency;
 for the simulator's bags (:mod:`polibot_sim.bags.writer`) it is the writer's fixed epoch offset, so the
 times come out as simulation seconds.  The offset is taken per stream too: a stream whose offset differs
 from the reference's by more than a second is on another clock, named in a note and moved onto the

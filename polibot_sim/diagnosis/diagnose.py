@@ -418,7 +418,8 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         if rivals:
             e["evidence"] += "; " + ", ".join(
                 f"{o['effect']} explains it {'as well or better' if o['score'] >= e['score'] else 'nearly as well'} "
-                f"(score {o['score']:.2f} against {e['score']:.2f})" for o in rivals) + ": this bag does not tell them apart"
+                f"(score {o['score']:.2f} against {e['score']:.2f})" for o in rivals) \
+                + ": this bag does not tell them apart"
     for e in ranking:
         e["metrics"] = _strip(e["metrics"])
     return {"baseline": _strip(base_vals[0].metrics if len(base_vals) == 1 else [v.metrics for v in base_vals]),

@@ -166,7 +166,8 @@ class TrackRadiusAsymmetry(Effect):
 
 class RollingResistance(Effect):
     name = "rolling_resistance"
-    meaning = "internal (track, wheels) and terrain rolling resistance F = c_rr W opposing motion: seen in torque and current"
+    meaning = ("internal (track, wheels) and terrain rolling resistance F = c_rr W opposing motion: "
+               "seen in torque and current")
     metric = "torque"
     params = (Param("c_rr", "-", 0.0, 0.15, 0.0, "rolling resistance coefficient"),)
 
@@ -308,20 +309,17 @@ CATALOG: dict[str, type[Effect]] = {c.name: c for c in (
 
 def catalog() -> dict[str, type[Effect]]:
     """The built-in effects plus those of the ``polibot_sim.effects`` entry-point group."""
+    from importlib.metadata import entry_points
     out = dict(CATALOG)
-    try:
-        from importlib.metadata import entry_points
-        for ep in entry_points(group="polibot_sim.effects"):
-            try:
-                cls = ep.load()
-            except Exception as exc:  # a broken plug-in must not break the tool
-                import warnings
-                warnings.warn(f"effect plug-in '{ep.name}' failed to load: {exc}")
-                continue
-            if isinstance(cls, type) and issubclass(cls, Effect) and cls.name:
-                out.setdefault(cls.name, cls)
-    except Exception:
-        pass
+    for ep in entry_points(group="polibot_sim.effects"):
+        try:
+            cls = ep.load()
+        except Exception as exc:  # noqa: BLE001 - a broken plug-in, whatever it raises, must not break the tool
+            import warnings
+            warnings.warn(f"effect plug-in '{ep.name}' failed to load: {exc}")
+            continue
+        if isinstance(cls, type) and issubclass(cls, Effect) and cls.name:
+            out.setdefault(cls.name, cls)
     return out
 
 

@@ -122,7 +122,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     bx0, bx1, bz, bhw = cfg["geometry.hull_belly"]
     b(f'<geom name="hull_visual" type="box" size="{(bx1 - bx0) / 2:.4f} {bhw:.4f} 0.09" '
       f'pos="{(bx1 + bx0) / 2:.4f} 0 {bz + 0.09:.4f}" rgba="0.75 0.55 0.2 1" {vis}/>')
-    b(f'<geom name="belly" type="box" size="{(bx1 - bx0) / 2:.4f} {bhw:.4f} 0.01" pos="{(bx1 + bx0) / 2:.4f} 0 {bz + 0.01:.4f}" '
+    b(f'<geom name="belly" type="box" size="{(bx1 - bx0) / 2:.4f} {bhw:.4f} 0.01" '
+      f'pos="{(bx1 + bx0) / 2:.4f} 0 {bz + 0.01:.4f}" '
       f'{shoe_cls} rgba="0.3 0.3 0.3 1"/>')
     for name, pos in (("base_link", [0, 0, 0]), ("imu_link", cfg["sensors.imu_position"]),
                       ("gps_link", cfg["sensors.gps_position"]), ("gps_aux_link", cfg["sensors.gps_aux_position"]),
@@ -159,8 +160,10 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
               f'fromto="{p0[0]:.5f} {y:.5f} {p0[1]:.5f} {p1[0]:.5f} {y:.5f} {p1[1]:.5f}" {belt_cls} '
               f'rgba="0.1 0.1 0.1 1"/>')
         pts = {"s0": np.array([r_s * 0.8, 0.0 - r_s * 0.6]), "s1": np.array([-r_s * 0.8, -r_s * 0.6])}
-        sites_hull.append(f'<site name="{s}_belt_s0" pos="{pts["s0"][0]:.5f} {y:.5f} {pts["s0"][1]:.5f}" size="0.005"/>')
-        sites_hull.append(f'<site name="{s}_belt_s1" pos="{pts["s1"][0]:.5f} {y:.5f} {pts["s1"][1]:.5f}" size="0.005"/>')
+        sites_hull.append(f'<site name="{s}_belt_s0" pos="{pts["s0"][0]:.5f} {y:.5f} {pts["s0"][1]:.5f}" '
+                          f'size="0.005"/>')
+        sites_hull.append(f'<site name="{s}_belt_s1" pos="{pts["s1"][0]:.5f} {y:.5f} {pts["s1"][1]:.5f}" '
+                          f'size="0.005"/>')
         path = [f"{s}_belt_s0"]
 
         for key in ("front", "middle_front", "middle_rear", "rear"):
@@ -168,7 +171,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
             uname = f"{s}_{key}"
             ang, slide = locked_pose.get(uname, (0.0, 0.0))
             piv = u.pivot
-            b(f'<body name="{uname}_arm" pos="{piv[0]:.6g} {y:.6g} {piv[1]:.6g}" quat="{_quat_y(ang) if locked else "1 0 0 0"}">')
+            b(f'<body name="{uname}_arm" pos="{piv[0]:.6g} {y:.6g} {piv[1]:.6g}" '
+              f'quat="{_quat_y(ang) if locked else "1 0 0 0"}">')
             if not locked:
                 b(f'<joint name="{uname}_arm_joint" type="hinge" axis="0 -1 0" range="{arm_lo:.4f} {arm_hi:.4f}" '
                   f'damping="{jd:.6g}"/>')
@@ -181,7 +185,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                 ma = cfg[pm + "front_arm"]
                 base = (u.wheels[0] + u.wheels[1]) / 2
                 c = (piv + base) / 2
-                b(f'<inertial pos="{_f(rel(c))}" mass="{ma:.6g}" diaginertia="{_f(T.box_inertia(ma, 0.2, 0.04, 0.04))}"/>')
+                b(f'<inertial pos="{_f(rel(c))}" mass="{ma:.6g}" '
+                  f'diaginertia="{_f(T.box_inertia(ma, 0.2, 0.04, 0.04))}"/>')
                 b(f'<geom type="capsule" size="0.015" fromto="0 0 0 {_f(rel(base))}" rgba="0.5 0.5 0.55 1" {vis}/>')
                 b(f'<site name="{uname}_shock_arm" pos="{_f(rel(cfg["suspension.front.shock_arm"]))}" size="0.008"/>')
                 axis = base - piv
@@ -201,7 +206,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                     q = np.asarray(p) - base
                     return np.array([q[0], 0.0, q[1]])
                 for wc in u.wheels:
-                    b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
+                    b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" '
+                      f'zaxis="0 1 0" '
                       f'pos="{_f(rel2(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
                 for i, wc in enumerate(u.wheels):
                     b(_pad(cfg, f"{uname}_pad{i}", rel2(wc), wc[0], u.pads[i], belt_cls, r_shoe, pad_ref))
@@ -220,13 +226,15 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
                 ma = cfg[pm + mkey] + cfg[pm + "road_wheel"]
                 wc = u.wheels[0]
                 c = (cfg[pm + mkey] * (piv + wc) / 2 + cfg[pm + "road_wheel"] * wc) / ma
-                b(f'<inertial pos="{_f(rel(c))}" mass="{ma:.6g}" diaginertia="{_f(T.box_inertia(ma, 0.2, 0.06, 0.08))}"/>')
+                b(f'<inertial pos="{_f(rel(c))}" mass="{ma:.6g}" '
+                  f'diaginertia="{_f(T.box_inertia(ma, 0.2, 0.06, 0.08))}"/>')
                 b(f'<geom type="capsule" size="0.015" fromto="0 0 0 {_f(rel(wc))}" rgba="0.5 0.5 0.55 1" {vis}/>')
                 b(f'<geom type="cylinder" size="{r_w:.4f} {cfg["geometry.road_wheel_width"] / 2:.4f}" zaxis="0 1 0" '
                   f'pos="{_f(rel(wc))}" rgba="0.15 0.15 0.15 1" {vis}/>')
                 b(_pad(cfg, f"{uname}_pad0", rel(wc), wc[0], u.pads[0], belt_cls, r_shoe, pad_ref))
                 if key == "rear":
-                    b(f'<site name="{uname}_shock_arm" pos="{_f(rel(cfg["suspension.rear.shock_arm"]))}" size="0.008"/>')
+                    b(f'<site name="{uname}_shock_arm" pos="{_f(rel(cfg["suspension.rear.shock_arm"]))}" '
+                      f'size="0.008"/>')
                     b(f'<site name="{s}_belt_r0" pos="{_f(rel(wc + np.array([0, -r_w])))}" size="0.005"/>')
                     d = wc
                     n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
@@ -281,7 +289,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     for side in T.SIDES:
         act.append(f'<general name="{side}_motor" joint="{side}_sprocket_joint" ctrlrange="{-vmax:.4f} {vmax:.4f}" '
                    f'gainprm="{gain:.6g}" biastype="affine" biasprm="0 0 {bias_v:.6g}"/>')
-        act.append(f'<velocity name="{side}_servo" joint="{side}_sprocket_joint" kv="{g["drive.speed_servo_gain"]:.6g}" '
+        act.append(f'<velocity name="{side}_servo" joint="{side}_sprocket_joint" '
+                   f'kv="{g["drive.speed_servo_gain"]:.6g}" '
                    f'ctrlrange="-100 100"/>')
     sens = ['<accelerometer name="imu_acc" site="imu_link"/>', '<gyro name="imu_gyro" site="imu_link"/>',
             '<framequat name="imu_quat" objtype="site" objname="imu_link"/>',
@@ -304,7 +313,8 @@ def build_xml(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref
     grav = "0 0 -9.81"
     xml = f"""<mujoco model="polibot">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{dt:.6g}" integrator="implicitfast" cone="pyramidal" jacobian="sparse" iterations="{int(g['simulation.solver_iterations'])}" gravity="{grav}">
+  <option timestep="{dt:.6g}" integrator="implicitfast" cone="pyramidal" jacobian="sparse" \
+iterations="{int(g['simulation.solver_iterations'])}" gravity="{grav}">
     <!-- sparse Jacobian and no island discovery: the same solution (one island), 14 % less time per step -->
     <flag energy="disable" island="disable"/>
   </option>
@@ -351,7 +361,8 @@ def _design_length(cfg, units, key: str) -> float:
         a = units["middle_front"].pivot + np.array([0.0, lever])
         c = units["middle_rear"].pivot + np.array([0.0, lever])
         return float(np.linalg.norm(a - c))
-    return float(np.linalg.norm(np.array(cfg[f"suspension.{key}.shock_hull"]) - np.array(cfg[f"suspension.{key}.shock_arm"])))
+    return float(np.linalg.norm(np.array(cfg[f"suspension.{key}.shock_hull"])
+                                - np.array(cfg[f"suspension.{key}.shock_arm"])))
 
 
 def _belt_length_estimate(cfg, units) -> float:
@@ -453,7 +464,8 @@ def static_setup(cfg) -> dict:
     hull_z = float(d.qpos[2])
     joint_q = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j): float(d.qpos[m.jnt_qposadr[j]])
                for j in range(m.njnt) if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE}
-    out = {"tensioner_ref": ref, "pose": pose, "joint_q": joint_q, "qpos": d.qpos.copy(), "hull_z": hull_z, "belt_tension": tension,
+    out = {"tensioner_ref": ref, "pose": pose, "joint_q": joint_q, "qpos": d.qpos.copy(), "hull_z": hull_z,
+           "belt_tension": tension,
            "ground_depth_settled": hull_z}
     _STATIC_CACHE[key] = out
     return out

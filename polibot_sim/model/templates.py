@@ -98,9 +98,11 @@ def unit_layout(cfg) -> dict[str, Unit]:
     units = {
         "front": Unit("front", np.array(cfg["suspension.front.pivot"]), [np.array([fw[0], zw]), np.array([fw[1], zw])],
                       [(mid[0], fw[0]), (mid[1], mid[0])]),
-        "middle_front": Unit("middle_front", np.array([cfg["suspension.middle.pivots_x"][0], cfg["suspension.middle.pivot_z"]]),
+        "middle_front": Unit("middle_front",
+                             np.array([cfg["suspension.middle.pivots_x"][0], cfg["suspension.middle.pivot_z"]]),
                              [np.array([mw[0], zw])], [(mid[2], mid[1])]),
-        "middle_rear": Unit("middle_rear", np.array([cfg["suspension.middle.pivots_x"][1], cfg["suspension.middle.pivot_z"]]),
+        "middle_rear": Unit("middle_rear",
+                            np.array([cfg["suspension.middle.pivots_x"][1], cfg["suspension.middle.pivot_z"]]),
                             [np.array([mw[1], zw])], [(mid[3], mid[2])]),
         "rear": Unit("rear", np.array(cfg["suspension.rear.pivot"]), [np.array([rw, zw])], [(rw, mid[3])]),
     }
@@ -139,7 +141,8 @@ def part_list(cfg) -> list[Part]:
         for u in units.values():
             for i, wc in enumerate(u.wheels):
                 mw = cfg[pm + "road_wheel"]
-                parts.append(Part(f"{side}_{u.key}_wheel{i}", mw, np.array([wc[0], y, wc[1]]), cyl_inertia_y(mw, r_w, w_w)))
+                parts.append(Part(f"{side}_{u.key}_wheel{i}", mw, np.array([wc[0], y, wc[1]]),
+                                  cyl_inertia_y(mw, r_w, w_w)))
                 x0, x1 = u.pads[i]
                 mp = pad_mass(cfg)
                 parts.append(Part(f"{side}_{u.key}_pad{i}", mp, np.array([(x0 + x1) / 2, y, wc[1]]),
@@ -155,7 +158,8 @@ def part_list(cfg) -> list[Part]:
             else:
                 ma = cfg[pm + ("rear_arm" if u.key == "rear" else "middle_arm")]
                 c = (u.pivot + u.wheels[0]) / 2
-                parts.append(Part(f"{side}_{u.key}_arm", ma, np.array([c[0], y, c[1]]), box_inertia(ma, 0.2, 0.04, 0.04)))
+                parts.append(Part(f"{side}_{u.key}_arm", ma, np.array([c[0], y, c[1]]),
+                                  box_inertia(ma, 0.2, 0.04, 0.04)))
     return parts
 
 

@@ -304,7 +304,7 @@ class Simulator(Node):
         self.callbacks += 1
         try:
             fn(msg)
-        except Exception as exc:  # the node never dies on a message
+        except Exception as exc:  # noqa: BLE001 - the node never dies on a message
             self.counts["callback_errors"] += 1
             self.get_logger().error(f"error handling a message ({type(exc).__name__}: {exc}); ignored")
 
@@ -350,7 +350,7 @@ class Simulator(Node):
             response.message = (f"reset to x {x:.3f} m, y {y:.3f} m, yaw {math.degrees(self.twin.yaw()):.1f} deg "
                                 f"at simulation time {self.now:.3f} s")
             self.get_logger().info(response.message)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - a failed reset is answered, not fatal
             response.success = False
             response.message = f"reset failed: {type(exc).__name__}: {exc}"
             self.get_logger().error(response.message)

@@ -215,7 +215,7 @@ class ShearTrack:
 
     def update(self, dt: float, belt_speed: np.ndarray) -> None:
         """Advance the shear state by dt from the data's current state and write the forces (xfrc_applied)."""
-        m, d, p = self.m, self.d, self.p
+        d, p = self.d, self.p
         N, nrm = self.loads()
         loaded = N > 0
         g = self.pt_gid

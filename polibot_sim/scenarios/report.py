@@ -47,7 +47,8 @@ def scenario_table(results: dict[str, ScenarioResult]) -> str:
     r0 = any_r
     lines += ["", f"event window {r0.window[0]:.2f}-{r0.window[1]:.2f} s; achieved speed "
               + ", ".join(f"{k} {v.achieved_speed:.3f} m/s" for k, v in results.items())
-              + "; max ground penetration " + ", ".join(f"{k} {v.max_penetration * 1e3:.1f} mm" for k, v in results.items())]
+              + "; max ground penetration "
+              + ", ".join(f"{k} {v.max_penetration * 1e3:.1f} mm" for k, v in results.items())]
     if sc.terrain == "iso":
         f = r0.terrain_facts
         lines.append(f"ISO 8608 class {f['class']}, {f['length_m']:g} m, band {f['band_cycles_per_m'][0]:.3g}-"

@@ -137,7 +137,8 @@ def ditch(mu: float = 0.9, depth: float = 0.060, length: float = 0.60, run_up: f
     geoms = (_plane(mu, z=-depth, name="ground")
              + f'<geom name="ditch_near" type="box" size="{(xa + 50) / 2:.4f} 2 {depth / 2:.4f}" '
                f'pos="{(xa - 50) / 2:.4f} 0 {-depth / 2:.4f}" {c}/>'
-             + f'<geom name="ditch_far" type="box" size="25 2 {depth / 2:.4f}" pos="{xb + 25:.4f} 0 {-depth / 2:.4f}" {c}/>')
+             + f'<geom name="ditch_far" type="box" size="25 2 {depth / 2:.4f}" '
+               f'pos="{xb + 25:.4f} 0 {-depth / 2:.4f}" {c}/>')
     px = np.array([-100, xa, xa + 1e-6, xb - 1e-6, xb, 100.0])
     ph = np.array([0, 0, -depth, -depth, 0, 0.0])
     return Terrain("ditch", f"ditch {depth * 1e3:.0f} mm deep, {length * 1e3:.0f} mm long", geoms=geoms,
@@ -192,7 +193,8 @@ def slope(mu: float = 0.9, grade_deg: float = 10.0, **_) -> Terrain:
         raise TerrainError(f"slope: grade {grade_deg} deg is out of range; allowed -35 .. 35 deg")
     a = math.radians(grade_deg)
     q = (math.cos(-a / 2), 0.0, math.sin(-a / 2), 0.0)
-    geoms = f'<geom name="ground" type="plane" size="60 20 0.1" quat="{q[0]:.8f} {q[1]} {q[2]:.8f} {q[3]}" {_ground(mu)}/>'
+    geoms = (f'<geom name="ground" type="plane" size="60 20 0.1" quat="{q[0]:.8f} {q[1]} {q[2]:.8f} {q[3]}" '
+             f'{_ground(mu)}/>')
     return Terrain("slope", f"constant slope {grade_deg:g} deg", geoms=geoms, slope=a,
                    facts={"grade_deg": grade_deg})
 

@@ -214,7 +214,8 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
                     enu = hist_ant[frame][j].copy()
                     if frame == "gps_link":
                         _, xy = apply_measurement([e for e in meas if e.name != "gps_latency"], "gps",
-                                                  np.array([t]), enu[None, :2], {"yaw": np.array([hist_yaw[j]]), "role": "field"})
+                                                  np.array([t]), enu[None, :2],
+                                                  {"yaw": np.array([hist_yaw[j]]), "role": "field"})
                         enu[:2] = xy[0]
                     enu = enu + np.array([rng.normal(0, sig_h), rng.normal(0, sig_h), rng.normal(0, sig_v)])
                     lat, lon, alt = suite.gnss.to_geodetic(enu)

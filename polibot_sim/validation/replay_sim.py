@@ -92,7 +92,8 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     # sprocket velocities): a single fancy-index per step; positions, heading and acceleration are formed
     # from the rows afterwards, vectorised
     adr = {k: tw.info.sensors[k][0] for k in ("gps_pos", "base_pos", "base_quat", "imu_acc", "imu_quat")}
-    pick = np.concatenate([np.arange(adr["gps_pos"], adr["gps_pos"] + 2), np.arange(adr["base_pos"], adr["base_pos"] + 2),
+    pick = np.concatenate([np.arange(adr["gps_pos"], adr["gps_pos"] + 2),
+                           np.arange(adr["base_pos"], adr["base_pos"] + 2),
                            np.arange(adr["base_quat"], adr["base_quat"] + 4), [adr["imu_acc"] + 2],
                            np.arange(adr["imu_quat"], adr["imu_quat"] + 4)])
     rows = np.zeros((n + 1, len(pick) + 2))

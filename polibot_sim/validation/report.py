@@ -105,8 +105,8 @@ class ValidationRun:
     ``t_az`` (M,); torque ``T_est`` (Eq. 11) and ``T_sim`` (sum of the simulated
     sprocket torques) on ``t_T`` (K,); ``phases`` (N,) labels (computed from the
     measured heading rate and speed when ``None``); ``metrics`` -- extra or
-    overriding values (merged over the computed ones, alias keys of :data:`METRIC_ALIASES` renamed); ``notes`` -- lines shown in
-    the report; ``history`` -- one dict of metrics per model revision (key
+    overriding values (merged over the computed ones, alias keys of :data:`METRIC_ALIASES` renamed);
+    ``notes`` -- lines shown in the report; ``history`` -- one dict of metrics per model revision (key
     ``"revision"`` names it), oldest first.
     """
 
@@ -162,7 +162,8 @@ class ValidationRun:
             out.phases = np.asarray(out.phases).astype(str)
             if out.phases.shape != (n,):
                 raise ValueError(f"phases has shape {out.phases.shape}, expected ({n},) like t")
-        out.t_az, out.az_mea, out.az_sim = _optional_series(out.t_az, out.az_mea, out.az_sim, "t_az", "az_mea", "az_sim")
+        out.t_az, out.az_mea, out.az_sim = _optional_series(out.t_az, out.az_mea, out.az_sim,
+                                                            "t_az", "az_mea", "az_sim")
         out.t_T, out.T_est, out.T_sim = _optional_series(out.t_T, out.T_est, out.T_sim, "t_T", "T_est", "T_sim")
         out.metrics = dict(out.metrics or {})
         out.notes = [str(s) for s in (out.notes or [])]

@@ -93,7 +93,8 @@ def model_effects(cfg: RobotConfig) -> list:
 
 def _measured_path(fd, name: str) -> tuple[np.ndarray, tuple]:
     """The measured antenna path (N, 2), local ENU around the first fix, and that origin (lat, lon, alt);
-    a UserError for a bag that cannot be validated at all (too few fixes, no IMU orientation, no encoders, a path of no length)."""
+    a UserError for a bag that cannot be validated at all (too few fixes, no IMU orientation, no encoders,
+    a path of no length)."""
     if fd.gps is None or len(fd.gps.t) < 2:
         raise UserError(f"{name}: fewer than two valid GNSS fixes; cannot validate positions")
     if fd.imu is None or np.count_nonzero(np.isfinite(fd.imu.quat).all(axis=1)) < 2:
@@ -233,7 +234,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
         moving = np.abs(np.interp(ta, tg, speed)) > 0.03
         metrics["vertical_acc_rms_mea"] = M.rms(az_mea_f[moving] - az_mea_f[moving].mean())
         metrics["vertical_acc_rms_sim"] = M.rms(az_sim_f[moving] - az_sim_f[moving].mean())
-        metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"] - metrics["vertical_acc_rms_mea"]) \
+        metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"]
+                                                          - metrics["vertical_acc_rms_mea"]) \
             / metrics["vertical_acc_rms_mea"]
         v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
     for k in [k for k, x in metrics.items() if isinstance(x, float) and not math.isfinite(x)]:
