@@ -69,18 +69,25 @@ def test_wall_clock_watchdog_keeps_a_command_through_a_short_wall_gap(tmp_path):
 
 def test_sim_clock_watchdog_stops_in_simulation_time(tmp_path):
     """The contrast: on simulation time the same pause stops the robot once cmd_timeout of simulation time
-    has passed (at real_time_factor 0 that is a fraction of the wall gap)."""
-    with simulator(tmp_path / "sim.log", DOMAIN_ID, real_time_factor=0.0, noise=False, cmd_timeout=TIMEOUT,
+    has passed. At real_time_factor 0.5 that is twice cmd_timeout of wall time, so a wall-clock watchdog
+    would already have stopped it at half the window checked as still driving. (At real_time_factor 0 a
+    command's delivery delay on a loaded machine is itself tenths of a second of simulation, which blurred the
+    check; at 0.5 it is half its wall time.)"""
+    with simulator(tmp_path / "sim.log", DOMAIN_ID, real_time_factor=0.5, noise=False, cmd_timeout=TIMEOUT,
                    cmd_timeout_clock="sim", suspension="locked", **{"rates.imu": 0.0, "rates.gps": 0.0}) as node:
         msg = Twist()
         msg.linear.x = V
         node.hold(msg)
         node.wait(1.5)
         t_last = node.release()
-        node.wait_until(t_last + TIMEOUT + 1.0)  # sim time: however fast the twin runs
-        gt = [(t, m) for t, m in _odom_until(node, t_last + TIMEOUT + 1.0) if t >= t_last]
+        t_end = t_last + TIMEOUT + 1.5
+        node.wait_until(t_end)  # sim time: however fast the twin runs
+        gt = [(t, m) for t, m in _odom_until(node, t_end) if t >= t_last]
+        # still driving until cmd_timeout of simulation time (less 0.1 s) after the last command, where a
+        # wall-clock watchdog (0.5 s of wall = 0.25 s of simulation) would have stopped it
         before = [speed(m) for t, m in gt if t <= t_last + TIMEOUT - 0.1]
-        # t_last is the client's clock when it sent; the node gets the command a little later, which at
-        # real_time_factor 0 is tens of ms of simulation: 0.5 s of simulation allowed for that and the stop
-        after = [speed(m) for t, m in gt if t >= t_last + TIMEOUT + 0.5]
-        assert min(before) > 0.9 * V and max(after) < 0.05
+        # stopped once cmd_timeout, the delivery delay (half its wall time) and the braking (max_accel 1 m/s^2:
+        # 0.5 s from 0.5 m/s) have passed
+        after = [speed(m) for t, m in gt if t >= t_last + TIMEOUT + 0.8]
+        assert before and after
+        assert min(before) > 0.9 * V and max(after) < 0.05, (min(before), max(after))
