@@ -17,3 +17,19 @@ def pytest_terminal_summary(terminalreporter):
     fuzz = sys.modules.get("test_fuzz_inputs")
     if fuzz is not None and fuzz.OUTCOMES:
         terminalreporter.write_line(fuzz.tally())
+
+
+def stop_node(proc, log_handle, log, tail: int = 3000):
+    """SIGINT a node started by a test, SIGKILL it after 10 s; close and print the tail of its log.
+    Returns its exit status (None when it had to be killed)."""
+    import signal
+    import subprocess
+    proc.send_signal(signal.SIGINT)
+    try:
+        rc = proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        rc = None
+    log_handle.close()
+    print(log.read_text()[-tail:])
+    return rc

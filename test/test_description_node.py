@@ -1,6 +1,5 @@
 """/robot_description and TF from the simulator node, over real DDS."""
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -9,7 +8,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from conftest import ros_domain
+from conftest import ros_domain, stop_node
 
 pytestmark = pytest.mark.slow
 rclpy = pytest.importorskip("rclpy")
@@ -83,14 +82,7 @@ def graph(tmp_path_factory):
         yield g
     finally:
         g.close()
-        proc.send_signal(signal.SIGINT)
-        try:
-            rc = proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            rc = None
-        fh.close()
-        print(log.read_text()[-2000:])
+        rc = stop_node(proc, fh, log, tail=2000)
     assert rc == 0, f"the simulator did not exit cleanly on SIGINT (rc {rc})"
 
 

@@ -6,7 +6,6 @@ watchdog on simulation time (cmd_timeout_clock:=sim; test_cmd_timeout_clock.py t
 import contextlib
 import math
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
-from conftest import ros_domain
+from conftest import ros_domain, stop_node
 
 pytestmark = pytest.mark.slow
 
@@ -197,14 +196,7 @@ def simulator(log: Path, domain_id: int, **params):
         yield client
     finally:
         client.close()
-        proc.send_signal(signal.SIGINT)
-        try:
-            rc = proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            rc = None
-        fh.close()
-        print(log.read_text()[-3000:])
+        rc = stop_node(proc, fh, log, tail=3000)
     assert rc == 0, f"the simulator did not exit cleanly on SIGINT (rc {rc})"
 
 
