@@ -117,14 +117,12 @@ simulation:
   solver_iterations: {value: 30, unit: "-", source: "assumed"}
 
 track_ground:
-  # The track-ground interaction (issue 10; polibot_sim.physics.track).  model 1: MuJoCo normal contacts
-  # under the belt (condim 1) plus the Janosi-Hanamoto shear law applied at every physics step; model 0:
-  # the earlier per-pad modified Coulomb friction (MuJoCo friction, mu set once per control period).
-  # Default 0 for now: the shear law passes its convergence, sensitivity, pivot and skid-steering tests
-  # (test/test_track_shear.py), but the diagnosis' fixed noise floors and curvature-based significance were
-  # calibrated on model 0 and miss effects they fit well on model 1 (rolling_resistance: c_rr 0.0497 against
-  # 0.05 fitted, 87 % better, "not significant"); it becomes the default with issue 12's calibrated null.
-  model: {value: 0, unit: "-", source: "assumed (a modelling choice, issue 10): 1 = Janosi-Hanamoto shear (Wong and Chiang, firm ground), 0 = per-pad Coulomb pads (before issue 10); 0 until the diagnosis is recalibrated (issue 12)"}
+  # The track-ground interaction (issue 10; polibot_sim.physics.track).  model 1 (default): MuJoCo normal
+  # contacts under the belt (condim 1) plus the Janosi-Hanamoto shear law applied at every physics step; it
+  # converges with the time step and moves continuously with its inputs (test/test_track_shear.py).
+  # model 0: the earlier per-pad modified Coulomb friction (MuJoCo friction, mu set once per control
+  # period), kept selectable for comparison (bench/rtf.py); it does not converge on pivots.
+  model: {value: 1, unit: "-", source: "assumed (a modelling choice, issue 10): 1 = Janosi-Hanamoto shear (Wong and Chiang, firm ground), 0 = per-pad Coulomb pads (before issue 10, ill-posed on pivots)"}
   shear_modulus_K: {value: 0.01, unit: m, source: "assumed, of the order the issue gives (centimetres): Wong's firm sand 1 cm, Chrono's SCM default 0.01 m; no verified figure for rubber belts on asphalt (physics-notes.md); a pull-slip test identifies it"}
   shear_damping_ratio: {value: 0.5, unit: "-", source: "assumed: tread hysteresis damping the robot's stick mode on its shear springs (omega = sqrt(mu_s g / K), 30 rad/s at K = 1 cm) to half critical; it vanishes in steady states"}
   shear_limit: {value: 5.0, unit: K, source: "assumed: elasto-plastic bound on the shear displacement, 5 K, where 1 - exp(-5) = 99.3 % of mu p"}

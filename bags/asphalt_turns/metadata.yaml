@@ -4,15 +4,15 @@ rosbag2_bagfile_information:
   custom_data:
     polibot_sim.epoch_offset_ns: '1700000000000000000'
   duration:
-    nanoseconds: 58190000000
+    nanoseconds: 59210000000
   files:
   - duration:
-      nanoseconds: 58190000000
-    message_count: 14544
+      nanoseconds: 59210000000
+    message_count: 14802
     path: asphalt_turns.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 14544
+  message_count: 14802
   relative_file_paths:
   - asphalt_turns.mcap
   ros_distro: rosbags
@@ -20,7 +20,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1164
+  - message_count: 1185
     topic_metadata:
       name: /motors/pwm
       offered_qos_profiles: []
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 5819
+  - message_count: 5921
     topic_metadata:
       name: /imu/data
       offered_qos_profiles: []
@@ -36,7 +36,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 2909
+  - message_count: 2960
     topic_metadata:
       name: /joint_states
       offered_qos_profiles: []
@@ -44,7 +44,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2909
+  - message_count: 2960
     topic_metadata:
       name: /motors/current
       offered_qos_profiles: []
@@ -52,7 +52,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 581
+  - message_count: 592
     topic_metadata:
       name: /gps/fix
       offered_qos_profiles: []
@@ -60,7 +60,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/NavSatFix
       type_description_hash: 
         RIHS01_62223ab3fe210a15976021da7afddc9e200dc9ec75231c1b6a557fc598a65404
-  - message_count: 581
+  - message_count: 592
     topic_metadata:
       name: /gps/aux/fix
       offered_qos_profiles: []
@@ -68,7 +68,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/NavSatFix
       type_description_hash: 
         RIHS01_62223ab3fe210a15976021da7afddc9e200dc9ec75231c1b6a557fc598a65404
-  - message_count: 581
+  - message_count: 592
     topic_metadata:
       name: /battery
       offered_qos_profiles: []
