@@ -1,4 +1,5 @@
-"""Benchmark: `diagnose` on the asphalt bag with the whole catalog (target: within 2 minutes, 2 processes).
+"""Benchmark: `diagnose` on the asphalt bag with the whole catalog, 2 processes (issue 12 target: <= 60 s on
+the 2-core machine), the stepwise search against the nominal model's own null.
 
     python bench/bench_diagnose.py [BAG]
 """
@@ -18,9 +19,9 @@ def main(argv):
     t0 = time.perf_counter()
     res = diagnose([BagCase(Path(bag).name, read_field_bag(bag))], load_config(), workers=2)
     wall = time.perf_counter() - t0
-    top = res["ranking"][0]
-    print(f"diagnose {Path(bag).name}: {wall:.0f} s wall, {len(res['ranking'])} effects fitted, "
-          f"{len(res['not_applicable'])} not applicable; top: {top['effect']} ({top['improvement'] * 100:.0f} %)")
+    kept = ", ".join(f"{e['effect']} {e['params']}" for e in res["ranking"] if e["significant"])
+    print(f"diagnose {Path(bag).name}: {wall:.0f} s wall, {res['null']['simulations']} simulations, "
+          f"{len(res['steps'])} steps, {len(res['not_applicable'])} effects not applicable; kept: {kept or 'none'}")
 
 
 if __name__ == "__main__":

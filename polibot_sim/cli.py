@@ -50,6 +50,14 @@ def _workers(text: str) -> int:
     return _number(text, "at least 1 process", lo=1, integer=True)
 
 
+def _count(text: str) -> int:
+    return _number(text, "a whole number >= 1", lo=1, integer=True)
+
+
+def _copies(text: str) -> int:
+    return _number(text, "a whole number >= 2", lo=2, integer=True)
+
+
 def _positive(text: str) -> float:
     return _number(text, "a finite number > 0", lo=0.0, strict=True)
 
@@ -331,26 +339,15 @@ def cmd_diagnose(args) -> int:
     cfg = _load_cfg(args.model)
     cases = _cases(expand_bags(args.bag), args.terrain, args)
     t0 = _time.perf_counter()
-    res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers)
+    res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers, max_effects=args.max_effects,
+                   null_copies=args.null_copies, next_run=not args.no_next_run)
     wall = _time.perf_counter() - t0
-    b = res["baseline"] if isinstance(res["baseline"], dict) else res["baseline"][0]
-    print(f"baseline ({', '.join(c.name for c in cases)}): E {b['E']:.2f} %, E_p {b['E_p']:.2f} %, "
-          f"E_psi {b['E_psi_deg']:.2f} deg" + (f", torque {b['torque_rms_error_pct']:.1f} %"
-                                              if 'torque_rms_error_pct' in b else ""))
+    from .diagnosis.report import print_diagnosis
+    print_diagnosis(res, cases, wall)
+    summary = None
     if len(cases) > 1:  # one row a bag plus the totals
         summary = baseline_summary([c.name for c in cases], res["baseline"])
         print(summary_table(summary))
-    print(f"{'rank':<5}{'effect':<24}{'metric':<22}{'improvement':>12}  significant  fitted (95 % CI)")
-    for i, e in enumerate(res["ranking"], 1):
-        ps = ", ".join(f"{k} = {v:.4g} [{e['ci'][k][0]:.3g}, {e['ci'][k][1]:.3g}]" for k, v in e["params"].items())
-        print(f"{i:<5}{e['effect']:<24}{e['metric']:<22}{e['improvement'] * 100:>11.0f}%  "
-              f"{'yes' if e['significant'] else 'no ':<11}  {ps}")
-        print(f"     {e['evidence']}")
-    for e in res["not_applicable"]:
-        print(f"  -  {e['effect']:<24} not applicable: {e['reason']}")
-    print(f"(significant: improvement >= {res['threshold']['improvement'] * 100:.0f} % on the effect's metric, the "
-          f"parameter > {res['threshold']['param_sigma']:g} standard errors from off, and the baseline error above "
-          f"the noise floor {res['threshold']['noise_floor']}; {wall:.0f} s)")
     if args.report:
         write_diagnosis_report(Path(args.report), res, cases)
         print(f"wrote {Path(args.report) / 'diagnosis.html'}", file=sys.stderr)
@@ -364,7 +361,7 @@ def cmd_diagnose(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from .diagnosis.diagnose import fit_effects
+    from .diagnosis.diagnose import fit_model
     from .scenarios.report import write_text_atomic
     from .validation.validate import model_effects
     import yaml
@@ -373,7 +370,7 @@ def cmd_fit(args) -> int:
     cases = _cases(args.bag, args.terrain, args)
     checks = _cases(args.check, args.terrain, args) if args.check else []  # a bad --check bag fails before the fit
     base = model_effects(cfg)
-    effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, args.effect, base)
+    effs, params, ci, sig, vals, cost, n_eval = fit_model(cases, cfg, args.effect, base)
     for k, v in params.items():
         print(f"{k} = {v:.5g}  (95 % CI {ci[k][0]:.4g} .. {ci[k][1]:.4g})")
     for v in vals:
@@ -453,6 +450,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--terrain", default=None)
     s.add_argument("--effect", action="append", default=None, help="only these effects")
     s.add_argument("--workers", type=_workers, default=2, help="parallel processes for the candidate fits")
+    s.add_argument("--max-effects", type=_count, default=4, help="at most this many effects in the model (stepwise)")
+    s.add_argument("--null-copies", type=_copies, default=6,
+                   help="nominal-model copies of each bag behind the significance test (at least 2)")
+    s.add_argument("--no-next-run", action="store_true", help="no recommendation of a separating run")
     s.add_argument("--report", default=None)
     s.add_argument("--json", default=None)
     add_bag_options(s)

@@ -1,69 +1,44 @@
-"""Find the missing physics: fit each catalog effect to the validation residuals and rank them.
+"""Find the missing physics: which catalog effects, added to the model, explain the bags' residuals.
 
-Each effect's parameters are fitted, one at a time (coordinate-wise), by a bounded derivative-free search
-on the weighted least-squares cost of the residuals of the metrics it drives (``Effect.fit_on``, by
-default ``Effect.metric``), over every bag given:
+``diagnose`` is a forward-stepwise search against a calibrated null (:mod:`.stepwise` has the statistics,
+:mod:`.null` the nominal model's own copies of each bag, :mod:`.search` the simulations, :mod:`.next_run`
+the separating run).  Residuals are weighted by the scales below and come in blocks (world and segment
+frames for position and heading, attitude, Eq. (11) torque, vertical-acceleration RMS); each effect is
+judged on the blocks it drives (``Effect.fit_on`` / ``Effect.metric``, ``Effect.fit_frame``).
 
-* position: measured - simulated antenna / sigma_p,
-* heading (wrapped) / sigma_psi,
-* attitude: IMU pitch and roll / sigma_att,
-* the summed motor torque on straight driving, Eq. (11) / sigma_T (where the bag has /battery),
-* the RMS of the filtered vertical acceleration, simulated - measured / sigma_a (strips, bump).
+An effect is kept only if its fitted gain beats, at the stated level, the gains the same fit makes on
+copies of the bag recorded from the nominal model itself with fresh sensor noise, re-quantised encoders
+and another time step; after each addition every kept effect must stay resolved (a Wald test against
+the same copies), or it is dropped.  Intervals come from the linearised estimator on the copies.  When
+the best model still leaves well above what the copies leave, the report says so and shows where the
+error grows; when two effects explain the bags equally well, it recommends the run that separates them.
 
-Position and heading residuals come in two frames (``residual_vector``).  *World*: the accumulated errors
-E, E_p and E_psi are made of.  *Segment*: the errors made within each manoeuvre segment, from its start
-and in its body frame.  Physical effects are fitted in the segment frame: a skid-steered twin on Coulomb
-friction reaches a pivot's end heading with a scatter of about a degree for a 1e-9 rad change of its
-inputs (the pads chatter while the tracks slide), and the accumulated errors carry that jump to the end
-of the run, so their cost is jagged in the parameters while the segment errors are smooth.  The search
-(``_search_1d``) is a coarse grid, bisection of the best bracket and the vertex of a least-squares
-parabola (``numpy.polyfit``) through the points nearest the best: the response-surface method, which
-averages the cost's small-scale noise where gradient (``scipy.optimize.least_squares``) and Brent
-(``scipy.optimize.minimize_scalar``) steps chase it.  A parameter leaves its starting value only if the
-cost falls by more than both ``PARSIMONY`` (2 %) and twice the reduced chi-square.
-
-Measurement effects re-use the baseline simulation (they change what the sensors read, not the motion);
-physical effects re-simulate the bag for every evaluation.  Candidate fits run in parallel processes.
-
-Each effect reports ``improvement``: the fraction of the baseline error removed on the metric the effect
-drives (``Effect.metric``).  The ranking puts the significant effects first, ordered by ``score``: the
-share of the baseline's whole normalised residual (every metric, both frames) that the fitted effect
-removes -- a missing effect explains every metric it touches, a stand-in only its own.  **No false
-discovery:** an effect is ``significant`` only if (1) it removes at least ``SIGNIFICANT_IMPROVEMENT``
-(30 %) of the baseline error on its metric, (2) one of its fitted parameters lies more than
-``SIGNIFICANT_SIGMA`` (3) standard errors from its "off" value (standard errors from the curvature of the
-cost, sigma^2 (J^T J)^-1 in one dimension), and (3) the baseline error on that metric stands above the
-noise floor (``NOISE_FLOOR``: about three times what the nominal model scores on a noise-only bag of
-itself), since removing 80 % of an error that is itself noise is no discovery.  (1) asks for an
-improvement a 1.5 cm GNSS noise and the IMU's noise cannot give on a correct model, (2) that the
-parameter be resolved.
+``fit_effects`` (coordinate-wise bounded searches) is the earlier one-effect-at-a-time fitter, kept for
+the Coulomb track (``track_ground.model: 0``) whose cost is jagged; ``fit_model`` is the joint fit the
+``fit`` command uses.
 """
 from __future__ import annotations
 
 import copy
 import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..effects import catalog
-from ..validation.replay_sim import SimTrace, model_readings, simulate_bag, terrain_for_bag
+from ..validation.replay_sim import SimTrace, model_readings, terrain_for_bag
 from ..validation.validate import model_effects, on_obstacles, validate_data
+from .null import STEP_FACTORS
+from .stepwise import ALPHA, bonferroni, bounded_gain, effect_blocks, gain, intervals, p_value, vec, wald
 
 SIGMA_P = 0.05  # m: position residual scale (GNSS noise plus model tolerance)
 SIGMA_PSI = math.radians(1.0)  # rad
 SIGMA_T = 0.05  # N m, summed motor torque
 SIGMA_ATT = 0.3  # deg, IMU pitch / roll (the attitude filter's noise, 0.005 rad)
 SIGMA_A = 0.1  # m/s^2, vertical acceleration (IMU noise 0.02 plus the unmodelled high-frequency content)
-SIGNIFICANT_IMPROVEMENT = 0.30
-CONFOUNDED = 0.9  # a rival significant effect scoring this share of an effect's score is named beside it
-PARSIMONY = 0.02  # a fitted parameter must cut its cost by this fraction to leave its starting value
-SIGNIFICANT_SIGMA = 3.0
-# (3) the baseline error on the effect's metric must stand above the noise floor: about 3x what the
-# nominal model scores on a noise-only bag of itself (E 0.3 %, E_p 0.3 %, E_psi 0.5 deg, torque 15 %)
-NOISE_FLOOR = {"E": 1.0, "E_p": 1.0, "E_psi": 1.5, "torque": 30.0, "vertical_acceleration": 20.0,
-               "attitude": 1.2}
+FALLBACKS = 2  # candidates significant by prediction refitted in turn when the best one's fit fails the test
+RUNNER_UP = 0.7  # the runner-up is refitted too when it is predicted to remove this share of what the best does
+PARSIMONY = 0.02  # fit_effects: a fitted parameter must cut its cost by this fraction to leave its start
 METRIC_KEYS = {"E": "E", "E_p": "E_p", "E_psi": "E_psi_deg", "torque": "torque_rms_error_pct",
                "vertical_acceleration": "vertical_acc_rms_error_pct", "attitude": "attitude_rms_error_deg"}
 
@@ -360,76 +335,326 @@ def _evidence(eff_cls, base_vals, fit_vals, improvement) -> str:
     return s + f"{eff_cls.name} removes {improvement * 100:.0f} % of it ({key} {b:.3g} -> {f:.3g})"
 
 
-def _one(args):
-    name, cases, cfg, base_effects, traces = args
-    cls = catalog()[name]
-    ok, why = applicable(cls, cases)
-    if not ok:
-        return {"effect": name, "applicable": False, "reason": why}
-    effs, params, ci, sig, vals, cost, n_eval = fit_effects(cases, cfg, [name], base_effects, traces,
-                                                            max_eval=10 if cls.kind == "physical" else 20, passes=1)
-    return {"effect": name, "applicable": True, "params": params, "ci": ci, "sigmas": sig,
-            "metrics": [v.metrics for v in vals], "cost": cost, "n_eval": n_eval, "_vals": vals}
+NULL_COPIES = 6  # nominal-model copies of each bag behind the null (module polibot_sim.diagnosis.null)
+SIG = {"p": SIGMA_P, "psi": SIGMA_PSI, "att": SIGMA_ATT, "T": SIGMA_T, "a": SIGMA_A}
+UNEXPLAINED = 1.5  # the best model's residual over the largest of the copies' that is called unexplained
 
 
-def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, workers: int = 2) -> dict:
-    base_effects = model_effects(cfg)
-    traces = [simulate_bag(c.fd, cfg, base_effects, terrain=c.terrain, name=c.name) for c in cases]
-    base_vals = [validate_data(c.fd, cfg, base_effects, name=c.name, terrain=c.terrain, sim=tr)
-                 for c, tr in zip(cases, traces)]
-    names = effects or list(catalog())
-    jobs = [(n, cases, cfg, base_effects, traces) for n in names]
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            results = list(ex.map(_one, jobs))
-    else:
-        results = [_one(j) for j in jobs]
-    ranking, skipped = [], []
-    cat = catalog()
-    base_cost = sum(float(np.sum(residual_vector(v, frame="both") ** 2)) for v in base_vals)
-    for r in results:
-        if not r.get("applicable"):
-            skipped.append({"effect": r["effect"], "reason": r["reason"]})
+def _union_blocks(names, cat) -> tuple[str, ...]:
+    return tuple(sorted({b for n in names for b in effect_blocks(cat[n])}))
+
+
+def _half_cost(blocks_per_case, blocks) -> float:
+    r = vec(blocks_per_case, blocks)
+    return 0.5 * float(r @ r)
+
+
+def _candidates(search, skip, cur_blocks, kept) -> list[dict]:
+    """Every effect not in *skip*: its predicted gain (linear, beyond the *kept* effects), the null copies'
+    gains on the same blocks, and the ratio F of the two; best first."""
+    out = []
+    for n in search.names:
+        if n in skip:
             continue
-        cls = cat[r["effect"]]
-        key = METRIC_KEYS[cls.metric]
-        b = _mean_metric(base_vals, key)
-        f = _mean_metric(r["_vals"], key)
-        imp = float(1.0 - f / b) if b and np.isfinite(b) and np.isfinite(f) and b > 0 else 0.0
-        resolved = any(s > SIGNIFICANT_SIGMA for s in r["sigmas"].values())  # one parameter resolved is enough
-        above_noise = bool(np.isfinite(b) and b > NOISE_FLOOR[cls.metric])
-        sig = bool(imp >= SIGNIFICANT_IMPROVEMENT and resolved and above_noise)
-        # ranking score: the share of the baseline's whole normalised residual (all metrics) removed; an
-        # effect that is really missing explains every metric it touches, a stand-in only its own
-        c_all = sum(float(np.sum(residual_vector(v, frame="both") ** 2)) for v in r["_vals"])
-        score = float(1.0 - c_all / base_cost) if base_cost > 0 else 0.0
-        ranking.append({"effect": r["effect"], "params": r["params"], "ci": r["ci"], "score": score,
-                        "metrics": r["metrics"][0] if len(r["metrics"]) == 1 else r["metrics"],
-                        "metric": cls.metric, "improvement": imp, "significant": sig,
-                        "param_sigmas": r["sigmas"], "evaluations": r["n_eval"],
-                        "evidence": _evidence(cls, base_vals, r["_vals"], imp)})
-    ranking.sort(key=lambda e: (not e["significant"], -e["score"]))
-    # confounding: another significant effect that explains the residual nearly as well (90 % of the score)
-    # is named beside it -- the bag cannot tell the two apart, and a different manoeuvre must
-    sig_effects = [e for e in ranking if e["significant"]]
-    for e in sig_effects:
-        rivals = [o for o in sig_effects if o is not e and e["score"] > 0 and o["score"] >= CONFOUNDED * e["score"]]
-        e["confounded_with"] = [o["effect"] for o in rivals]
+        blocks = _union_blocks(kept + [n], search.cat)
+        y = vec(cur_blocks, blocks)
+        Xk, Xn = search.X(kept, blocks), search.X([n], blocks)
+        d, pred = bounded_gain(Xk, Xn, y, search.cat[n].params)
+        nulls = np.array([gain(Xk, Xn, e) for e in search.null_vecs(blocks)])  # unbounded: conservative
+        F, p = p_value(d, nulls, Xn.shape[1])
+        out.append({"effect": n, "blocks": blocks, "pred": d, "null": nulls, "F": F, "p": p, "k": Xn.shape[1],
+                    "c0": 0.5 * float(y @ y), "pred_params": pred})
+    return sorted(out, key=lambda c: -c["F"])
+
+
+def _refit_top(search, kept, theta, cur_blocks, cands) -> list[dict]:
+    """Joint refits of the kept effects with the best candidate, and with the runner-up where it is predicted
+    to remove at least RUNNER_UP of what the best removes (a look-alike: fitting, not the prediction, decides)."""
+    def share(c, key):
+        return c[key] / c["c0"] if c["c0"] > 0 else 0.0
+    top = cands[:1] + [c for c in cands[1:] if share(c, "pred") >= RUNNER_UP * share(cands[0], "pred")][:1]
+    jobs = [(kept + [c["effect"]], np.concatenate([theta, [q.off for q in search.cat[c["effect"]].params]]),
+             cur_blocks, c["blocks"]) for c in top]
+    for c, (th, vals, blk, cost, n_eval, _J) in zip(top, search.refit_many(jobs)):
+        c["obs"] = c["c0"] - cost
+        c["F_obs"], c["p_obs"] = p_value(c["obs"], c["null"], c["k"])
+        c["fit"] = (th, vals, blk)
+        c["J"] = _J
+        c["n_eval"] = n_eval
+    return top
+
+
+def _alike(best, rival, alpha) -> bool:
+    """Whether the rival's fit is as good as the best's within what the null copies give: the gain it
+    falls short by is not significant (its F against the best effect's null)."""
+    if best["c0"] != rival["c0"]:  # judged on other residuals: not comparable
+        return False
+    _F, p = p_value(best["obs"] - rival["obs"], best["null"], best["k"])
+    return p >= alpha
+
+
+def _best(top, alpha):
+    fitted = [c for c in top if c["fit"][1] is not None]
+    best = max(fitted, key=lambda c: c["F_obs"]) if fitted else top[0]
+    return best, bool(fitted) and best["p_obs"] < alpha
+
+
+def _weakest(search, kept, theta, J, blocks, alpha):
+    """The kept effect whose parameters, given the others, are least resolved from "off", if it is not
+    resolved at *alpha*: the Wald statistic of its deviation against the same on the null copies."""
+    offs = np.array([q.off for n in kept for q in search.cat[n].params])
+    nulls = search.null_vecs(blocks)
+    worst, k = None, 0
+    for n in kept:
+        idx = list(range(k, k + len(search.cat[n].params)))
+        k += len(idx)
+        obs, null = wald(J, theta, offs, idx, nulls)
+        F, p = p_value(obs, null, len(idx))
+        if worst is None or p > worst[1]:
+            worst = (n, p, F, idx)
+    return worst if worst is not None and worst[1] >= alpha and len(kept) > 1 else None
+
+
+def _drop(search, st, weak, blocks):
+    """Take *weak* out of the model and refit the rest."""
+    n, p, F, idx = weak
+    keep = [i for i in range(len(st["theta"])) if i not in idx]
+    names = [x for x in st["kept"] if x != n]
+    th, vals, blk, _cost, _n, J = search.refit(names, st["theta"][keep], None, _union_blocks(names, search.cat))
+    st["kept"], st["theta"], st["vals"], st["blocks"] = names, th, vals, blk
+    st["history"] = [h for h in st["history"] if h["effect"] != n]
+    st["dropped"].append({"effect": n, "F": F, "p": p, "reason": (
+        f"dropped: with {', '.join(names)} in the model its parameter is not resolved from off "
+        f"(Wald F = {F:.3g} against the null copies, p = {p:.2g})")})
+    return J
+
+
+def _step_record(c, alpha) -> dict:
+    return {"effect": c["effect"], "gain_predicted": c["pred"], "gain_fitted": c.get("obs"),
+            "null_gain_mean": float(np.mean(c["null"])) if len(c["null"]) else None,
+            "null_gains": [float(x) for x in c["null"]], "F": c.get("F_obs", c["F"]), "p": c.get("p_obs", c["p"]),
+            "level": alpha}
+
+
+def stepwise(search, max_effects: int) -> dict:
+    """Forward selection against the null, with a backward check after each addition (see
+    :mod:`polibot_sim.diagnosis.stepwise`)."""
+    st = {"kept": [], "theta": np.zeros(0), "vals": search.base_vals, "blocks": search.base_blocks, "steps": [],
+          "history": [], "confounded": [], "dropped": []}
+    excluded: set[str] = set()
+    while len(st["kept"]) < max_effects and len(st["steps"]) < 2 * max_effects + 2:
+        cands = _candidates(search, st["kept"] + sorted(excluded), st["blocks"], kept=st["kept"])
+        if not cands:
+            break
+        alpha = bonferroni(len(cands))
+        top = _refit_top(search, st["kept"], st["theta"], st["blocks"], cands)
+        best, ok = _best(top, alpha)
+        for c in [c for c in cands if c not in top and c["p"] < alpha][:FALLBACKS]:
+            if ok:
+                break
+            # the prediction is linear: a strongly nonlinear effect can fit better than predicted, or worse
+            top += _refit_top(search, st["kept"], st["theta"], st["blocks"], [c])
+            best, ok = _best(top, alpha)
+        fitted = [c for c in top if c["fit"][1] is not None]
+        st["steps"].append({"step": len(st["steps"]) + 1, "candidates": [_step_record(c, alpha) for c in cands],
+                            "chosen": best["effect"] if ok else None})
+        if not ok:
+            break
+        rivals = [c["effect"] for c in fitted if c is not best and c["p_obs"] < alpha and _alike(best, c, alpha)]
         if rivals:
-            e["evidence"] += "; " + ", ".join(
-                f"{o['effect']} explains it {'as well or better' if o['score'] >= e['score'] else 'nearly as well'} "
-                f"(score {o['score']:.2f} against {e['score']:.2f})" for o in rivals) \
-                + ": this bag does not tell them apart"
+            st["confounded"].append((best["effect"], rivals[0], [c for c in fitted if c["effect"] == rivals[0]][0]))
+        st["history"].append({"effect": best["effect"], "before": st["vals"], "cand": best, "rivals": rivals,
+                              "before_blocks": st["blocks"]})
+        before = (list(st["kept"]), st["theta"], st["vals"], st["blocks"])
+        st["kept"].append(best["effect"])
+        st["theta"], st["vals"], st["blocks"] = best["fit"]
+        blocks = _union_blocks(st["kept"], search.cat)
+        weak = _weakest(search, st["kept"], st["theta"], best["J"], blocks, bonferroni(len(st["kept"])))
+        if weak is not None:
+            excluded.add(weak[0])
+            st["steps"][-1]["dropped"] = weak[0]
+            if weak[0] == best["effect"]:  # not resolved once fitted: back to the model before it
+                st["kept"], st["theta"], st["vals"], st["blocks"] = before
+                st["history"].pop()
+                st["dropped"].append({"effect": weak[0], "F": weak[2], "p": weak[1], "reason": (
+                    f"not kept: fitted jointly with {', '.join(before[0]) or 'nothing'} its parameter is not resolved "
+                    f"from off (Wald F = {weak[2]:.3g} against the null copies, p = {weak[1]:.2g})")})
+            else:
+                _drop(search, st, weak, blocks)
+    st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
+    return st
+
+
+def _kept_entries(search, st, base_cost_all, blocks_all) -> tuple[list, dict]:
+    """Ranking entries of the kept effects (selection order) with their joint fit and intervals."""
+    cat, kept = search.cat, st["kept"]
+    if not kept:
+        return [], {}
+    blocks = _union_blocks(kept, cat)
+    J, (vals, _blk) = search.jacobian_at(kept, st["theta"], blocks)
+    lo, hi, se = intervals(J, st["theta"], search.null_vecs(blocks))
+    entries, k = [], 0
+    for h in st["history"]:
+        cls, c = cat[h["effect"]], h["cand"]
+        key = METRIC_KEYS[cls.metric]
+        b, f = _mean_metric(h["before"], key), _mean_metric(c["fit"][1], key)
+        imp = float(1.0 - f / b) if b and np.isfinite(b) and np.isfinite(f) and b > 0 else 0.0
+        after_all = _half_cost(c["fit"][2], blocks_all)
+        before_all = _half_cost(h["before_blocks"], blocks_all)
+        j0 = kept.index(h["effect"])
+        k = sum(len(cat[n].params) for n in kept[:j0])
+        ps = cls.params
+        params = {p.name: float(st["theta"][k + i]) for i, p in enumerate(ps)}
+        ci = {p.name: [float(lo[k + i]), float(hi[k + i])] for i, p in enumerate(ps)}
+        sig = {p.name: float(abs(st["theta"][k + i] - p.off) / se[k + i]) if se[k + i] > 0 else float("inf")
+               for i, p in enumerate(ps)}
+        nm = float(np.mean(c["null"])) if len(c["null"]) else float("nan")
+        ev = (_evidence(cls, h["before"], c["fit"][1], imp) + f"; it removes {c['obs']:.3g} of the cost, the nominal "
+              f"model's own copies {nm:.3g} on average (F = {c['F_obs']:.3g}, p = {c['p_obs']:.2g})")
+        if h["rivals"]:
+            ev += f"; {', '.join(h['rivals'])} explains it nearly as well: this data does not tell them apart"
+        entries.append({"effect": h["effect"], "params": params, "ci": ci, "param_sigmas": sig, "fitted": True,
+                        "metric": cls.metric, "improvement": imp, "significant": True,
+                        "score": float((before_all - after_all) / base_cost_all) if base_cost_all > 0 else 0.0,
+                        "metrics": vals[0].metrics if len(vals) == 1 else [v.metrics for v in vals],
+                        "F": c["F_obs"], "p_value": c["p_obs"], "gain": c["obs"], "null_gain_mean": nm,
+                        "evaluations": c["n_eval"], "confounded_with": h["rivals"], "evidence": ev})
+    return entries, {"vals": vals}
+
+
+def _other_entries(search, st, base_cost_all) -> list:
+    """The effects left out: their predicted fit on what the kept effects leave, and why they are out."""
+    out = []
+    dropped = {d["effect"]: d["reason"] + "; " for d in st["dropped"]}
+    for c in st["last_candidates"]:
+        cls = search.cat[c["effect"]]
+        share = c["pred"] / c["c0"] if c["c0"] > 0 else 0.0
+        nm = float(np.mean(c["null"])) if len(c["null"]) else float("nan")
+        out.append({"effect": c["effect"], "params": c["pred_params"],
+                    "ci": {k: [float("nan"), float("nan")] for k in c["pred_params"]}, "param_sigmas": {},
+                    "fitted": False, "metric": cls.metric, "improvement": float(share), "significant": False,
+                    "score": float(c["pred"] / base_cost_all) if base_cost_all > 0 else 0.0, "metrics": {},
+                    "F": c["F"], "p_value": c["p"], "gain": c["pred"], "null_gain_mean": nm, "evaluations": 0,
+                    "confounded_with": [], "evidence": dropped.get(c["effect"], "") +
+                    f"{cls.name} would remove {100 * share:.0f} % of what is left on its residuals "
+                                f"(linear prediction), {c['pred']:.3g} against the copies' {nm:.3g}: "
+                                f"F = {c['F']:.3g}, p = {c['p']:.2g}, not significant"})
+    return out
+
+
+def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, workers: int = 2, max_effects: int = 4,
+             null_copies: int = NULL_COPIES, seed: int = 0, next_run: bool = True) -> dict:
+    """Forward-stepwise diagnosis of the bags against the nominal model's own null (module doc of
+    :mod:`polibot_sim.diagnosis.stepwise`).  Returns the ranking (kept effects first, in the order they
+    were added, then the rest), the steps, the null, what stays unexplained and the run to drive next."""
+    from .search import Search
+    base_effects = model_effects(cfg)
+    names = effects or list(catalog())
+    cat = catalog()
+    skipped, usable = [], []
+    for n in names:
+        ok, why = applicable(cat[n], cases)
+        (usable.append(n) if ok else skipped.append({"effect": n, "reason": why}))
+    search = Search(cases, cfg, base_effects, usable, SIG, workers=workers, copies=null_copies, seed=seed)
+    try:
+        st = stepwise(search, max_effects)
+        blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+        base_all = _half_cost(search.base_blocks, blocks_all)
+        kept, final = _kept_entries(search, st, base_all, blocks_all)
+        final_vals = final.get("vals", search.base_vals)
+        ranking = kept + _other_entries(search, st, base_all)
+        unexplained = _unexplained(search, st, final_vals, blocks_all)
+        rec = None
+        if next_run and st["confounded"]:
+            from .next_run import recommend
+            rec = recommend(search, st)
+    finally:
+        search.close()
     for e in ranking:
         e["metrics"] = _strip(e["metrics"])
+    base_vals = search.base_vals
     return {"baseline": _strip(base_vals[0].metrics if len(base_vals) == 1 else [v.metrics for v in base_vals]),
-            "ranking": ranking, "not_applicable": skipped,
-            "threshold": {"improvement": SIGNIFICANT_IMPROVEMENT, "param_sigma": SIGNIFICANT_SIGMA,
-                          "noise_floor": NOISE_FLOOR},
-            "_base_vals": base_vals}
+            "ranking": ranking, "not_applicable": skipped, "selected": st["kept"],
+            "model": {"effects": [e.as_dict() for e in search.effects_at(st["kept"], st["theta"])],
+                      "metrics": _strip(final_vals[0].metrics if len(final_vals) == 1
+                                        else [v.metrics for v in final_vals])},
+            "steps": st["steps"], "unexplained": unexplained, "next_run": rec,
+            "null": {"copies": null_copies, "step_factors": list(STEP_FACTORS), "level": ALPHA,
+                     "simulations": search.n_sim},
+            "threshold": {"level": ALPHA, "null_copies": null_copies, "test": "F(k, k B) on the null copies' gains, "
+                          "Bonferroni over each step's candidates"},
+            "_base_vals": base_vals, "_final_vals": final_vals}
+
+
+def _unexplained(search, st, final_vals, blocks_all) -> dict | None:
+    """What the best model leaves above what it leaves on copies of itself, with its signature."""
+    c_final = _half_cost(st["blocks"], blocks_all)
+    c_null = [0.5 * float(e @ e) for e in search.null_vecs(blocks_all)]
+    if not c_null:
+        return None
+    ratio = c_final / max(c_null)
+    per_block = {b: _half_cost(st["blocks"], (b,)) / max(1e-12, np.mean([0.5 * float(e @ e) for e in
+                                                                          search.null_vecs((b,))]))
+                 for b in blocks_all}
+    out = {"cost": c_final, "null_cost_max": max(c_null), "ratio": ratio, "by_block": per_block,
+           "unexplained": bool(ratio > UNEXPLAINED)}
+    if not out["unexplained"]:
+        return out
+    worst = max(per_block, key=per_block.get)
+    out["signature"] = signature(final_vals[0], "head_err_deg" if worst.endswith("head") else "pos_err")
+    best = max((c["pred"] / c["c0"] for c in st["last_candidates"] if c["c0"] > 0), default=0.0)
+    out["best_remaining_share"] = best
+    out["text"] = (f"the model leaves {ratio:.1f}x the residual it leaves on copies of itself (worst: {worst}, "
+                   f"{per_block[worst]:.1f}x); {out['signature']['text']}; no catalog effect removes more than "
+                   f"{100 * best:.0f} % of it")
+    return out
+
+
+def signature(v, key: str) -> dict:
+    """Where an error grows: by manoeuvre phase, by turning direction and by speed."""
+    g = growth_by_phase(v, key)
+    e = np.asarray(v.residuals[key], float)
+    de = np.abs(np.diff(e, prepend=e[0]))
+    yr, sp = np.asarray(v.residuals["yaw_rate"]), np.abs(np.asarray(v.residuals["speed"]))
+    left, right = float(de[yr > 0.15].sum()), float(de[yr < -0.15].sum())
+    fast, slow = float(de[sp > 0.3].sum()), float(de[(sp > 0.05) & (sp <= 0.3)].sum())
+    ph, share = max(g.items(), key=lambda kv: kv[1]) if g else ("", 0.0)
+    what = "heading error" if key == "head_err_deg" else "position error"
+    turn = ("" if left + right == 0 else
+            f"; while turning, {100 * left / (left + right):.0f} % of its growth is in left turns")
+    text = f"the {what} grows {100 * share:.0f} % while {PHASE_WORDS.get(ph, ph)}{turn}"
+    return {"by_phase": g, "turning_left_share": left / (left + right) if left + right else None,
+            "fast_share": fast / (fast + slow) if fast + slow else None, "text": text}
 
 
 def _strip(m):
     if isinstance(m, list):
         return [_strip(x) for x in m]
     return {k: v for k, v in m.items() if k not in ("phases", "worst_windows_position")}
+
+
+def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2, null_copies: int = NULL_COPIES,
+              seed: int = 0):
+    """Joint fit of the named effects (Gauss-Newton from "off" on the blocks they drive) with intervals
+    from the nominal model's own copies, as the stepwise diagnosis gives them.  Returns
+    (effects, params, ci, sigmas, validations, cost, n_eval)."""
+    from .search import Search
+    base_effects = model_effects(cfg) if base_effects is None else base_effects
+    search = Search(cases, cfg, base_effects, names, SIG, workers=workers, copies=null_copies, seed=seed)
+    try:
+        cat = search.cat
+        blocks = _union_blocks(names, cat)
+        th0 = np.array([p.off for n in names for p in cat[n].params], float)
+        th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, search.base_blocks, blocks)
+        J, (vals, _) = search.jacobian_at(names, th, blocks)
+        lo, hi, se = intervals(J, th, search.null_vecs(blocks))
+    finally:
+        search.close()
+    params, ci, sig, k = {}, {}, {}, 0
+    for n in names:
+        for p in cat[n].params:
+            key = f"{n}.{p.name}" if len(names) > 1 else p.name
+            params[key], ci[key] = float(th[k]), [float(lo[k]), float(hi[k])]
+            sig[key] = float(abs(th[k] - p.off) / se[k]) if se[k] > 0 else float("inf")
+            k += 1
+    return search.effects_at(names, th), params, ci, sig, vals, cost, n_eval + len(th) + 1

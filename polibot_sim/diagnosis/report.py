@@ -43,18 +43,54 @@ def signatures_figure(res, cases):
     return fig
 
 
+def _ps(e) -> str:
+    def one(k, v):
+        lo, hi = e["ci"].get(k, [float("nan")] * 2)
+        return f"{k} = {v:.4g}" + (f" [{lo:.3g}, {hi:.3g}]" if np.isfinite(lo) and np.isfinite(hi) else " (predicted)")
+    return ", ".join(one(k, v) for k, v in e["params"].items())
+
+
+def print_diagnosis(res, cases, wall: float) -> None:
+    """The console summary: baseline, the stepwise model, the ranking, what is unexplained, the next run."""
+    base = res["baseline"] if isinstance(res["baseline"], list) else [res["baseline"]]
+    for c, b in zip(cases, base):
+        print(f"baseline {c.name}: E {b['E']:.2f} %, E_p {b['E_p']:.2f} %, E_psi {b['E_psi_deg']:.2f} deg"
+              + (f", torque {b['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in b else ""))
+    sel = res["selected"]
+    print(f"model found (stepwise): {' + '.join(sel) if sel else 'the nominal model (no effect beats the null)'}")
+    print(f"{'rank':<5}{'effect':<24}{'metric':<22}{'improvement':>12}  {'gain / null':>12}  {'p':>8}  significant  "
+          "fitted (95 % CI)")
+    for i, e in enumerate(res["ranking"], 1):
+        print(f"{i:<5}{e['effect']:<24}{e['metric']:<22}{e['improvement'] * 100:>11.0f}%  {e['F']:>12.3g}  "
+              f"{e['p_value']:>8.2g}  {'yes' if e['significant'] else 'no ':<11}  {_ps(e)}")
+        print(f"     {e['evidence']}")
+    for e in res["not_applicable"]:
+        print(f"  -  {e['effect']:<24} not applicable: {e['reason']}")
+    u = res.get("unexplained") or {}
+    if u.get("unexplained"):
+        print(f"unexplained: {u['text']}")
+    if res.get("next_run"):
+        print(f"next run: {res['next_run']['text']}")
+    n = res["null"]
+    print(f"(significant: the fitted gain beats the gains the same fit makes on {n['copies']} copies of each bag "
+          f"recorded from the nominal model itself (time step x {', '.join(f'{f:g}' for f in n['step_factors'])}, "
+          f"re-quantised encoders, fresh sensor noise), F test at level {n['level']:g} with Bonferroni over "
+          f"each step's candidates; {n['simulations']} simulations, {wall:.0f} s)")
+
+
 def ranking_figure(res):
     from matplotlib.figure import Figure
     rk = res["ranking"]
     fig = Figure(figsize=(8, 0.4 * max(3, len(rk)) + 1))
     ax = fig.subplots()
     names = [e["effect"] for e in rk][::-1]
-    vals = [100 * e["improvement"] for e in rk][::-1]
+    vals = [max(float(e["F"]), 1e-3) if np.isfinite(e["F"]) else 1e6 for e in rk][::-1]
     cols = ["tab:green" if e["significant"] else "0.6" for e in rk][::-1]
     ax.barh(names, vals, color=cols)
-    ax.axvline(100 * res["threshold"]["improvement"], color="k", ls=":", lw=1)
-    ax.set_xlabel("share of the baseline error removed on the effect's metric (%)")
-    ax.set_title("effects ranked (green: significant)")
+    ax.set_xscale("log")
+    ax.axvline(1.0, color="k", ls=":", lw=1)
+    ax.set_xlabel("fitted gain / mean gain on the nominal model's own copies (1: what noise gives)")
+    ax.set_title("effects ranked (green: kept by the stepwise search, significant against the null)")
     fig.tight_layout()
     return fig
 
@@ -68,8 +104,7 @@ def write_diagnosis_report(out_dir: Path, res: dict, cases) -> Path:
              "<tr><th>rank</th><th>effect</th><th>metric</th><th>improvement</th><th>significant</th>"
              "<th>fitted (95 % CI)</th><th>evidence</th></tr>"]
     for i, e in enumerate(res["ranking"], 1):
-        ps = "<br>".join(f"{html.escape(k)} = {v:.4g} [{e['ci'][k][0]:.3g}, {e['ci'][k][1]:.3g}]"
-                         for k, v in e["params"].items())
+        ps = html.escape(_ps(e))
         parts.append(f"<tr><td>{i}</td><td>{e['effect']}</td><td>{e['metric']}</td>"
                      f"<td>{100 * e['improvement']:.0f} %</td><td>{'yes' if e['significant'] else 'no'}</td>"
                      f"<td>{ps}</td><td>{html.escape(e['evidence'])}</td></tr>")

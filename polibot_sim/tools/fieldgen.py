@@ -83,6 +83,11 @@ RUNS = {
     "slip_ramp": Run("slip_ramp", "slope", [
         Segment("stop", 1.0), Segment("straight", 4.0, 0.5), Segment("stop", 1.0),
         Segment("straight", 4.0, -0.5), Segment("stop", 1.0)], "asphalt", terrain_params={"grade_deg": 10.0}),
+    # pivots at two speeds, each way, then a short straight: the speed dependence of the turning resistance
+    "pivot_speeds": Run("pivot_speeds", "flat", [
+        Segment("stop", 1.0), Segment("pivot", math.pi / 2, 0.25), Segment("stop", 0.5),
+        Segment("pivot", -math.pi / 2, 0.6), Segment("stop", 0.5), Segment("straight", 2.0, 0.5),
+        Segment("stop", 1.0)], "asphalt"),
     "bump_0.25": Run("bump_0.25", "bump", [Segment("stop", 1.0), Segment("straight", 3.0, 0.25),
                                            Segment("stop", 1.0)], "rough"),
 }
@@ -235,7 +240,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-noise", action="store_true")
     p.add_argument("--seed", type=int, default=1)
     a = p.parse_args(argv)
-    for name in a.run or [r for r in RUNS if r not in ("diag_loop", "slip_ramp", "shuttle")]:
+    for name in a.run or [r for r in RUNS if r not in ("diag_loop", "slip_ramp", "shuttle", "pivot_speeds")]:
         run = RUNS[name]
         path = generate(run, Path(a.out), effects=[] if a.no_effects else None, noise=not a.no_noise, seed=a.seed)
         size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())

@@ -222,6 +222,10 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
                 # diagnosis compares torque on smooth ground only (the paper's Fig. 11 is on asphalt): over
                 # strips and bumps the drain is dominated by impacts the twin does not reproduce sample by sample
                 v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
+                # the same on a sample set fixed by the measurement alone (0 where the model's estimate is
+                # undefined), so that residuals of two models line up sample by sample (the diagnosis' null)
+                on_m = (ph_b == "straight") & np.isfinite(T_est)
+                v.residuals["torque_err_fixed"] = np.nan_to_num((T_est - T_sim)[on_m])
         v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
     # vertical acceleration where the run is about it (strips, bump)
     if terr in ("strips", "bump"):

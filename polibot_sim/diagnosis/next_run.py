@@ -1,0 +1,63 @@
+"""The next run to drive when two effects explain the bags equally well.
+
+Both fitted explanations are driven through every candidate manoeuvre of the field generator
+(:data:`CANDIDATE_RUNS`, noise-free): the run is recorded as the robot would be with explanation A, then
+validated with the model plus explanation B.  The residual, in the diagnosis' units (GNSS and heading
+noise scales), says how far apart the two would look on that run; the run where they differ most is
+recommended.
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..bags import read_field_bag
+from ..tools.fieldgen import RUNS, generate
+from ..validation.validate import validate_data
+from . import stepwise as S
+
+# candidate manoeuvres (polibot_sim.tools.fieldgen.RUNS) and the terrain the model is told each is on
+CANDIDATE_RUNS = {"diag_loop": None, "shuttle": None, "slip_ramp": "slope", "pivot_speeds": None}
+
+
+def _gen(args):
+    run, out, effects = args
+    return generate(RUNS[run], Path(out), effects=effects, noise=False, seed=0)
+
+
+def _split(search, names, theta) -> dict:
+    effs = search.effects_at(names, theta)
+    return {e.name: e for e in effs}
+
+
+def recommend(search, st) -> dict:
+    """The run that best separates the last confounded pair (see the module doc)."""
+    a_name, b_name, cand_b = st["confounded"][-1]
+    a = _split(search, st["kept"][:st["kept"].index(a_name) + 1],
+               st["theta"][:sum(len(search.cat[n].params) for n in st["kept"][:st["kept"].index(a_name) + 1])])
+    a = a[a_name]
+    kept_before = st["kept"][:st["kept"].index(a_name)]
+    b = _split(search, kept_before + [b_name], cand_b["fit"][0])[b_name]
+    with tempfile.TemporaryDirectory(prefix="polibot_next_run_") as tmp:
+        jobs = [(run, str(Path(tmp) / run), [a]) for run in CANDIDATE_RUNS]
+        paths = list(search.ex.map(_gen, jobs)) if search.ex is not None else [_gen(j) for j in jobs]
+        fds = [read_field_bag(p) for p in paths]
+        sims = search._map([("sim", (fd, search.cfg, search.base + [b], CANDIDATE_RUNS[run], run))
+                            for fd, run in zip(fds, CANDIDATE_RUNS)])
+        rows = []
+        for fd, run, tr in zip(fds, CANDIDATE_RUNS, sims):
+            v = validate_data(fd, search.cfg, search.base + [b], name=run, terrain=CANDIDATE_RUNS[run], sim=tr)
+            blk = S.blocks_of(v, search.sig)
+            r = S.vec([blk], tuple(k for k in blk if k in ("world_pos", "world_head", "seg_pos", "seg_head")))
+            rows.append({"run": run, "separation_sigma": float(np.sqrt(np.mean(r * r))) if len(r) else 0.0,
+                         "duration_s": float(v.metrics["duration_s"])})
+    best = max(rows, key=lambda x: (x["separation_sigma"], -x["duration_s"]))
+    base = [x for x in rows if x["run"] in (c.name for c in search.cases)]
+    return {"effects": [a_name, b_name], "explanations": [a.as_dict(), b.as_dict()], "run": best["run"],
+            "candidates": rows,
+            "text": f"{a_name} and {b_name} explain these bags equally well; drive '{best['run']}' next "
+                    f"(python -m polibot_sim.tools.fieldgen OUT --run {best['run']} shows it): there the two "
+                    f"explanations differ by {best['separation_sigma']:.1f} noise sigmas per sample"
+                    + (f", against {base[0]['separation_sigma']:.1f} on '{base[0]['run']}'" if base else "")}

@@ -1,0 +1,170 @@
+"""The stepwise search's machinery: simulations in a process pool, the sensitivities, the null copies and
+the joint refits (the statistics are in :mod:`polibot_sim.diagnosis.stepwise`)."""
+from __future__ import annotations
+
+import copy
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+import numpy as np
+
+from ..effects import catalog
+from ..validation.replay_sim import SimTrace, model_readings, simulate_bag
+from ..validation.validate import validate_data
+from . import stepwise as S
+from .null import null_copy
+
+SENS_STEP = 0.02  # the sensitivity's finite-difference step, as a fraction of the parameter's range
+
+
+def _job(job):
+    kind, args = job
+    if kind == "null":
+        return null_copy(args)
+    fd, cfg, effects, terrain, name = args
+    return simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
+
+
+def with_measurement(trace: SimTrace, effs) -> SimTrace:
+    t = copy.copy(trace)
+    t.gps, t.yaw = model_readings(effs, trace.t, trace.gps, trace.yaw)
+    return t
+
+
+class Search:
+    """Evaluations of effect sets on the cases, shared by the steps: the baseline, the null copies' blocks
+    and every parameter's sensitivity column."""
+
+    def __init__(self, cases, cfg, base_effects, names, sig, workers: int = 2, copies: int = 6, seed: int = 0):
+        self.cases, self.cfg, self.base, self.sig = cases, cfg, list(base_effects), sig
+        self.cat = catalog()
+        self.names = list(names)
+        self.ex = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+        self.n_sim = 0
+        self.traces = self._map([("sim", (c.fd, cfg, self.base, c.terrain, c.name)) for c in cases])
+        self.base_vals = [self._validate(i, self.base, tr) for i, tr in enumerate(self.traces)]
+        self.base_blocks = [S.blocks_of(v, sig) for v in self.base_vals]
+        self.layout = [(n, j) for n in self.names for j in range(len(self.cat[n].params))]
+        self._columns_and_null(copies, seed)
+
+    def close(self):
+        if self.ex is not None:
+            self.ex.shutdown()
+
+    def _map(self, jobs):
+        self.n_sim += len(jobs)
+        return list(self.ex.map(_job, jobs)) if self.ex is not None and jobs else [_job(j) for j in jobs]
+
+    def _validate(self, i, effs, trace):
+        c = self.cases[i]
+        return validate_data(c.fd, self.cfg, effs, name=c.name, terrain=c.terrain, sim=trace)
+
+    def effects_at(self, names, theta) -> list:
+        out, k = [], 0
+        for n in names:
+            cls = self.cat[n]
+            vals = {p.name: float(np.clip(theta[k + j], p.lo, p.hi)) for j, p in enumerate(cls.params)}
+            k += len(cls.params)
+            out.append(cls(**vals))
+        return out
+
+    def _sim_jobs(self, effs):
+        """The jobs that simulate *effs* on every case (none when they change only what sensors read)."""
+        if not any(e.kind == "physical" and not e.is_off for e in effs):
+            return []
+        return [("sim", (c.fd, self.cfg, self.base + list(effs), c.terrain, c.name)) for c in self.cases]
+
+    def _finish(self, effs, traces):
+        if not traces:
+            traces = [with_measurement(tr, effs) for tr in self.traces]
+        vals = [self._validate(i, self.base + list(effs), tr) for i, tr in enumerate(traces)]
+        return vals, [S.blocks_of(v, self.sig) for v in vals]
+
+    def evaluate_many(self, sets) -> list:
+        """(validations, blocks) for each list of effects in *sets*, their simulations in one pool map."""
+        jobs = [self._sim_jobs(e) for e in sets]
+        flat = self._map([j for js in jobs for j in js])
+        out, k = [], 0
+        for effs, js in zip(sets, jobs):
+            out.append(self._finish(effs, flat[k:k + len(js)]))
+            k += len(js)
+        return out
+
+    def _probe(self, n, j):
+        """The effect *n* at off with parameter *j* moved by the finite-difference step, and that step."""
+        p = self.cat[n].params[j]
+        h = SENS_STEP * (p.hi - p.lo)
+        if p.off + h > p.hi:
+            h = -h
+        vals = {q.name: q.off for q in self.cat[n].params}
+        vals[p.name] = p.off + h
+        return self.cat[n](**vals), h
+
+    def _columns_and_null(self, copies, seed):
+        probes = [self._probe(n, j) for n, j in self.layout]
+        null_jobs = [("null", (c.fd, self.cfg, self.base, c.terrain, c.name, b, seed))
+                     for b in range(copies) for c in self.cases]
+        sim_sets = [[e] for e, _ in probes]
+        sim_jobs = [self._sim_jobs(s) for s in sim_sets]
+        flat = self._map(null_jobs + [j for js in sim_jobs for j in js])
+        nc = len(self.cases)
+        self.null_blocks = []
+        for b in range(copies):
+            bags = flat[b * nc:(b + 1) * nc]
+            self.null_blocks.append([S.blocks_of(validate_data(fd, self.cfg, self.base, name=c.name, terrain=c.terrain,
+                                                               sim=tr), self.sig)
+                                     for fd, c, tr in zip(bags, self.cases, self.traces)])
+        k = len(null_jobs)
+        self.columns = {}
+        for (key, (eff, h)), js in zip(zip(self.layout, probes), sim_jobs):
+            _, blocks = self._finish([eff], flat[k:k + len(js)])
+            k += len(js)
+            self.columns[key] = [{b: (blk[b] - base[b]) / h for b in blk if b in base and len(blk[b]) == len(base[b])}
+                                 for blk, base in zip(blocks, self.base_blocks)]
+
+    # ----------------------------------------------------------------------------------- linear algebra
+    def X(self, names, blocks) -> np.ndarray:
+        cols = [S.vec(self.columns[(n, j)], blocks) for n in names for j in range(len(self.cat[n].params))]
+        return np.stack(cols, axis=1) if cols else np.zeros((len(S.vec(self.base_blocks, blocks)), 0))
+
+    def null_vecs(self, blocks) -> list[np.ndarray]:
+        return [S.vec(nb, blocks) for nb in self.null_blocks]
+
+    def refit(self, names, theta0, cur_blocks, blocks):
+        """Joint Gauss-Newton refit of the effects *names* on *blocks*, from theta0; returns
+        (theta, validations, blocks per case, cost, n_eval)."""
+        cls = [self.cat[n] for n in names]
+        lo = np.array([p.lo for c in cls for p in c.params])
+        hi = np.array([p.hi for c in cls for p in c.params])
+        seen = {}
+
+        def evaluate(th):
+            vals, blk = self.evaluate_many([self.effects_at(names, th)])[0]
+            seen[tuple(th)] = (vals, blk)
+            return S.vec(blk, blocks)
+
+        th, r, cost, n_eval, J = S.gauss_newton(evaluate, theta0, self.X(names, blocks), lo, hi,
+                                                r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None)
+        vals, blk = seen.get(tuple(th), (None, cur_blocks))
+        return th, vals, blk, cost, n_eval, J
+
+    def refit_many(self, jobs):
+        """Several refits at once, in threads over the shared process pool."""
+        with ThreadPoolExecutor(max_workers=max(1, len(jobs))) as tp:
+            return list(tp.map(lambda a: self.refit(*a), jobs))
+
+    def jacobian_at(self, names, theta, blocks):
+        """Finite-difference columns at theta (for the intervals): one evaluation per parameter."""
+        cls = [self.cat[n] for n in names]
+        ps = [p for c in cls for p in c.params]
+        sets, hs = [], []
+        for j, p in enumerate(ps):
+            h = SENS_STEP * (p.hi - p.lo)
+            th = np.array(theta, float)
+            if th[j] + h > p.hi:
+                h = -h
+            th[j] += h
+            sets.append(self.effects_at(names, th))
+            hs.append(h)
+        res = self.evaluate_many(sets + [self.effects_at(names, theta)])
+        r0 = S.vec(res[-1][1], blocks)
+        return np.stack([(S.vec(b, blocks) - r0) / h for (_, b), h in zip(res[:-1], hs)], axis=1), res[-1]

@@ -1,0 +1,185 @@
+"""Forward-stepwise diagnosis against a calibrated null (issue 12).
+
+Residuals come in blocks (:func:`blocks_of`): position and heading in the world frame (the accumulated
+errors) and in the segment frame (within each manoeuvre segment), attitude, the Eq. (11) torque and the
+vertical-acceleration RMS, each divided by its scale.  An effect is judged on the blocks it drives.
+
+* **Sensitivities.**  Each parameter's column ``g = (r(off + h) - r(off)) / h`` (one simulation for a
+  physical effect, none for a measurement effect).  On the shear track the residual is a smooth function
+  of the parameters, so these are derivatives, not noise.
+* **The null.**  Residual copies ``eps_b`` of the nominal model against bags of itself
+  (:mod:`polibot_sim.diagnosis.null`).  The improvement a fit gains on data the effect is absent from is,
+  to first order, the squared projection of the residual on the effect's columns (with the effects already
+  kept: their columns are projected out first).  For Gaussian residuals, however correlated in time, that
+  is ``s chi2_k``; the ratio of the observed improvement to the mean of the B copies' then follows
+  ``F(k, k B)``.  An effect is significant when that p-value is below ``ALPHA`` divided by the number of
+  candidates at the step (Bonferroni).
+* **Stepwise.**  At each step every remaining effect's improvement is predicted from the current residual
+  and the columns; the best two are refitted jointly with the effects already kept (Gauss-Newton with the
+  columns as its Jacobian and Broyden's update), and the better is kept if its *fitted* improvement beats
+  the null.  The search stops when none does, or at ``max_effects``.
+* **Intervals.**  The fitted parameters' sampling error is the linearised estimator applied to the null
+  copies, ``(J^T J)^-1 J^T eps_b``; the 95 % interval is the estimate +- t(0.975, B) times its RMS.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+ALPHA = 0.05  # family-wise level of each step's test (Bonferroni over the candidates)
+BLOCKS = ("world_pos", "world_head", "seg_pos", "seg_head", "attitude", "torque", "vacc")
+
+
+def blocks_of(v, sig) -> dict[str, np.ndarray]:
+    """The validation's residual blocks, each divided by its scale in *sig* (a dict: p, psi, att, T, a)."""
+    r = v.residuals
+    b = {"world_pos": np.concatenate([r["dx"], r["dy"]]) / sig["p"],
+         "world_head": np.radians(r["head_err_deg"]) / sig["psi"],
+         "seg_pos": np.concatenate([r["seg_fwd"], r["seg_lat"]]) / sig["p"],
+         "seg_head": np.radians(r["seg_head_deg"]) / sig["psi"]}
+    if "att_err_deg" in r:
+        b["attitude"] = np.asarray(r["att_err_deg"], float).ravel() / sig["att"]
+    if "torque_err_fixed" in r:
+        b["torque"] = np.asarray(r["torque_err_fixed"], float) / sig["T"]
+    if "vertical_acc_rms_sim" in v.metrics:
+        b["vacc"] = np.array([v.metrics["vertical_acc_rms_sim"] - v.metrics["vertical_acc_rms_mea"]]) / sig["a"]
+    return b
+
+
+PHYSICAL_BLOCKS = ("seg_pos", "seg_head", "attitude", "torque", "vacc")
+
+
+def effect_blocks(cls) -> tuple[str, ...]:
+    """The blocks an effect is judged on.  A physical effect changes the motion, so every signal of the motion:
+    position and heading within each segment, attitude, torque and vertical acceleration (an effect that is
+    really missing explains every signal it touches; the null is computed on the same blocks, so more blocks
+    cost no false discoveries).  A measurement effect: the metrics it drives, in its frame."""
+    if cls.kind == "physical":
+        return PHYSICAL_BLOCKS
+    drives = set(getattr(cls, "fit_on", ()) or (cls.metric,))
+    frame = "world" if getattr(cls, "fit_frame", "segment") == "world" else "seg"
+    out = []
+    if drives & {"E", "E_p"}:
+        out.append(f"{frame}_pos")
+    if "E_psi" in drives:
+        out.append(f"{frame}_head")
+    out += [{"attitude": "attitude", "torque": "torque", "vertical_acceleration": "vacc"}[m]
+            for m in ("attitude", "torque", "vertical_acceleration") if m in drives]
+    return tuple(out)
+
+
+def vec(blocks_per_case: list[dict], names) -> np.ndarray:
+    """One vector: the named blocks of every case (absent blocks are left out)."""
+    parts = [b[n] for b in blocks_per_case for n in sorted(names) if n in b]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _proj_sq(X: np.ndarray, y: np.ndarray) -> float:
+    """||P_X y||^2: the squared length of y's projection on the columns of X (0 for no columns)."""
+    if X.shape[1] == 0:
+        return 0.0
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    p = X @ coef
+    return float(p @ p)
+
+
+def gain(X_kept: np.ndarray, X_new: np.ndarray, y: np.ndarray) -> float:
+    """The cost (0.5 r.r) a linear fit of the new columns removes from y beyond the kept columns."""
+    return 0.5 * (_proj_sq(np.hstack([X_kept, X_new]), y) - _proj_sq(X_kept, y))
+
+
+def p_value(delta_obs: float, null_gains: np.ndarray, k: int) -> tuple[float, float]:
+    """(F, p): the observed improvement over the copies' mean, against F(k, k B)."""
+    B = len(null_gains)
+    m = float(np.mean(null_gains)) if B else float("nan")
+    if not (B and m > 0):
+        return float("inf"), 0.0 if delta_obs > 0 else 1.0
+    F = (delta_obs / m)
+    return float(F), float(stats.f.sf(F, k, k * B))
+
+
+def intervals(J: np.ndarray, theta: np.ndarray, null_vecs: list[np.ndarray], level: float = 0.95):
+    """(lo, hi, se) per parameter: the linearised estimator's spread over the null copies, t-scaled."""
+    B = len(null_vecs)
+    if B == 0 or J.shape[1] == 0:
+        inf = np.full(len(theta), np.inf)
+        return theta - inf, theta + inf, inf
+    d = np.array([np.linalg.lstsq(J, e, rcond=None)[0] for e in null_vecs])  # (B, n)
+    se = np.sqrt(np.mean(d ** 2, axis=0))  # about 0: the estimator is unbiased to first order
+    t = float(stats.t.ppf(0.5 + level / 2, B))
+    return theta - t * se, theta + t * se, se
+
+
+def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: float = 2e-3):
+    """Bounded Gauss-Newton on 0.5 |r(theta)|^2 with J0 as the first Jacobian and Broyden's rank-one update.
+    *evaluate* maps theta to r.  Returns (theta, r, cost, n_eval, J)."""
+    th = np.array(theta0, float)
+    J = np.array(J0, float)
+    r = evaluate(th) if r0 is None else r0
+    n_eval = 0 if r0 is not None else 1
+    c = 0.5 * float(r @ r)
+    for _ in range(iters):
+        step = -np.linalg.lstsq(J, r, rcond=None)[0]
+        for _half in range(3):
+            th_new = np.clip(th + step, lo, hi)
+            d = th_new - th
+            if not np.any(d):
+                return th, r, c, n_eval, J
+            r_new = evaluate(th_new)
+            n_eval += 1
+            J = J + np.outer((r_new - r) - J @ d, d) / float(d @ d)
+            c_new = 0.5 * float(r_new @ r_new)
+            if c_new < c:
+                break
+            step = 0.5 * step
+        else:
+            return th, r, c, n_eval, J
+        done = (c - c_new) < rtol * c
+        th, r, c = th_new, r_new, c_new
+        if done:
+            break
+    return th, r, c, n_eval, J
+
+
+def confidence_text(p: float) -> str:
+    return "p < 1e-6" if p < 1e-6 else f"p = {p:.2g}"
+
+
+def bonferroni(n_candidates: int) -> float:
+    return ALPHA / max(1, n_candidates)
+
+
+def sigma_text(x: float) -> str:
+    return "inf" if not math.isfinite(x) else f"{x:.1f}"
+
+
+def wald(J: np.ndarray, theta: np.ndarray, off: np.ndarray, idx: list[int], null_vecs: list[np.ndarray]):
+    """The cost a linear model gains from parameters *idx* leaving "off" given the others (the Wald
+    statistic in cost units), and the same for the linearised estimator on each null copy."""
+    C = np.linalg.pinv(J.T @ J)
+    Ci = np.linalg.pinv(C[np.ix_(idx, idx)])
+    d = (theta - off)[idx]
+    obs = 0.5 * float(d @ Ci @ d)
+    null = []
+    for e in null_vecs:
+        x = np.linalg.lstsq(J, e, rcond=None)[0][idx]
+        null.append(0.5 * float(x @ Ci @ x))
+    return obs, np.array(null)
+
+
+def bounded_gain(X_kept: np.ndarray, X_new: np.ndarray, y: np.ndarray, params) -> tuple[float, dict]:
+    """The linear prediction of a new effect's fit within its parameters' bounds: (gain, parameters).  The
+    kept columns are projected out; the unconstrained optimum is clipped to the box."""
+    if len(y) == 0:
+        return 0.0, {q.name: q.off for q in params}
+    if X_kept.shape[1]:
+        Q, _ = np.linalg.qr(X_kept)
+        y_p, X_p = y - Q @ (Q.T @ y), X_new - Q @ (Q.T @ X_new)
+    else:
+        y_p, X_p = y, X_new
+    beta = np.linalg.lstsq(X_p, y_p, rcond=None)[0]  # y ~ X beta, i.e. theta - off = -beta
+    dev = np.array([float(np.clip(q.off - b, q.lo, q.hi)) - q.off for q, b in zip(params, beta)])
+    r = y_p + X_p @ dev
+    return 0.5 * float(y_p @ y_p - r @ r), {q.name: q.off + float(d) for q, d in zip(params, dev)}
