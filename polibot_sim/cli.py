@@ -194,7 +194,7 @@ def cmd_static(args) -> int:
 
 
 def cmd_model(args) -> int:
-    from .model.builder import build_model, build_xml, static_setup
+    from .model.builder import build_model, model_xml, static_setup
     from .terrain import make_terrain
 
     cfg = _load_cfg(args.config)
@@ -210,7 +210,7 @@ def cmd_model(args) -> int:
     print("contact mapping (Eq. 9-10 -> MuJoCo): "
           + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in cm.items()))
     if args.xml:
-        xml = build_xml(cfg, terrain, args.suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"])
+        xml = model_xml(cfg, terrain, args.suspension)  # the MJCF of the model above (MjSpec.to_xml)
         from .scenarios.report import write_text_atomic
         write_text_atomic(Path(args.xml), xml)
         print(f"wrote {args.xml}")

@@ -30,10 +30,10 @@ def test_cog_from_virtual_static_tests_matches_table_II(static):
 
 
 def test_inertia_matches_table_III(static):
-    # The hull's inertia is solved from the part list at the design pose so that the robot has Table III's;
-    # this measures the built model at rest, so what is left is the settled pose and whatever the builder
-    # writes differently from the part list (measured today: 0.9, 0.3, 0.5 %), plus the table's rounding
-    # (0.05 in 6.3 is 0.8 %). 1.5 % holds that; a lost body or a wrong part moves an axis by more.
+    # The hull's inertia is solved from the part list at the design pose, where the built model has Table III's
+    # to round-off (test_templates); this measures it at rest, where the suspension has turned the arms by up to
+    # 0.2 rad and carried their wheels and pads with them (about 1 % on Ixx), plus the table's rounding (0.05 in
+    # 6.3 is 0.8 %). 1.5 % holds that; a lost body or a wrong part moves an axis by more.
     for got, ref in zip(np.diag(static.inertia), (8.1, 6.3, 10.1)):
         assert abs(got - ref) / ref < 0.015, (got, ref)
 
