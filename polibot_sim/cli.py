@@ -123,6 +123,22 @@ def _load_cfg(path):
     return load_config(path)
 
 
+def _skid_section(cfg, out, no_plots: bool) -> list[str]:
+    """Steady skid steering, straight to pivot at two speeds, twin vs theory (issue 10): table (+ PNG)."""
+    from .physics.track import track_model
+    from .scenarios.report import plot_skid, skid_table
+    from .scenarios.skid import skid_sweep
+    if track_model(cfg) != "janosi":
+        return []
+    rows = skid_sweep(cfg)
+    table = skid_table(rows)
+    print("\n" + table, flush=True)
+    parts = [table]
+    if out is not None and not no_plots:
+        parts.append(f"\n![skid steering]({plot_skid(rows, out / 'skid_steering.png').name})\n")
+    return parts
+
+
 def cmd_scenario(args) -> int:
     from .scenarios.report import plot_scenario, scenario_table, write_json, write_text_atomic
     from .scenarios.runner import CHALLENGING, SCENARIOS, get_scenario, run_scenario
@@ -170,6 +186,7 @@ def cmd_scenario(args) -> int:
             ratio.append(f"| {n} | {r:.2f} | {pr:.2f} |")
         print("\n".join(ratio))
         sections.append("\n".join(ratio))
+        sections += _skid_section(cfg, out, args.no_plots)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         summary = out / "summary.md"

@@ -13,7 +13,7 @@ import pytest
 
 from polibot_sim.config import load_config
 from polibot_sim.physics.core import Twin
-from polibot_sim.physics.skid_theory import Law, TrackRow, steady_turn
+from polibot_sim.scenarios.skid import steady_run
 
 CFG = load_config()
 CFG.set("track_ground.model", 1, source="test: the shear law (issue 10)")
@@ -26,43 +26,8 @@ def _twin(cfg=CFG):
     return tw
 
 
-def _hull_frame(tw, P):
-    R = tw.data.xmat[tw.info.hull_body].reshape(3, 3)
-    return (P - tw.data.xpos[tw.info.hull_body]) @ R, R
-
-
 def _steady(Vl, Vr, T=6.0, avg=1.5):
-    """Drive at belt speeds (Vl, Vr) for T s; mean yaw rate, hull-frame velocity, turning moment, loads over the
-    last *avg* s; per-geom loads and hull height over the whole drive."""
-    tw = _twin()
-    sh = tw.shear
-    rest = np.bincount(sh.pt_geom, sh.load, sh.n_geom)
-    tw.set_sprocket_speed(Vl / tw.r_s, Vr / tw.r_s)
-    xg = CFG["inertia.cog"][0]
-    n_all, n_avg = int(round(T / tw.control_period)), int(round(avg / tw.control_period))
-    N = P = v = 0.0
-    wz = m_lat = 0.0
-    z, geom_load = [], []
-    for k in range(n_all):
-        tw.step()
-        z.append(tw.base_pose()[0][2])
-        geom_load.append(np.bincount(sh.pt_geom, sh.load, sh.n_geom))
-        if k >= n_all - n_avg:
-            Ph, R = _hull_frame(tw, sh.ground_points())
-            Fh = sh.force @ R
-            N, P = N + sh.load / n_avg, P + Ph / n_avg
-            wz += tw.sensor("base_angvel")[2] / n_avg
-            v = v + R.T @ tw.sensor("base_linvel") / n_avg
-            m_lat += float(((Ph[:, 0] - xg) * Fh[:, 1]).sum()) / n_avg
-    ds = sh.cell_lengths()
-    rows = tuple(TrackRow(P[sh.pt_side == s, 0], P[sh.pt_side == s, 1], N[sh.pt_side == s], ds[sh.pt_side == s])
-                 for s in (0, 1))
-    p = sh.p
-    law = Law(p["K"], p["mu_s"], p["mu_d"], p["v_s"], p["v_d"], p["N_r"])
-    cog = CFG["inertia.cog"]
-    theory = steady_turn(rows, (Vl, Vr), CFG["inertia.mass"], (cog[0], cog[1]), law)
-    return dict(yaw_rate=wz, v=v, m_lat=m_lat, z=np.array(z), geom_load=np.array(geom_load), rest=rest,
-                theory=theory)
+    return steady_run(Vl, Vr, CFG, T=T, avg=avg)
 
 
 def test_c_build_and_numpy_reference_give_the_same_run():

@@ -133,3 +133,52 @@ def static_table(res) -> str:
             f"| Izz (kg m^2) | {I['Izz']:.2f} | - | 10.1 |",
             f"| Ixz (kg m^2) | {I['Ixz']:.3f} | - | - |"]
     return "\n".join(rows)
+
+
+def skid_table(rows: list[dict]) -> str:
+    """Markdown table of the steady skid-steering sweep (scenarios.skid.skid_sweep), twin beside theory."""
+    lines = ["### Steady skid steering on flat ground: twin vs Wong-Chiang firm-ground theory (same K, mu)", "",
+             "| outer speed (m/s) | inner/outer ratio | yaw rate twin (deg/s) | theory | radius twin (m) | theory |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        rad = ("-", "-") if r["ratio"] < 0 else (_fmt(r["radius"]), _fmt(r["radius_theory"]))
+        lines.append(f"| {r['speed']:g} | {r['ratio']:g} | {np.degrees(r['yaw_rate']):.2f} | "
+                     f"{np.degrees(r['yaw_rate_theory']):.2f} | {rad[0]} | {rad[1]} |")
+    lines += ["", "radius: speed of the CoG / yaw rate, finite ratios only (a pivot turns about a drifting point); "
+              "inf: straight"]
+    return "\n".join(lines)
+
+
+def plot_skid(rows: list[dict], path: Path) -> Path:
+    """PNG: yaw rate and turning radius against the sprocket speed ratio, twin (markers) vs theory (lines)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    for V, c in zip(sorted({r["speed"] for r in rows}), ("tab:blue", "tab:red", "tab:green")):
+        rr = sorted((r for r in rows if r["speed"] == V), key=lambda r: r["ratio"])
+        q = np.array([r["ratio"] for r in rr])
+        a1.plot(q, np.degrees([r["yaw_rate_theory"] for r in rr]), "-", color=c, label=f"theory, {V:g} m/s")
+        a1.plot(q, np.degrees([r["yaw_rate"] for r in rr]), "o", color=c, mfc="none", label=f"twin, {V:g} m/s")
+        fin = [r for r in rr if 0 <= r["ratio"] < 1]
+        qf = [r["ratio"] for r in fin]
+        a2.semilogy(qf, [r["radius_theory"] for r in fin], "-", color=c, label=f"theory, {V:g} m/s")
+        a2.semilogy(qf, [r["radius"] for r in fin], "o", color=c, mfc="none", label=f"twin, {V:g} m/s")
+    a1.set_xlabel("inner / outer sprocket speed (1 straight, -1 pivot)")
+    a1.set_ylabel("yaw rate (deg/s)")
+    a2.set_xlabel("inner / outer sprocket speed")
+    a2.set_ylabel("turning radius at the CoG (m)")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+        ax.invert_xaxis()
+        ax.legend(fontsize=8)
+    fig.suptitle("Steady skid steering on flat ground: twin vs firm-ground theory (Wong-Chiang, same K and mu)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
