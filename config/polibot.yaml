@@ -80,6 +80,7 @@ contact:
   mu_dynamic: {value: 0.7, unit: "-", source: "paper 3.2.1"}
   v_stiction: {value: 0.1, unit: m/s, source: "paper 3.2.1: stiction transition velocity"}
   v_friction: {value: 0.5, unit: m/s, source: "paper 3.2.1: friction transition velocity"}
+  accel_bandwidth_ratio: {value: 0.5, unit: "-", source: "assumed (one octave below the mode): the scenario metrics low-pass accelerations at this fraction of the normal contact's mode frequency 1/(2 pi d_width timeconst dampratio) = 33.5 Hz -> 16.8 Hz, 48 dB down at the mode (an artefact of the clamped timeconst; the paper's Eq. (9) is ~20x stiffer) and under the 50 Hz Nyquist of the 100 Hz IMU; the paper states no IMU rate or filter (scenarios/runner.py)"}
 
 drive:
   motor_torque_constant: {value: 0.0605, unit: N m/A, source: "assumed: 24 V brushed DC motor class of 250-350 W"}

@@ -435,7 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--all", action="store_true", help="every scenario, both suspension states, one summary")
     s.add_argument("--suspension", choices=("locked", "unlocked", "both"), default="both")
     s.add_argument("--speed", type=_finite, default=None, help="override the scenario speed (m/s)")
-    s.add_argument("--cutoff", type=_cutoff, default=30.0, help="acceleration measurement bandwidth, Hz (0: raw)")
+    s.add_argument("--cutoff", type=_cutoff, default=None,
+                   help="acceleration measurement bandwidth, Hz (0: raw; default: half the contact mode, 16.8 Hz)")
     s.add_argument("--out", default=None, help="folder for PNG plots and summary.md")
     s.add_argument("--json", default=None, help="write the numbers as JSON")
     s.add_argument("--no-plots", action="store_true")

@@ -87,3 +87,87 @@ def test_ditch_and_step_dimensions():
     assert d["length_m"] < wheelbase(cfg)
     s = make_terrain("step").facts
     assert s["height_m"] == pytest.approx(2 * cfg["geometry.road_wheel_radius"])
+
+
+# ------------------------------------------------------------------ the paper's tables (issue 10)
+PAPER_FACTOR = 1.5  # the issue's bound on every absolute RMS of Tables V-VIII
+RATIO_TOL = 0.30  # the issue's bound on the unlocked/locked RMS ratio, relative to the paper's
+# Known misses, measured on this model (python -m polibot_sim scenario --all), each with its cause where found.
+# strict: a fix flips them to XPASS, which fails, so the list cannot go stale.
+_MISSES = {
+    ("bump", "BV", "locked"): "the locked hull climbs the 35 mm bump faster than the paper's (0.091 vs 0.051 m/s)",
+    ("bump", "AA", "unlocked"): "the middle-front pads hit the bump hard (15 mm penetration, 3.9 kN)",
+    ("bump", "ratio", None): "unlocked BA high for the same hit",
+    ("ditch", "VA", "locked"): "the twin's ditch excites less than the paper's segmented belt",
+    ("ditch", "VA", "unlocked"): "as locked",
+    ("ditch", "LA", "locked"): "as VA",
+    ("ditch", "LA", "unlocked"): "as VA",
+    ("ditch", "ratio", None): "the locked ditch's edge hits lie above the bandwidth (0.65 at 30 Hz)",
+    ("iso", "VA", "locked"): "a 0.1-4 cycles/m profile gives 0.06 m/s^2 by itself; the paper's 3.75 needs "
+                             "excitation the twin lacks (belt segments, shorter waves)",
+    ("iso", "VA", "unlocked"): "as locked",
+}
+
+
+def _table_cases():
+    from polibot_sim.scenarios.paper import PAPER
+    cases = []
+    for name in CHALLENGING:
+        for q in PAPER[name]["rms"]:
+            for col, state in enumerate(("locked", "unlocked")):
+                cases.append((name, q, state, PAPER[name]["rms"][q][col]))
+        cases.append((name, "ratio", None, paper_ratio(name, "BA" if name == "bump" else "VA")))
+    return [pytest.param(*c, id=f"{c[0]}-{c[1]}-{c[2]}", marks=[pytest.mark.xfail(strict=True, reason=_MISSES[c[:3]])]
+                         if c[:3] in _MISSES else []) for c in cases]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,q,state,paper", _table_cases())
+def test_rms_beside_the_papers_tables(results, name, q, state, paper):
+    """Every RMS of Tables V-VIII within a factor 1.5 of the paper's; each ratio within 30 %."""
+    if q == "ratio":
+        qq = "BA" if name == "bump" else "VA"
+        ours = results[(name, "unlocked")].rms[qq] / results[(name, "locked")].rms[qq]
+        assert abs(ours / paper - 1.0) <= RATIO_TOL, (ours, paper)
+    else:
+        ours = results[(name, state)].rms[q]
+        assert 1.0 / PAPER_FACTOR <= ours / paper <= PAPER_FACTOR, (ours, paper)
+
+
+@pytest.mark.slow
+def test_step_scenario_rms_converges_in_the_time_step_and_is_continuous_in_the_speed():
+    """Physics, not numerics, on the unlocked step (the suspension the paper studies).  Halving the step
+    (2.5 -> 1.25 ms) moves its RMS vertical acceleration by far less than the paper's own locked/unlocked
+    difference, and a 1e-6 relative change of the speed moves it continuously: by a small amount (the Coulomb
+    pads' chatter jumped it 2.2 % for 2e-6)."""
+    from polibot_sim.config import load_config
+    base = run_scenario("step", "unlocked")
+    cfg = load_config()
+    cfg.set("simulation.timestep", cfg["simulation.timestep"] / 2, source="test: half step")
+    half = run_scenario("step", "unlocked", cfg=cfg)
+    assert base.cutoff_hz == pytest.approx(half.cutoff_hz)  # the bandwidth does not follow the step
+    # TOL_DT: 5 %, a sixth of the paper's 32 % locked/unlocked difference this scenario is meant to show
+    assert half.rms["VA"] == pytest.approx(base.rms["VA"], rel=TOL_DT)
+    nudged = run_scenario("step", "unlocked", speed=0.5 * (1 + 1e-6))
+    # TOL_V: 1e-3 relative, a log-log sensitivity d ln RMS / d ln v of 1000 (a smooth response's is a few to
+    # tens: the window and the timing of the fall move with v) and 20x below the chatter's 2.2 % jump
+    assert nudged.rms["VA"] == pytest.approx(base.rms["VA"], rel=TOL_V)
+
+
+TOL_DT = 0.05
+TOL_V = 1e-3
+
+
+def test_measurement_bandwidth_is_below_the_contact_mode_and_does_not_follow_the_step():
+    import math
+
+    from polibot_sim.config import load_config
+    from polibot_sim.scenarios.runner import accel_cutoff
+    cfg = load_config()
+    f = accel_cutoff(cfg)
+    # MuJoCo's reference acceleration a = -b v - k x, k = 1/(d_width tc dr)^2: the mode at sqrt(k) / 2 pi
+    f_mode = 1.0 / (2 * math.pi * 0.95 * cfg["track_ground.contact_timeconst"])
+    assert f == pytest.approx(cfg["contact.accel_bandwidth_ratio"] * f_mode)
+    assert f < 0.5 / cfg["simulation.control_period"]  # below the 100 Hz IMU's Nyquist frequency
+    cfg.set("simulation.timestep", cfg["simulation.timestep"] / 2, source="test")
+    assert accel_cutoff(cfg) == pytest.approx(f)

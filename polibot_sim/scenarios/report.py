@@ -45,7 +45,8 @@ def scenario_table(results: dict[str, ScenarioResult]) -> str:
         pr = paper_ratio(sc.paper_key, q)
         lines += ["", f"RMS {QUANTITY_NAMES[q]} unlocked/locked: **{ours:.2f}** (paper {_fmt(pr)})"]
     r0 = any_r
-    lines += ["", f"event window {r0.window[0]:.2f}-{r0.window[1]:.2f} s; achieved speed "
+    lines += ["", f"event window {r0.window[0]:.2f}-{r0.window[1]:.2f} s; accelerations low-passed at "
+              f"{r0.cutoff_hz:.1f} Hz (0: raw); achieved speed "
               + ", ".join(f"{k} {v.achieved_speed:.3f} m/s" for k, v in results.items())
               + "; max ground penetration "
               + ", ".join(f"{k} {v.max_penetration * 1e3:.1f} mm" for k, v in results.items())]

@@ -16,11 +16,18 @@ RMS values are of the signal minus its mean over the window (accelerations
 have zero mean; for BV the mean is the climb rate).
 
 Accelerations are read through a measurement bandwidth: a zero-phase
-4th-order Butterworth low-pass at ``ACC_CUTOFF_HZ`` (assumed 30 Hz, an
-IMU-class bandwidth; the paper does not state its output step).  The
-physics runs at 400 Hz and rigid-ground impacts are near-impulsive, so
-peak-to-peak values depend on this choice; ``--cutoff 0`` reports the raw
-400 Hz signals.
+4th-order Butterworth low-pass (scipy ``sosfiltfilt``) at :func:`accel_cutoff`,
+``contact.accel_bandwidth_ratio`` (0.5) times the twin's normal-contact mode
+frequency 1 / (2 pi d_width timeconst dampratio) (33.5 Hz at the shear track's
+fixed 5 ms timeconst: 16.8 Hz).  Why: the paper states no IMU rate or filter; the
+twin's IMU publishes at 100 Hz (``simulation.control_period``), so no measured
+acceleration carries more than 50 Hz.  Above the cutoff the twin's signal is not
+the paper's physics: its contact mode is set by the clamped MuJoCo timeconst
+(the paper's Eq. (9) is about 20x stiffer), and about 75 % of the raw 400 Hz
+variance of the locked runs lies at 40-200 Hz, where a 2.5 ms step does not resolve a period in
+10 steps and the RMS moves with the step.  With the filter the attenuation at
+the contact mode is 48 dB and below 10 Hz (the hull's bounce and pitch) under
+0.2 dB.  ``--cutoff 0`` reports the raw 400 Hz signals, ``--cutoff F`` any F.
 """
 from __future__ import annotations
 
@@ -31,6 +38,7 @@ import numpy as np
 
 from ..config import RobotConfig, load_config
 from ..errors import ScenarioError
+from ..model.contact import map_contact
 from ..physics.core import Twin
 from ..terrain import make_terrain
 from ..terrain.terrains import FRONT_REACH
@@ -38,7 +46,14 @@ from .paper import PAPER, QUANTITY_NAMES
 
 REAR_REACH = 0.60  # base_link to the rear of the belt (m), for the event window
 SETTLE = 0.3  # s at zero speed before driving
-ACC_CUTOFF_HZ = 30.0
+
+
+def accel_cutoff(cfg: RobotConfig) -> float:
+    """The scenario metrics' acceleration bandwidth (Hz): contact.accel_bandwidth_ratio x the normal contact's
+    mode frequency 1 / (2 pi d_width timeconst dampratio) of MuJoCo's reference acceleration (module doc)."""
+    cm = map_contact(cfg, cfg["simulation.timestep"])
+    f_contact = 1.0 / (2.0 * math.pi * cm.solimp[1] * cm.timeconst * cm.dampratio)
+    return float(cfg["contact.accel_bandwidth_ratio"]) * f_contact
 
 
 def lowpass(x: np.ndarray, fs: float, fc: float) -> np.ndarray:
@@ -98,6 +113,7 @@ class ScenarioResult:
     finite: bool
     achieved_speed: float
     terrain_facts: dict
+    cutoff_hz: float = 0.0
     wall_time: float = 0.0
 
     def as_json(self) -> dict:
@@ -105,7 +121,7 @@ class ScenarioResult:
         col = 0 if self.suspension == "locked" else 1
         out = {"scenario": self.scenario.name, "suspension": self.suspension, "speed_m_s": self.scenario.speed,
                "achieved_speed_m_s": self.achieved_speed, "window_s": list(self.window),
-               "max_penetration_m": self.max_penetration, "stable": self.finite,
+               "max_penetration_m": self.max_penetration, "stable": self.finite, "accel_cutoff_hz": self.cutoff_hz,
                "p2p": {QUANTITY_NAMES[q]: v for q, v in self.p2p.items()},
                "rms": {QUANTITY_NAMES[q]: v for q, v in self.rms.items()},
                "terrain": self.terrain_facts}
@@ -145,8 +161,9 @@ def _event_window(terrain, x_base: np.ndarray, t: np.ndarray) -> tuple[float, fl
 
 def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | None = None,
                  speed: float | None = None, progress=None, terrain_params: dict | None = None,
-                 cutoff: float = ACC_CUTOFF_HZ) -> ScenarioResult:
-    """Run one scenario; *progress(fraction)* is called as it goes."""
+                 cutoff: float | None = None) -> ScenarioResult:
+    """Run one scenario; *progress(fraction)* is called as it goes; *cutoff* (Hz) the acceleration bandwidth
+    (None: :func:`accel_cutoff`, 0: raw)."""
     import time as _time
 
     sc = get_scenario(name)
@@ -215,6 +232,7 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
         "z": cols["cog_pos"][:, 2], "pitch": np.degrees(pitch), "x": cols["base_pos"][:, 0],
     }
     fs = 1.0 / tw.dt
+    cutoff = accel_cutoff(cfg) if cutoff is None else float(cutoff)
     for q in ("BA", "VA", "AA", "LA"):
         signals[q] = lowpass(signals[q], fs, cutoff)
     drive = t >= t0 + ramp
@@ -230,6 +248,6 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
     ach = float((xs[-1] - xs[0]) / (ts[-1] - ts[0])) if len(ts) > 2 else 0.0
     res = ScenarioResult(sc, suspension, t - t0, {k: np.asarray(v_) for k, v_ in signals.items()},
                          (lo - t0, hi - t0), p2p, rms, pen, finite and bool(np.isfinite(data).all()), ach,
-                         dict(terrain.facts))
+                         dict(terrain.facts), cutoff_hz=cutoff)
     res.wall_time = _time.perf_counter() - wall0
     return res
