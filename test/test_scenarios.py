@@ -171,3 +171,14 @@ def test_measurement_bandwidth_is_below_the_contact_mode_and_does_not_follow_the
     assert f < 0.5 / cfg["simulation.control_period"]  # below the 100 Hz IMU's Nyquist frequency
     cfg.set("simulation.timestep", cfg["simulation.timestep"] / 2, source="test")
     assert accel_cutoff(cfg) == pytest.approx(f)
+
+
+def test_skid_steering_plot_is_a_png(tmp_path):
+    from polibot_sim.scenarios.report import plot_skid, skid_table
+    rows = [{"speed": V, "ratio": q, "yaw_rate": w, "yaw_rate_theory": w * 1.01, "radius": R, "radius_theory": R}
+            for V in (0.25, 0.5) for q, w, R in ((1.0, 0.0, float("inf")), (0.5, 0.1 * V, 1.7), (0.0, 0.2 * V, 0.6),
+                                                 (-1.0, 0.4 * V, 0.0))]
+    p = plot_skid(rows, tmp_path / "skid.png")
+    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
+    table = skid_table(rows)
+    assert table.count("\n| 0.") == len(rows)  # one row per run
