@@ -131,6 +131,22 @@ def _load_cfg(path):
     return load_config(path)
 
 
+def _skid_section(cfg, out, no_plots: bool) -> list[str]:
+    """Steady skid steering, straight to pivot at two speeds, twin vs theory (issue 10): table (+ PNG)."""
+    from .physics.track import track_model
+    from .scenarios.report import plot_skid, skid_table
+    from .scenarios.skid import skid_sweep
+    if track_model(cfg) != "janosi":
+        return []
+    rows = skid_sweep(cfg)
+    table = skid_table(rows)
+    print("\n" + table, flush=True)
+    parts = [table]
+    if out is not None and not no_plots:
+        parts.append(f"\n![skid steering]({plot_skid(rows, out / 'skid_steering.png').name})\n")
+    return parts
+
+
 def cmd_scenario(args) -> int:
     from .scenarios.report import plot_scenario, scenario_table, write_json, write_text_atomic
     from .scenarios.runner import CHALLENGING, SCENARIOS, get_scenario, run_scenario
@@ -178,6 +194,7 @@ def cmd_scenario(args) -> int:
             ratio.append(f"| {n} | {r:.2f} | {pr:.2f} |")
         print("\n".join(ratio))
         sections.append("\n".join(ratio))
+        sections += _skid_section(cfg, out, args.no_plots)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         summary = out / "summary.md"
@@ -415,7 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--all", action="store_true", help="every scenario, both suspension states, one summary")
     s.add_argument("--suspension", choices=("locked", "unlocked", "both"), default="both")
     s.add_argument("--speed", type=_finite, default=None, help="override the scenario speed (m/s)")
-    s.add_argument("--cutoff", type=_cutoff, default=30.0, help="acceleration measurement bandwidth, Hz (0: raw)")
+    s.add_argument("--cutoff", type=_cutoff, default=None,
+                   help="acceleration measurement bandwidth, Hz (0: raw; default: half the contact mode, 16.8 Hz)")
     s.add_argument("--out", default=None, help="folder for PNG plots and summary.md")
     s.add_argument("--json", default=None, help="write the numbers as JSON")
     s.add_argument("--no-plots", action="store_true")
