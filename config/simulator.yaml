@@ -1,36 +1,38 @@
-# Parameters of the simulator node (polibot_sim/nodes/simulator.py), with their defaults.
-# python -m polibot_sim.nodes.simulator --ros-args --params-file config/simulator.yaml
+# Parameters of the simulator node, generated from polibot_sim/nodes/sim_params.py; do not edit, run
+#   python -m polibot_sim.nodes.sim_params > config/simulator.yaml
+# [...] = what a value must be; rt = settable at run time (set_parameters).  Use:
+#   python -m polibot_sim.nodes.simulator --ros-args --params-file config/simulator.yaml
 simulator:
   ros__parameters:
     config: ""  # robot config file (YAML with value/unit/source leaves); empty = the bundled config/polibot.yaml
     terrain: flat  # terrain name accepted by polibot_sim.terrain.make_terrain: flat, strips, bump, ditch, step, iso, slope, iso_a .. iso_h
-    suspension: unlocked  # suspension: 'unlocked' (swing arms free) or 'locked' (rigid)
+    suspension: unlocked  # suspension: 'unlocked' (swing arms free) or 'locked' (rigid) [one of 'unlocked', 'locked']
     initial_pose:
-      x: -0.7  # initial x of base_link in odom, m (the terrains place their features for a start at -0.7 m)
-      y: 0.0  # initial y of base_link in odom, m (height-field terrains are 2 m wide about y = 0)
-      yaw: 0.0  # initial heading, rad, ENU (0 = facing east, counter-clockwise positive)
+      x: -0.7  # initial x of base_link in odom, m (the terrains place their features for a start at -0.7 m) [a finite number in [-10000, 10000] m]
+      y: 0.0  # initial y of base_link in odom, m (height-field terrains are 2 m wide about y = 0) [a finite number in [-10000, 10000] m]
+      yaw: 0.0  # initial heading, rad, ENU (0 = facing east, counter-clockwise positive) [a finite number in [-3.14159, 3.14159] rad]
     origin:
-      latitude: 44.956833  # geodetic latitude of the odom/map origin, deg WGS84
-      longitude: 7.55721  # geodetic longitude of the odom/map origin, deg WGS84
-      altitude: 240.0  # ellipsoidal height of the odom/map origin, m WGS84
+      latitude: 44.956833  # geodetic latitude of the odom/map origin, deg WGS84 [a finite number in [-90, 90] deg]
+      longitude: 7.55721  # geodetic longitude of the odom/map origin, deg WGS84 [a finite number in [-180, 180] deg]
+      altitude: 240.0  # ellipsoidal height of the odom/map origin, m WGS84 [a finite number in [-500, 9000] m]
     noise: true  # add the config's Gaussian sensor noise (false = exact physics values; encoders still quantise)
-    seed: 0  # seed of the sensor noise generator
+    seed: 0  # seed of the sensor noise generator [an integer in [0, 2147483647]]
     rates:
-      imu: 100.0  # /imu/data rate, Hz of simulation time (0 = off)
-      gps: 10.0  # /gps/fix and /gps/aux/fix rate, Hz of simulation time (0 = off)
-      joint_states: 50.0  # /joint_states rate, Hz of simulation time (0 = off)
-      motors_current: 50.0  # /motors/current rate, Hz of simulation time (0 = off)
-      battery: 10.0  # /battery rate, Hz of simulation time (0 = off)
-      ground_truth: 50.0  # /ground_truth/odom rate, Hz of simulation time (0 = off)
-      clock: 100.0  # /clock rate, Hz of simulation time (at most one per control period; 0 = off)
-    cmd_timeout: 0.5  # command watchdog, s (of the clock cmd_timeout_clock names): no /cmd_vel or /motors/pwm for this long drives the motors to zero
-    cmd_timeout_clock: wall  # clock of the command watchdog: 'wall' (real time at any real_time_factor, as the robot's own watchdog) or 'sim' (simulation time)
+      imu: 100.0  # /imu/data rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
+      gps: 10.0  # /gps/fix and /gps/aux/fix rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
+      joint_states: 50.0  # /joint_states rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
+      motors_current: 50.0  # /motors/current rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
+      battery: 10.0  # /battery rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
+      ground_truth: 50.0  # /ground_truth/odom rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
+      clock: 100.0  # /clock rate, Hz of simulation time (at most one per control period; 0 = off) [a finite number in [0, 1000] Hz]
+    cmd_timeout: 0.5  # command watchdog, s (of the clock cmd_timeout_clock names): no /cmd_vel or /motors/pwm for this long drives the motors to zero [a finite number in [0.01, 3600] s; rt]
+    cmd_timeout_clock: wall  # clock of the command watchdog: 'wall' (real time at any real_time_factor, as the robot's own watchdog) or 'sim' (simulation time) [one of 'wall', 'sim']
     cmd_vel_stamped: false  # subscribe /cmd_vel as geometry_msgs/TwistStamped instead of Twist
-    speed_control: servo  # how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM duty through the DC motor model; 'servo' = the twin's ideal sprocket speed servo
-    real_time_factor: 1.0  # simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible
-    diagnostics_period: 5.0  # wall-clock seconds between real-time-factor log lines and /diagnostics messages
-    drive_source: commands  # what drives the sprockets: 'commands' (/cmd_vel, /motors/pwm) or 'joint_states' (a replayed field run, paper 3.2)
+    speed_control: servo  # how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM duty through the DC motor model; 'servo' = the twin's ideal sprocket speed servo [one of 'pi', 'servo']
+    real_time_factor: 1.0  # simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as possible [a finite number in [0, 1000]; rt]
+    diagnostics_period: 5.0  # wall-clock seconds between real-time-factor log lines and /diagnostics messages [a finite number in [0.01, 3600] s; rt]
+    drive_source: commands  # what drives the sprockets: 'commands' (/cmd_vel, /motors/pwm) or 'joint_states' (a replayed bag's encoder angles on drive_topic, following the replayed /clock) [one of 'commands', 'joint_states']
     drive_topic: /field/joint_states  # joint_states mode: the replayed sensor_msgs/JointState to follow
-    init_fix_topic: /field/gps/fix  # joint_states mode: the replayed fixes; the first valid one sets the start and the origin
-    init_imu_topic: /field/imu/data  # joint_states mode: the replayed IMU; its heading at the first valid fix is the start heading
-    drive_timeout: 0.25  # joint_states mode: s of replayed clock past the newest encoder sample after which the tracks stop
+    init_fix_topic: /field/gps/fix  # joint_states mode: the replayed fixes; the first valid one (status >= 0) is the initial position and the geodetic origin
+    init_imu_topic: /field/imu/data  # joint_states mode: the replayed IMU; its heading at the first valid fix is the initial heading
+    drive_timeout: 0.25  # joint_states mode: s of replayed clock past the newest encoder sample after which the sprockets are stopped rather than waited for [a finite number in [0.01, 3600] s]

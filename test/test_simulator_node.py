@@ -42,6 +42,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 
+from polibot_sim.nodes.sim_params import BY_NAME  # noqa: E402
+
 TOPICS = {  # topic: (type, nominal rate Hz, frame id or None when the message has no header)
     "/imu/data": (Imu, 100.0, "imu_link"),
     "/gps/fix": (NavSatFix, 10.0, "gps_link"),
@@ -309,8 +311,9 @@ def test_raising_cmd_timeout_does_not_revive_a_stale_command(sim):
     t0 = sim.now()
     sim.wait(1.0)
     assert max(speed(m) for _, m in sim.window("/ground_truth/odom", t0, t0 + 1.0)) < 0.05  # not revived
-    res = sim.set_param("cmd_timeout", 0.0)
-    assert not res.successful and res.reason == "parameter cmd_timeout = 0.0; expected a finite number > 0 s"
+    res = sim.set_param("cmd_timeout", 0.0)  # rclpy's own test of the descriptor's range: its words, our range
+    lo, hi = BY_NAME["cmd_timeout"].range
+    assert not res.successful and all(w in res.reason for w in ("cmd_timeout", "0.0", f"{lo}", f"{hi}")), res.reason
     assert sim.set_param("cmd_timeout", TIMEOUT).successful
 
 
@@ -424,9 +427,11 @@ def test_a_burst_of_300_resets_is_answered(sim):
 
 
 @pytest.mark.parametrize("name, value", [("initial_pose.x", ".nan"), ("rates.imu", "-5.0"), ("cmd_timeout", "0.0"),
-                                         ("config", "BINARY")])
+                                         ("cmd_timeout", "-1"), ("seed", "-1"), ("noise", "5"),
+                                         ("suspension", "loose"), ("config", "BINARY")])
 def test_bad_start_up_parameter_exits_2_with_one_line(tmp_path, name, value):
-    """issue 14 cause 9: start-up parameters pass the run-time check (one check for both): one line, exit 2."""
+    """issue 14 cause 9, issue 11 item 3: start-up parameters pass the run-time check (one declaration, one check
+    for both; cmd_timeout:=-1 was accepted at start and refused at run time): one line, exit 2."""
     if value == "BINARY":
         value = tmp_path / "robot.yaml"
         value.write_bytes(bytes(range(256)) * 8)
@@ -441,8 +446,8 @@ def test_bad_start_up_parameter_exits_2_with_one_line(tmp_path, name, value):
     assert proc.returncode == 2, out
     lines = [ln for ln in out.splitlines() if ln.startswith("simulator:")]
     assert len(lines) == 1 and f"parameter {name} = " in lines[0] and "Traceback" not in out, out
-    if name == "cmd_timeout":  # the same words as set_parameters answers at run time
-        assert lines[0] == "simulator: parameter cmd_timeout = 0.0; expected a finite number > 0 s"
+    if name != "config":  # the words of the one check, which set_parameters gives at run time too
+        assert lines[0].endswith(f"; expected {BY_NAME[name].expected()}"), lines[0]
 
 
 def test_twist_stamped_at_full_speed(tmp_path, sim):

@@ -1,0 +1,211 @@
+"""The simulator node's parameters, declared once: default, description, range or choices, run-time settable.
+
+Each entry becomes an ``rcl_interfaces/ParameterDescriptor`` (``FloatingPointRange`` / ``IntegerRange``, inclusive
+as ROS defines them; the choices of a string in ``additional_constraints``), and :func:`check` reads the same
+entry, at start-up and in the set_parameters callback.  ``config/simulator.yaml`` is generated from it:
+``python -m polibot_sim.nodes.sim_params > config/simulator.yaml`` (a test checks that the two agree).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..physics.drive import SPEED_CONTROLS
+from ..terrain.terrains import TRACK_START
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: object  # None: a float taken at start from the robot config (the geodetic origin)
+    description: str
+    range: tuple[float, float] | None = None  # inclusive [from, to]
+    unit: str = ""
+    choices: tuple[str, ...] = ()
+    runtime: bool = False  # settable through set_parameters (else read-only)
+    topic: bool = False  # a ROS topic name
+
+    @property
+    def kind(self) -> type:
+        return float if self.default is None else type(self.default)
+
+    def expected(self) -> str:
+        """What a value must be, in words (the second half of a rejection)."""
+        unit = f" {self.unit}" if self.unit else ""
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind is bool:
+            return "true or false"
+        if self.kind is str:
+            return "a valid ROS topic name" if self.topic else "a string"
+        what = "an integer" if self.kind is int else "a finite number"
+        if self.range is None:
+            return what + unit
+        lo, hi = (f"{x:d}" if self.kind is int else f"{x:g}" for x in self.range)
+        return f"{what} in [{lo}, {hi}]{unit}"
+
+    def descriptor(self):
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+        d = ParameterDescriptor(description=self.description, read_only=not self.runtime,
+                                dynamic_typing=self.kind is float)  # a float accepts -p rate:=2 (an integer)
+        if self.range is not None and self.kind is float:
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
+                                                         to_value=float(self.range[1]))]
+        elif self.range is not None and self.kind is int:
+            d.integer_range = [IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]))]
+        if self.choices:
+            d.additional_constraints = "one of: " + ", ".join(self.choices)
+        return d
+
+
+def _rates() -> list[Param]:
+    topics = {"imu": "/imu/data", "gps": "/gps/fix and /gps/aux/fix", "joint_states": "/joint_states",
+              "motors_current": "/motors/current", "battery": "/battery", "ground_truth": "/ground_truth/odom"}
+    defaults = {"imu": 100.0, "gps": 10.0, "joint_states": 50.0, "motors_current": 50.0, "battery": 10.0,
+                "ground_truth": 50.0}
+    out = [Param(f"rates.{k}", defaults[k], f"{t} rate, Hz of simulation time (0 = off)", (0.0, 1000.0), "Hz")
+           for k, t in topics.items()]
+    out.append(Param("rates.clock", 100.0, "/clock rate, Hz of simulation time (at most one per control period; "
+                                           "0 = off)", (0.0, 1000.0), "Hz"))
+    return out
+
+
+# Ranges: a pose within 10 km of the odom origin and a heading in [-pi, pi]; a geodetic origin on the earth's surface
+# (ellipsoidal heights from the Dead Sea, -430 m, to above Everest); rates and the pace up to 1000 (the twin steps
+# 100 periods a second, a rate above one per period gives one per period); time constants from one control period
+# (10 ms) to an hour.
+PARAMS: tuple[Param, ...] = (
+    Param("config", "", "robot config file (YAML with value/unit/source leaves); empty = the bundled "
+                        "config/polibot.yaml"),
+    Param("terrain", "flat", "terrain name accepted by polibot_sim.terrain.make_terrain: flat, strips, bump, ditch, "
+                             "step, iso, slope, iso_a .. iso_h"),
+    Param("suspension", "unlocked", "suspension: 'unlocked' (swing arms free) or 'locked' (rigid)",
+          choices=("unlocked", "locked")),
+    Param("initial_pose.x", TRACK_START, "initial x of base_link in odom, m (the terrains place their features for a "
+                                         f"start at {TRACK_START} m)", (-1e4, 1e4), "m"),
+    Param("initial_pose.y", 0.0, "initial y of base_link in odom, m (height-field terrains are 2 m wide about y = 0)",
+          (-1e4, 1e4), "m"),
+    Param("initial_pose.yaw", 0.0, "initial heading, rad, ENU (0 = facing east, counter-clockwise positive)",
+          (-math.pi, math.pi), "rad"),
+    Param("origin.latitude", None, "geodetic latitude of the odom/map origin, deg WGS84", (-90.0, 90.0), "deg"),
+    Param("origin.longitude", None, "geodetic longitude of the odom/map origin, deg WGS84", (-180.0, 180.0), "deg"),
+    Param("origin.altitude", None, "ellipsoidal height of the odom/map origin, m WGS84", (-500.0, 9000.0), "m"),
+    Param("noise", True, "add the config's Gaussian sensor noise (false = exact physics values; encoders still "
+                         "quantise)"),
+    Param("seed", 0, "seed of the sensor noise generator", (0, 2**31 - 1)),
+    *_rates(),
+    Param("cmd_timeout", 0.5, "command watchdog, s (of the clock cmd_timeout_clock names): no /cmd_vel or "
+                              "/motors/pwm for this long drives the motors to zero", (0.01, 3600.0), "s",
+          runtime=True),
+    Param("cmd_timeout_clock", "wall", "clock of the command watchdog: 'wall' (real time at any real_time_factor, "
+                                       "as the robot's own watchdog) or 'sim' (simulation time)",
+          choices=("wall", "sim")),
+    Param("cmd_vel_stamped", False, "subscribe /cmd_vel as geometry_msgs/TwistStamped instead of Twist"),
+    Param("speed_control", "servo", "how /cmd_vel drives the tracks: 'pi' = the robot's PI speed loop giving a PWM "
+                                    "duty through the DC motor model; 'servo' = the twin's ideal sprocket speed servo",
+          choices=SPEED_CONTROLS),
+    Param("real_time_factor", 1.0, "simulation pace: 1 = wall clock, r > 0 = r times faster, 0 = as fast as "
+                                   "possible", (0.0, 1000.0), runtime=True),
+    Param("diagnostics_period", 5.0, "wall-clock seconds between real-time-factor log lines and /diagnostics "
+                                     "messages", (0.01, 3600.0), "s", runtime=True),
+    Param("drive_source", "commands", "what drives the sprockets: 'commands' (/cmd_vel, /motors/pwm) or "
+                                      "'joint_states' (a replayed bag's encoder angles on drive_topic, following the "
+                                      "replayed /clock)", choices=("commands", "joint_states")),
+    Param("drive_topic", "/field/joint_states", "joint_states mode: the replayed sensor_msgs/JointState to follow",
+          topic=True),
+    Param("init_fix_topic", "/field/gps/fix", "joint_states mode: the replayed fixes; the first valid one (status "
+                                              ">= 0) is the initial position and the geodetic origin", topic=True),
+    Param("init_imu_topic", "/field/imu/data", "joint_states mode: the replayed IMU; its heading at the first valid "
+                                               "fix is the initial heading", topic=True),
+    Param("drive_timeout", 0.25, "joint_states mode: s of replayed clock past the newest encoder sample after which "
+                                 "the sprockets are stopped rather than waited for", (0.01, 3600.0), "s"),
+)
+BY_NAME = {p.name: p for p in PARAMS}
+
+
+def check(name: str, value) -> str | None:
+    """Why *value* is not allowed for parameter *name* (None when it is): the one check, at start and run time."""
+    p = BY_NAME.get(name)
+    if p is None:
+        return None
+    if p.kind is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        ok = ok and (p.range is None or p.range[0] <= value <= p.range[1])
+    elif p.kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        ok = ok and (p.range is None or p.range[0] <= value <= p.range[1])
+    else:
+        ok = isinstance(value, p.kind) and (not p.choices or value in p.choices) and (not p.topic or _topic_ok(value))
+    return None if ok else f"parameter {name} = {value!r}; expected {p.expected()}"
+
+
+def _topic_ok(name: str) -> bool:
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+    try:
+        return validate_topic_name(name)
+    except InvalidTopicNameException:
+        return False
+
+
+def declare(node, params=PARAMS, defaults: dict | None = None) -> dict:
+    """Declare *params* on *node* (their descriptors, the overrides of --ros-args / a params file) and return the
+    values, floats as floats; a bad value is a UserError with :func:`check`'s words."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    from ..errors import UserError
+    out = {}
+    for p in params:
+        default = float((defaults or {})[p.name]) if p.default is None else p.default
+        try:
+            value = node.declare_parameter(p.name, default, p.descriptor()).value
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:  # rclpy's own range/type test
+            # the override rclpy refused (rclpy keeps the --ros-args values there and has no public getter)
+            given = getattr(node, "_parameter_overrides", {}).get(p.name)
+            raise UserError(check(p.name, given.value) if given is not None and check(p.name, given.value)
+                            else f"parameter {p.name}: {exc}; expected {p.expected()}") from None
+        if (why := check(p.name, value)) is not None:
+            raise UserError(why)
+        out[p.name] = float(value) if p.kind is float else value
+    return out
+
+
+def _yaml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"' if v == "" else v
+    return repr(v)
+
+
+def params_yaml(defaults: dict) -> str:
+    """config/simulator.yaml: every parameter with its default and, as a comment, its description and range."""
+    lines = ["# Parameters of the simulator node, generated from polibot_sim/nodes/sim_params.py; do not edit, run",
+             "#   python -m polibot_sim.nodes.sim_params > config/simulator.yaml",
+             "# [...] = what a value must be; rt = settable at run time (set_parameters).  Use:",
+             "#   python -m polibot_sim.nodes.simulator --ros-args --params-file config/simulator.yaml",
+             "simulator:", "  ros__parameters:"]
+    group = None
+    for p in PARAMS:
+        head, _, leaf = p.name.rpartition(".")
+        if head and head != group:
+            lines.append(f"    {head}:")
+        group = head or None
+        indent = "      " if head else "    "
+        value = defaults[p.name] if p.default is None else p.default
+        extra = [p.expected()] if (p.range or p.choices) else []
+        extra += ["rt"] if p.runtime else []
+        note = f" [{'; '.join(extra)}]" if extra else ""
+        lines.append(f"{indent}{leaf}: {_yaml_value(value)}  # {p.description}{note}")
+    return "\n".join(lines) + "\n"
+
+
+def bundled_defaults() -> dict:
+    """The defaults that come from the bundled robot config (the geodetic origin)."""
+    from ..config import load_config
+    return dict(zip(("origin.latitude", "origin.longitude", "origin.altitude"),
+                    (float(x) for x in load_config(None)["sensors.geodetic_origin"])))
+
+
+if __name__ == "__main__":
+    print(params_yaml(bundled_defaults()), end="")
