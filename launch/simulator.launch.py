@@ -2,6 +2,8 @@
 
     ros2 launch polibot_sim simulator.launch.py terrain:=iso_f suspension:=locked
 
+A launch argument for a few parameters, described and typed by the node's own declaration
+(polibot_sim/nodes/sim_params.py), over the params file; the node checks every value as at any start.
 Needs a full ROS 2 install (the ``launch`` / ``launch_ros`` packages).
 """
 import os
@@ -13,36 +15,22 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
+from polibot_sim.nodes.sim_params import BY_NAME
+
+ARGUMENTS = ("terrain", "suspension", "real_time_factor")
+
 
 def generate_launch_description():
     share = get_package_share_directory("polibot_sim")
     default_params = os.path.join(share, "config", "simulator.yaml")
-
-    terrain = LaunchConfiguration("terrain")
-    suspension = LaunchConfiguration("suspension")
-    real_time_factor = LaunchConfiguration("real_time_factor")
-    params_file = LaunchConfiguration("params_file")
-
+    params = [BY_NAME[n] for n in ARGUMENTS]
+    args = [DeclareLaunchArgument(p.name, default_value=str(p.default),
+                                  description=f"{p.description} [{p.expected()}]") for p in params]
+    args.append(DeclareLaunchArgument("params_file", default_value=default_params,
+                                      description="YAML parameter file for the simulator node"))
+    overrides = {p.name: ParameterValue(LaunchConfiguration(p.name), value_type=p.kind) for p in params}
     return LaunchDescription([
-        DeclareLaunchArgument("terrain", default_value="flat",
-                              description="terrain name (flat, iso_a .. iso_h, ...)"),
-        DeclareLaunchArgument("suspension", default_value="unlocked",
-                              description="suspension mode: unlocked or locked"),
-        DeclareLaunchArgument("real_time_factor", default_value="1.0",
-                              description="sim time / wall time; 0 = as fast as possible"),
-        DeclareLaunchArgument("params_file", default_value=default_params,
-                              description="YAML parameter file for the simulator node"),
-        Node(
-            package="polibot_sim",
-            executable="simulator",
-            output="screen",
-            parameters=[
-                params_file,
-                {
-                    "terrain": ParameterValue(terrain, value_type=str),
-                    "suspension": ParameterValue(suspension, value_type=str),
-                    "real_time_factor": ParameterValue(real_time_factor, value_type=float),
-                },
-            ],
-        ),
+        *args,
+        Node(package="polibot_sim", executable="simulator", output="screen",
+             parameters=[LaunchConfiguration("params_file"), overrides]),
     ])
