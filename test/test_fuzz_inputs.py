@@ -526,10 +526,11 @@ def sim_node(tmp_path_factory):
     assert rc == 0, f"the simulator did not exit cleanly on SIGINT (rc {rc})"
 
 
-def _alive(sim) -> None:
+def _alive(sim, i: int = 0) -> None:
+    """The process runs; every 4th case, its clock too (the last test checks the rates after all of them)."""
     assert sim.proc.poll() is None, "the simulator died:\n" + sim.log.read_text()[-3000:]
-    t = sim.clock
-    sim.wait_clock(t + 0.02)
+    if i % 4 == 0:
+        sim.wait_clock(sim.clock + 0.02)
 
 
 def _hostile_twist(r: random.Random):
@@ -549,7 +550,7 @@ def test_node_hostile_twist(request, sim_node, i):
     rejected = not all(math.isfinite(v) for v in vals)
     EXPECTED_NODE["cmd_vel_rejected"] += rejected
     OUTCOMES[(_family(request), "error" if rejected else "ok")] += 1
-    _alive(sim_node)
+    _alive(sim_node, i)
 
 
 def _hostile_pwm(r: random.Random) -> list[float]:
@@ -575,7 +576,7 @@ def test_node_hostile_pwm(request, sim_node, i):
     EXPECTED_NODE["pwm_rejected"] += rejected
     EXPECTED_NODE["pwm_clamped"] += (not rejected) and any(abs(v) > 1.0 for v in wire)
     OUTCOMES[(_family(request), "error" if rejected else "ok")] += 1
-    _alive(sim_node)
+    _alive(sim_node, i)
 
 
 def _param_value(r: random.Random):
@@ -636,7 +637,7 @@ def test_node_parameters_at_run_time(request, sim_node, i):
     back = [Parameter(name=n, value=ParameterValue(type=dbl, double_value=v)) for n, v in
             (("real_time_factor", 1.0), ("diagnostics_period", NODE_PARAMS["diagnostics_period"]))]
     assert all(x.successful for x in sim_node.call(sim_node.param_cli, SetParameters.Request(parameters=back)).results)
-    _alive(sim_node)
+    _alive(sim_node, i)
 
 
 @pytest.mark.parametrize("i", range(N["node_reset"]))
@@ -658,7 +659,7 @@ def test_node_reset_bursts(request, sim_node, i):
         time.sleep(0.01)
     assert all(f.result().success for f in futs), [f.result().message for f in futs if not f.result().success][:3]
     OUTCOMES[(_family(request), "ok")] += 1
-    _alive(sim_node)
+    _alive(sim_node, i)
 
 
 def test_node_after_the_cases_alive_at_its_rates_and_counted(sim_node):
