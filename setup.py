@@ -37,7 +37,8 @@ setup(
         "rosbags",
         "mcap",
     ],
-    extras_require={"test": ["pytest", "hypothesis", "ruff"]},
+    extras_require={"test": ["pytest", "hypothesis", "ruff"],
+                    "cluster": ["ray"]},  # validate --engine ray (polibot_sim/validation/batch.py)
     zip_safe=True,
     entry_points={
         "console_scripts": [
