@@ -437,7 +437,11 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("validate", help="validate the model against a field bag: E, E_p, E_psi (paper 3.2)")
     s.add_argument("bag", nargs="+", help="a bag; several bags or a folder of bags give one summary table")
     s.add_argument("--workers", type=int, default=None,
-                   help="several bags: local processes (default: one per core, at most one a bag)")
+                   help="several bags: local processes (default: one per core, at most one a bag); with "
+                        "--engine ray and no RAY_ADDRESS, the CPUs of the local Ray")
+    s.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="several bags: local processes, or Ray tasks on the cluster at RAY_ADDRESS (unset: a "
+                        "local Ray started for the run); Ray is the extra pip install .[cluster]")
     s.add_argument("--model", default=None, help="model config (default: the nominal config/polibot.yaml)")
     s.add_argument("--terrain", default=None, help="terrain of the run (default: from the bag's name; flat)")
     s.add_argument("--report", default=None, help="folder for report.html, its PNGs, metrics.json and history")

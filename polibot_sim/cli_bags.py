@@ -31,10 +31,12 @@ def validate_batch(args, prof) -> int:
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers {args.workers}: expected at least 1")
     bags = expand_bags(args.bag)
+    engine = getattr(args, "engine", "local")
     res = validate_many(bags, model=args.model, terrain=args.terrain, profile=prof, workers=args.workers,
-                        report=args.report, mcap=args.mcap)
+                        report=args.report, mcap=args.mcap, engine=engine)
     print(summary_table(res))
-    print(f"({len(bags)} bags on {res['workers']} local processes)", file=sys.stderr)
+    where = "local processes" if engine == "local" else "CPUs of a Ray cluster"
+    print(f"({len(bags)} bags on {res['workers']} {where})", file=sys.stderr)
     if args.json:
         write_json(res, Path(args.json))
     failed = [r for r in res["bags"] if "error" in r]

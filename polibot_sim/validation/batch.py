@@ -1,15 +1,23 @@
-"""Many bags, one command: ``polibot-sim validate BAG... | FOLDER`` on local processes (``--workers N``).
+"""Many bags, one command: ``polibot-sim validate BAG... | FOLDER`` on local processes (``--workers N``) or on
+a Ray cluster (``--engine ray``).
 
 A folder that is not itself a bag stands for the bags directly inside it.  Each bag is validated alone, in
 a process of its own (a pool of ``--workers``), exactly as ``validate BAG`` would: the same metrics, the
 same report and MCAP when asked (one per bag, named after it).  A bag that cannot be used gives its row
 the one-line reason and the command exits with status 2 after the others are done.  The summary is one
-table, a row a bag and the totals, and the same as JSON.  (Clusters, e.g. Ray, are not covered here.)
+table, a row a bag and the totals, and the same as JSON.
+
+``--engine ray`` runs the same validation as Ray tasks, one a bag, on the cluster ``RAY_ADDRESS`` names or,
+without it, on a local Ray started for the run with ``--workers`` CPUs (and stopped after it).  The bags
+travel to the workers through Ray's object store and the results come back the same way, so the nodes need
+the project's dependencies but no shared file system; reports and MCAPs are written by the command itself.
+Ray is the optional extra ``cluster`` (``pip install .[cluster]``; the lock has it).
 """
 from __future__ import annotations
 
 import math
 import os
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -52,43 +60,166 @@ def is_batch(paths) -> bool:
     return len(paths) > 1 or not is_bag(Path(paths[0])) and Path(paths[0]).is_dir()
 
 
+def _validate_row(bag: str, cfg, terrain: str | None, profile, shown: str | None = None):
+    """The summary row of one bag and its :class:`~.validate.Validation` (None when it failed); *shown* is
+    the path the row and any error name (default: *bag*)."""
+    from .validate import json_safe, validate_bag
+    shown = str(bag) if shown is None else shown
+    row = {"bag": shown, "name": Path(shown).name}
+    try:
+        v = validate_bag(bag, cfg, terrain=terrain, profile=profile)
+    except UserError as err:
+        row["error"] = str(err).replace(str(bag), shown)
+        return row, None
+    row["metrics"] = json_safe({k: x for k, x in v.metrics.items() if not isinstance(x, (list, dict))})
+    return row, v
+
+
+def _write_outputs(v, model, profile, report: str | None, mcap: str | None) -> None:
+    """The bag's report (with its history) and MCAP under the folders *report* and *mcap*, as for one bag."""
+    if report:
+        from ..cli import _report_run
+        from .report import write_report
+        from .validate import append_history, history_record
+        rd = Path(report) / v.name
+        hist, rec = history_record(rd, v, str(model or "nominal"))
+        write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
+        append_history(rd, rec)  # once its report is written, as validate BAG does
+    if mcap:
+        from .mcap_export import write_mcap
+        write_mcap(Path(mcap) / f"{v.name}.mcap", v, frame=profile.frames["world"] if profile else "map")
+
+
 def validate_one(bag: str, model: str | None, terrain: str | None, profile, report: str | None,
                  mcap: str | None) -> dict:
     """Validate one bag (in a worker process); the row of the summary, with ``error`` when it failed."""
     from ..config import load_config
-    from .validate import append_history, json_safe, validate_bag
-    row = {"bag": str(bag), "name": Path(bag).name}
     try:
-        cfg = load_config(model)
-        v = validate_bag(bag, cfg, terrain=terrain, profile=profile)
-        if report:
-            from ..cli import _report_run
-            from .report import write_report
-            rd = Path(report) / v.name
-            hist = append_history(rd, v, str(model or "nominal"))
-            write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
-        if mcap:
-            from .mcap_export import write_mcap
-            write_mcap(Path(mcap) / f"{v.name}.mcap", v, frame=profile.frames["world"] if profile else "map")
-        row["metrics"] = json_safe({k: x for k, x in v.metrics.items() if not isinstance(x, (list, dict))})
+        row, v = _validate_row(bag, load_config(model), terrain, profile)
+        if v is not None:
+            _write_outputs(v, model, profile, report, mcap)
     except UserError as err:
-        row["error"] = str(err)
+        row = {"bag": str(bag), "name": Path(bag).name, "error": str(err)}
     return row
 
 
+def _bag_files(bag: str) -> tuple[bool, dict[str, bytes] | None]:
+    """Whether the bag is one file, and its files (a folder: those in it, by relative path; a file: itself);
+    None where the path is absent (the worker's row then says so, as the local engine's does)."""
+    p = Path(bag)
+    if p.is_file():
+        return True, {p.name: p.read_bytes()}
+    if p.is_dir():
+        return False, {str(f.relative_to(p)): f.read_bytes() for f in sorted(p.rglob("*")) if f.is_file()}
+    return False, None
+
+
+def _ray_task(bag: str, shipped: tuple[bool, dict[str, bytes] | None], cfg, terrain, profile, keep: bool):
+    """On a Ray worker: the bag laid out in a temporary folder under its own name, validated as
+    :func:`validate_one` does; the row, and the validation itself when the command writes outputs."""
+    one_file, files = shipped
+    with tempfile.TemporaryDirectory(prefix="polibot_ray_") as tmp:
+        here = Path(tmp) / Path(bag).name
+        for rel, data in (files or {}).items():
+            f = here if one_file else here / rel
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_bytes(data)
+        row, v = _validate_row(str(here), cfg, terrain, profile, shown=bag)
+    return row, (v if keep else None)
+
+
+def _unreachable(addr: str) -> str | None:
+    """Why nothing answers at a ``host:port`` address (None where something does, or for another form)."""
+    import socket
+    host, sep, port = addr.rpartition(":")
+    if not sep or not host or not port.isdigit() or "://" in addr:
+        return None
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=5):
+            return None
+    except OSError as exc:
+        return exc.strerror or str(exc)
+
+
+def _ray_init(ray, workers: int) -> None:
+    """Connect to ``RAY_ADDRESS`` or start a local Ray with *workers* CPUs; UserError, one line, if neither."""
+    import logging
+    addr = os.environ.get("RAY_ADDRESS", "").strip()
+    expected = ("expected the address of a running cluster's head (host:port, as `ray start --head` prints it, "
+                "or auto), or RAY_ADDRESS unset for a local Ray")
+    quiet = {"include_dashboard": False, "logging_level": logging.WARNING}
+    why = _unreachable(addr) if addr else None
+    if why:
+        raise UserError(f"RAY_ADDRESS={addr}: nothing answers there ({why}); {expected}")
+    try:
+        if addr:  # the nodes run this very code (they need its dependencies only)
+            code = str(Path(__file__).resolve().parents[1])
+            ray.init(address=addr, runtime_env={"py_modules": [code]}, **quiet)
+        else:
+            ray.init(num_cpus=workers, **quiet)
+    except Exception as exc:  # noqa: BLE001 -- Ray raises ConnectionError, ValueError, RuntimeError, ...
+        why = " ".join(str(exc).split())[:300] or type(exc).__name__
+        if addr:
+            raise UserError(f"RAY_ADDRESS={addr}: no Ray cluster to join there ({why}); {expected}") from None
+        raise UserError(f"--engine ray: a local Ray could not start ({why})") from None
+
+
+def _ray_rows(bags: list[str], model, terrain, profile, workers: int, report, mcap) -> tuple[list[dict], int]:
+    """Every bag as a Ray task (one CPU each) on the cluster of ``RAY_ADDRESS`` or a local Ray of *workers*
+    CPUs started here (and stopped after); the rows in the order given (outputs written here) and the
+    cluster's CPUs."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise UserError(f"--engine ray: Ray is not installed ({exc}); install the cluster extra "
+                        "(pip install '.[cluster]'; scripts/setup_venv.sh installs it from the lock) or use "
+                        "--engine local") from None
+    from ..config import load_config
+    cfg = load_config(model)  # once, here: the nodes need not see the model file
+    started = not ray.is_initialized()
+    if started:
+        _ray_init(ray, workers)
+    try:
+        cpus = int(ray.cluster_resources().get("CPU", 0))
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        keep = bool(report or mcap)
+        refs = [task.remote(b, _bag_files(b), cfg, terrain, profile, keep) for b in bags]
+        rows = []
+        for row, v in ray.get(refs):
+            if v is not None:
+                try:
+                    _write_outputs(v, model, profile, report, mcap)
+                except UserError as err:
+                    row = {"bag": row["bag"], "name": row["name"], "error": str(err)}
+            rows.append(row)
+    finally:
+        if started:
+            ray.shutdown()
+    return rows, cpus
+
+
+ENGINES = ("local", "ray")
+
+
 def validate_many(bags, *, model=None, terrain=None, profile=None, workers: int | None = None,
-                  report=None, mcap=None) -> dict:
-    """Every bag validated on a pool of *workers* local processes (default: one per core, at most one a bag);
-    the rows in the order given, and the totals."""
+                  report=None, mcap=None, engine: str = "local") -> dict:
+    """Every bag validated on a pool of *workers* local processes (default: one per core, at most one a bag)
+    or, with ``engine="ray"``, as Ray tasks (see :func:`_ray_rows`); the rows in the order given, and the
+    totals."""
+    if engine not in ENGINES:
+        raise UserError(f"--engine {engine}: expected one of {', '.join(ENGINES)}")
     bags = [str(b) for b in bags]
     n = max(1, min(len(bags), workers or os.cpu_count() or 1))
+    if engine == "ray":
+        rows, cpus = _ray_rows(bags, model, terrain, profile, n, report, mcap)
+        return {"bags": rows, "totals": totals(rows), "workers": cpus, "engine": "ray"}
     args = [(b, model, terrain, profile, report, mcap) for b in bags]
     if n == 1:
         rows = [validate_one(*a) for a in args]
     else:
         with ProcessPoolExecutor(max_workers=n) as pool:
             rows = list(pool.map(validate_one, *zip(*args)))
-    return {"bags": rows, "totals": totals(rows), "workers": n}
+    return {"bags": rows, "totals": totals(rows), "workers": n, "engine": "local"}
 
 
 def totals(rows: list[dict]) -> dict:
