@@ -288,13 +288,20 @@ def test_forward_at_half_a_metre_per_second(sim):
 
 
 def test_watchdog_stops_the_robot(sim):
+    """The watchdog stops the sprockets; the hull, on the compliant belt-ground shear (K = 1 cm, a 5 Hz mode)
+    and its suspension, rocks for a few tenths of a second and settles.  Bounds: still driving before the
+    timeout; under 10 % of the speed from 0.4 s after it (two periods of the 5 Hz shear mode); and no more
+    travel after it than the braking distance at the sliding friction, v^2 / (2 mu_d g) = 18 mm at 0.5 m/s,
+    plus the shear limit 5 K = 50 mm."""
     t_last = sim.release()
-    sim.wait_until(t_last + TIMEOUT + 0.5)
-    gt = sim.window("/ground_truth/odom", t_last, t_last + TIMEOUT + 0.5)
+    sim.wait_until(t_last + TIMEOUT + 1.0)
+    gt = sim.window("/ground_truth/odom", t_last, t_last + TIMEOUT + 1.0)
     before = [speed(m) for t, m in gt if t <= t_last + TIMEOUT - 0.1]
-    after = [speed(m) for t, m in gt if t >= t_last + TIMEOUT + 0.1]
+    after = [speed(m) for t, m in gt if t >= t_last + TIMEOUT + 0.4]
     assert min(before) > 0.4  # still driving on the last command until the timeout
-    assert max(after) < 0.05  # stopped (under 10 % of the speed) within cmd_timeout + 0.1 s
+    assert max(after) < 0.05
+    p = [(m.pose.pose.position.x, m.pose.pose.position.y) for t, m in gt if t >= t_last + TIMEOUT]
+    assert math.hypot(p[-1][0] - p[0][0], p[-1][1] - p[0][1]) < 0.018 + 0.05
 
 
 def test_raising_cmd_timeout_does_not_revive_a_stale_command(sim):

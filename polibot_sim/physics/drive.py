@@ -183,6 +183,7 @@ class DriveController:
         self.limiter.reset(0.0)
         self.pi.reset()
         self.watchdog.reset()
+        self._stopped = True  # nothing fed yet: the watchdog reads expired
 
     def set_velocity(self, v: float, w: float, now: float) -> None:
         if not (math.isfinite(v) and math.isfinite(w)):
@@ -204,6 +205,7 @@ class DriveController:
     def update(self, now: float, sprocket_speed, battery_voltage: float, dt: float) -> DriveOutput:
         omega = np.asarray(sprocket_speed, dtype=float)
         stopped = self.watchdog.expired(now)
+        just_stopped, self._stopped = stopped and not self._stopped, stopped
         if self.source == "pwm":
             self._enter_velocity = True
             return DriveOutput("duty", np.zeros(2) if stopped else self._pwm.copy(), "pwm", stopped, np.zeros(2))
@@ -214,6 +216,8 @@ class DriveController:
             self.pi.reset()
             self._enter_velocity = False
         if stopped:
+            if just_stopped:  # the watchdog's stop: zero set-point and a fresh loop (no wound-up drive)
+                self.pi.reset()
             self.limiter.reset(0.0)
             target = np.zeros(2)
         else:
