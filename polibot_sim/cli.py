@@ -241,19 +241,6 @@ def cmd_terrain(args) -> int:
     return 0
 
 
-def _report_run(v, history):
-    from .validation.report import ValidationRun
-    import numpy as np
-    psi_m = np.interp(v.t, v.t_psi, v.psi_mea)
-    psi_s = np.interp(v.t, v.t_psi, v.psi_sim)
-    keep = ("E", "E_p", "E_psi_deg", "torque_rms_error_Nm", "torque_rms_error_pct", "vertical_acc_rms_mea",
-            "vertical_acc_rms_sim", "samples_used", "samples_excluded_near_origin")
-    return ValidationRun(name=v.name, t=v.t, r_mea=v.r_mea, r_sim=v.r_sim, psi_mea=psi_m, psi_sim=psi_s,
-                         t_az=v.t_az, az_mea=v.az_mea, az_sim=v.az_sim, t_T=v.t_T, T_est=v.T_est, T_sim=v.T_sim,
-                         phases=v.phases, metrics={k: v.metrics[k] for k in keep if k in v.metrics},
-                         notes=v.notes, history=history, min_radius=v.metrics["ep_min_radius_m"])
-
-
 def cmd_validate(args) -> int:
     from .validation.report import write_report
     from .validation.validate import append_history, history_record, json_safe, validate_bag
@@ -285,7 +272,7 @@ def cmd_validate(args) -> int:
     if args.report:  # the report first: history.jsonl gets this run only once its report is written
         rd = Path(args.report)
         hist, rec = history_record(rd, v, str(args.model or "nominal"))
-        write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
+        write_report(rd, v, [h for h in hist if h.get("bag") == v.name])
         print(f"wrote {rd / 'report.html'}", file=sys.stderr)
     if args.mcap:
         from .validation.mcap_export import write_mcap

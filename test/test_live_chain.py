@@ -120,7 +120,7 @@ def test_live_chain_agrees_with_offline_validation(tmp_path):
     assert live["complete"] and live["lost_messages"] == {}, live
     assert live["gps_pairs"] == offline["gps_samples"], (live, offline["gps_samples"])
     assert live["samples_used"] == offline["samples_used"]
-    assert live["samples_excluded"] == offline["samples_excluded_near_origin"]
+    assert live["samples_excluded_near_origin"] == offline["samples_excluded_near_origin"]
     assert abs(live["imu_pairs"] - offline["imu_samples"]) <= 20
     for key in ("E", "E_p", "E_psi_deg"):
         assert abs(live[key] - offline[key]) <= REL_TOL * abs(offline[key]), \

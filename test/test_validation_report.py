@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from polibot_sim.validation import report as R
+from polibot_sim.validation.result import ValidationResult
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -26,16 +27,22 @@ def synthetic_run(**over):
         t_az=t_az, az_mea=9.81 + 0.05 * np.sin(6 * t_az), az_sim=9.81 + 0.048 * np.sin(6 * t_az),
         t_T=t_T, T_est=np.full_like(t_T, 1.0), T_sim=np.full_like(t_T, 0.9),
         notes=["synthetic run for the tests <b>escaped</b>"],
-        history=[{"revision": "r1", "E_pct": 8.0, "E_p_pct": 9.0, "E_psi_deg": 4.0},
-                 {"revision": "r2", "E_pct": 4.0, "E_p_pct": 5.0, "E_psi_deg": 2.0}],
     )
     run.update(over)
     return run
 
 
+HISTORY = [{"revision": "r1", "E": 8.0, "E_p": 9.0, "E_psi_deg": 4.0},
+           {"revision": "r2", "E": 4.0, "E_p": 5.0, "E_psi_deg": 2.0}]
+
+
+def result(**over):
+    return ValidationResult.from_series(**synthetic_run(**over))
+
+
 def test_report_written_and_self_contained(tmp_path):
-    run = synthetic_run()
-    path = R.write_report(tmp_path / "out", run)
+    run = result()
+    path = R.write_report(tmp_path / "out", run, HISTORY)
     assert path == tmp_path / "out" / "report.html" and path.is_file()
     text = path.read_text(encoding="utf-8")
     assert "data:image/png;base64," in text
@@ -44,14 +51,14 @@ def test_report_written_and_self_contained(tmp_path):
 
     doc = json.loads((path.parent / "metrics.json").read_text())
     m = doc["metrics"]
-    ref = R.compute_metrics(run)
-    for key in ("E_pct", "E_p_pct", "E_psi_deg", "T_rms_err_pct", "az_rms_err_pct"):
-        assert m[key] == pytest.approx(ref[key])
+    for key in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct", "vertical_acc_rms_error_pct"):
+        assert m[key] == pytest.approx(run.metrics[key])          # the JSON shows the result's numbers
         assert R._fmt(m[key]) in text                           # the value is in the table
-    assert m["T_rms_err_Nm"] == pytest.approx(0.1) and "0.1000" in text
-    assert m["T_rms_err_pct"] == pytest.approx(10.0) and "10.000" in text
-    assert m["az_rms_err_pct"] == pytest.approx(4.0, abs=0.2)
-    assert m["E_p_n_used"] + m["E_p_n_excluded"] == len(run["t"])
+    assert m["torque_rms_error_Nm"] == pytest.approx(0.1) and "0.1000" in text
+    assert m["torque_rms_error_pct"] == pytest.approx(10.0) and "10.000" in text
+    # 0.05 and 0.048 amplitudes: 4 %, give or take the partial last period of the 10 s window
+    assert m["vertical_acc_rms_error_pct"] == pytest.approx(4.0, abs=0.2)
+    assert m["samples_used"] + m["samples_excluded_near_origin"] == len(run.t)
     assert set(doc["by_phase"]["position_error_m"]) <= {"straight", "pivot", "curve", "stopped"}
     assert len(doc["worst_windows"]) == 3
 
@@ -64,28 +71,27 @@ def test_report_written_and_self_contained(tmp_path):
 
 def test_optional_parts_left_out_and_stale_pngs_removed(tmp_path):
     out = tmp_path / "out"
-    R.write_report(out, synthetic_run())
-    run = R.ValidationRun(**{k: v for k, v in synthetic_run().items()
-                             if k not in ("t_az", "az_mea", "az_sim", "t_T", "T_est", "T_sim", "history")})
-    run.metrics = {"slip_ratio": 0.12}
+    R.write_report(out, result(), HISTORY)
+    run = ValidationResult.from_series(**{k: v for k, v in synthetic_run().items()
+                                          if k not in ("t_az", "az_mea", "az_sim", "t_T", "T_est", "T_sim")},
+                                       metrics={"slip_ratio": 0.12})
     R.write_report(out, run)
     assert not (out / "torque.png").exists() and not (out / "vertical_accel.png").exists()
     assert not (out / "history.png").exists()
     doc = json.loads((out / "metrics.json").read_text())
-    assert "T_rms_err_Nm" not in doc["metrics"] and doc["metrics"]["slip_ratio"] == 0.12
+    assert "torque_rms_error_Nm" not in doc["metrics"] and doc["metrics"]["slip_ratio"] == 0.12
     assert (out / "report.html").read_text().count("data:image/png;base64,") == 4
 
 
-def test_mismatched_lengths_leave_no_report(tmp_path):
+def test_mismatched_series_are_refused():
     run = synthetic_run()
     run["r_sim"] = run["r_sim"][:-1]
-    out = tmp_path / "out"
     with pytest.raises(ValueError, match="r_sim"):
-        R.write_report(out, run)
-    assert not (out / "report.html").exists()
+        ValidationResult.from_series(**run)
     with pytest.raises(ValueError, match="go together"):
-        R.write_report(out, synthetic_run(T_sim=None))
-    assert not (out / "report.html").exists()
+        result(T_sim=None)
+    with pytest.raises(ValueError, match="ValidationResult"):
+        R.write_report("unused", synthetic_run())
 
 
 def test_failure_mid_way_is_atomic(tmp_path, monkeypatch):
@@ -98,7 +104,7 @@ def test_failure_mid_way_is_atomic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(R, "_plot_torque", boom)                # after three PNGs were rendered
     with pytest.raises(RuntimeError):
-        R.write_report(out, synthetic_run())
+        R.write_report(out, result())
     assert (out / "report.html").read_text() == "previous report"
     assert sorted(p.name for p in out.iterdir()) == ["report.html"]   # no PNGs, no metrics.json, no temp dir
 
@@ -106,24 +112,24 @@ def test_failure_mid_way_is_atomic(tmp_path, monkeypatch):
 def test_nan_metrics_are_json_null(tmp_path):
     t = np.arange(0.0, 5.0, 0.1)
     still = np.zeros((len(t), 2))
-    run = R.ValidationRun(name="standstill", t=t, r_mea=still, r_sim=still + 0.01,
-                          psi_mea=np.zeros_like(t), psi_sim=np.zeros_like(t))
+    run = ValidationResult.from_series(name="standstill", t=t, r_mea=still, r_sim=still + 0.01,
+                                       psi_mea=np.zeros_like(t), psi_sim=np.zeros_like(t))
     path = R.write_report(tmp_path, run)
     doc = json.loads((path.parent / "metrics.json").read_text())
-    assert doc["metrics"]["E_pct"] is None and doc["metrics"]["E_p_pct"] is None
-    assert doc["metrics"]["E_p_n_excluded"] == len(t)
+    assert doc["metrics"]["E"] is None and doc["metrics"]["E_p"] is None
+    assert doc["metrics"]["samples_excluded_near_origin"] == len(t)
     assert math.isclose(doc["metrics"]["E_psi_deg"], 0.0)
     assert "n/a" in path.read_text()
 
 
-def test_alias_metric_keys_and_history_from_validate(tmp_path):
+def test_history_from_validate_in_the_one_vocabulary(tmp_path):
     hist = [{"bag": "b", "model": "nominal", "revision": i, "E": e, "E_p": ep, "E_psi_deg": eps,
              "torque_rms_error_pct": None, "effects": [{"name": "slip"}]}
             for i, (e, ep, eps) in enumerate([(6.0, 7.0, 3.0), (3.25, 6.23, 2.30)])]
-    run = synthetic_run(metrics={"E": 3.25, "torque_rms_error_Nm": 0.0684}, history=hist)
-    path = R.write_report(tmp_path, run)
+    run = result(metrics={"E": 3.25, "torque_rms_error_Nm": 0.0684})
+    path = R.write_report(tmp_path, run, hist)
     m = json.loads((tmp_path / "metrics.json").read_text())["metrics"]
-    assert m["E_pct"] == 3.25 and m["T_rms_err_Nm"] == 0.0684 and "E" not in m
+    assert m["E"] == 3.25 and m["torque_rms_error_Nm"] == 0.0684
     text = path.read_text()
     assert "3.250" in text and "0.0684" in text and "effects" not in text.split("<h2>Plots</h2>")[0]
     assert (tmp_path / "history.png").read_bytes()[:8] == PNG_MAGIC

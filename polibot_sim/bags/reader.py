@@ -47,6 +47,7 @@ from typing import Iterator
 
 import numpy as np
 
+from ..common import SPROCKET_JOINTS
 from ..errors import UserError
 from . import checks
 from .mcap_read import McapScan
@@ -71,7 +72,6 @@ STREAM_TYPES: dict[str, tuple[str, ...]] = {
     "pwm": ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray"),
     "cmd_vel": ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"),
 }
-SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 GAP_FACTOR = 5.0  # a gap is an interval longer than this many median periods
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -79,6 +80,25 @@ class Effect:
     def measure(self, kind: str, t: np.ndarray, value: np.ndarray, extra: dict) -> tuple[np.ndarray, np.ndarray]:
         return t, value
 
+    # state an effect keeps between control periods, one value per twin it acts on (the twin owns none of it;
+    # a twin that is gone takes its entry with it).  Not pickled or copied: a copy starts without state.
+    def twin_state(self, twin):
+        """The value :meth:`set_twin_state` stored for *twin*, None before."""
+        st = self.__dict__.get("_twin_state")
+        return None if st is None else st.get(twin)
+
+    def set_twin_state(self, twin, value) -> None:
+        st = self.__dict__.get("_twin_state")
+        if st is None:
+            st = self.__dict__["_twin_state"] = weakref.WeakKeyDictionary()
+        st[twin] = value
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_twin_state"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
 
 # ---------------------------------------------------------------- physical effects
 def _shear(cfg) -> bool:
@@ -112,10 +132,10 @@ class TrackSlip(Effect):
         # the traction is low-passed (tau = 0.2 s, the belt's creep settling): with rigid friction the
         # instantaneous traction answers any belt-speed change at once, which would make the loop ill-posed
         a = twin.control_period / (0.2 + twin.control_period)
-        prev = getattr(twin, "_slip_traction", None)
+        prev = self.twin_state(twin)
         now = twin.traction_now()
         f = now if prev is None else prev + a * (now - prev)
-        twin._slip_traction = f
+        self.set_twin_state(twin, f)
         # signed: driving traction (F > 0) slows the belt over the ground, braking traction (F < 0) skids it faster
         # (relative to the belt's direction of motion)
         drive = f * np.sign(twin.sprocket_speed())
@@ -143,10 +163,11 @@ class SkidResistance(Effect):
         mu_t = self.values["mu_t"]
         if mu_t == 0.0 or twin.shear is not None:
             return
-        m_max = getattr(twin, "_skid_moment", None)  # W l / 4: config-only, computed once per twin
+        m_max = self.twin_state(twin)  # W l / 4: config-only, computed once per twin
         if m_max is None:
             from ..model.templates import wheelbase
-            m_max = twin._skid_moment = twin.cfg["inertia.mass"] * G * wheelbase(twin.cfg) / 4
+            m_max = twin.cfg["inertia.mass"] * G * wheelbase(twin.cfg) / 4
+            self.set_twin_state(twin, m_max)
         wz = twin.sensor("base_angvel")[2]
         twin.data.xfrc_applied[twin.info.hull_body, 5] += -mu_t * m_max * math.tanh(wz / 0.05)
 

@@ -9,8 +9,8 @@ simulated ``/gps/fix`` and ``/imu/data`` (all four are parameters) and pairs the
 simulation is sampled at the measured stamps inside the simulated span, by linear interpolation (ENU
 positions; unwrapped heading).  Positions are local ENU around the first valid measured fix (status >= 0),
 for both sides.  E_p leaves out the samples nearer the origin than
-:data:`polibot_sim.validation.validate.EP_MIN_RADIUS`, and d_mea is the length of the measured path
-smoothed as the offline validation does (:func:`polibot_sim.validation.validate._smooth`, 1 s), so the
+:data:`polibot_sim.validation.result.EP_MIN_RADIUS`, and d_mea is the length of the measured path
+smoothed as the offline validation does (:func:`polibot_sim.validation.result.measured_distance`, 1 s), so the
 numbers are those of ``polibot-sim validate`` when the simulated topics are the twin driven by the bag.
 The computation is :class:`polibot_sim.validation.live.LiveMetrics` (no ROS there).
 
@@ -21,8 +21,8 @@ Output ``/validation/metrics`` (``diagnostic_msgs/msg/DiagnosticArray``, reliabl
 * ``level`` OK once there are paired samples, WARN while there are none (``message`` says why);
 * ``message`` e.g. ``"E 5.32 %, E_p 4.82 %, E_psi 4.96 deg (548 samples)"`` (``"final: ..."`` at the end);
 * ``values`` (``KeyValue``, numbers as text, ``nan`` while undefined), in this order:
-  ``E`` (%), ``E_p`` (%), ``E_psi_deg`` (deg), ``samples_used``, ``samples_excluded`` (E_p's samples used and
-  left out near the origin), then ``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last`` (bag
+  ``E`` (%), ``E_p`` (%), ``E_psi_deg`` (deg), ``samples_used``, ``samples_excluded_near_origin`` (E_p's samples
+  used and left out near the origin), then ``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last`` (bag
   time span of the paired fixes, s) and ``state`` (``waiting``, ``running`` or ``done``).
 
 The run ends when no measured message arrived for ``end_timeout`` s (wall; default 3), or when the node
@@ -30,7 +30,7 @@ named ``replay_node`` (default ``replay``; empty = not watched) was seen and has
 then waits for the simulation to reach the last measured fix (as long as simulated data keeps coming, giving
 up after ``settle`` s of wall time without any), handles every message still queued, prints the final
 values, and writes them to the JSON file ``output`` when given (atomically: a temporary file in the same
-folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used``, ``samples_excluded``,
+folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used``, ``samples_excluded_near_origin``,
 ``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last``, ``ep_min_radius_m``, the message counts,
 ``lost_messages``, ``complete`` and ``end_reason`` (null for undefined numbers).  With ``exit_when_done``
 (default true) it then exits: 0 when there were paired samples and nothing was missed, 3 when messages were
@@ -78,8 +78,8 @@ from ..validation.validate import json_safe
 from . import close_node, declare_params, init_ros, running
 
 STATUS_NAME = "polibot_sim validator"
-KEYS = ("E", "E_p", "E_psi_deg", "samples_used", "samples_excluded", "d_mea_m", "gps_pairs", "imu_pairs",
-        "t_first", "t_last")
+KEYS = ("E", "E_p", "E_psi_deg", "samples_used", "samples_excluded_near_origin", "d_mea_m", "gps_pairs",
+        "imu_pairs", "t_first", "t_last")
 PARAMS: dict[str, tuple] = {
     "measured_fix_topic": ("/field/gps/fix", "measured primary-antenna fixes (sensor_msgs/NavSatFix)"),
     "measured_imu_topic": ("/field/imu/data", "measured IMU (sensor_msgs/Imu): the heading"),
@@ -325,7 +325,8 @@ class Validator(Node):
                "lost_messages": lost, "complete": not lost, "replay_announced": dict(self.announced)}
         line = (f"validator: final (run over: {reason}): E = {_fmt(r['E'])} %, E_p = {_fmt(r['E_p'])} %, "
                 f"E_psi = {_fmt(r['E_psi_deg'])} deg (d_mea {_fmt(r['d_mea_m'])} m; {r['samples_used']} samples "
-                f"used, {r['samples_excluded']} within {r['ep_min_radius_m']:g} m of the origin left out; "
+                f"used, {r['samples_excluded_near_origin']} within {r['ep_min_radius_m']:g} m of the origin "
+                "left out; "
                 f"{r['gps_pairs']} fix and {r['imu_pairs']} IMU pairs)")
         if lost:
             line += "; INCOMPLETE, these are not the bag's metrics: missed " + _lost_text(lost)

@@ -20,6 +20,7 @@ its model with the measured encoder speeds; an ideal stiff servo) or
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -32,6 +33,38 @@ from .track import ShearTrack, track_model
 
 SIDES = ("left", "right")
 _NO_SENSORS = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+
+
+class _BeltCache(NamedTuple):
+    """What :meth:`Twin._belt_update` reads every control period: flat views of MuJoCo's arrays (fixed for the
+    life of model and data) and the indices of the belt geoms' entries in them.  Valid while ``model``,
+    ``data`` and ``ids`` are the twin's."""
+    model: Any
+    data: Any
+    ids: np.ndarray  # belt geom ids
+    surfacevel: np.ndarray  # m.geom_surfacevel, flat
+    surfacevel_z: np.ndarray  # indices of the belt geoms' surfacevel z
+    friction: np.ndarray  # m.geom_friction, flat
+    friction_slide: np.ndarray  # indices of their sliding friction
+    xmat: np.ndarray  # d.geom_xmat, flat
+    zaxis: np.ndarray  # (n_belt, 3) indices of their z axes (third columns)
+    xpos: np.ndarray  # d.geom_xpos, flat
+    centre: np.ndarray  # (n_belt, 3) indices of their centres
+    sensordata: np.ndarray  # d.sensordata
+    sensors: np.ndarray  # indices of base_linvel, base_angvel, base_pos (3 each)
+    qvel: np.ndarray  # d.qvel
+    dof: np.ndarray  # the sprocket dofs
+    side_sign: list  # (side index, sign of surfacevel z for forward belt motion) per belt geom
+
+
+class _TractionCache(NamedTuple):
+    """The belt maps of :meth:`Twin._traction` as Python lists, with the arrays they were made from."""
+    geom_to_belt: np.ndarray
+    belt_side: np.ndarray
+    belt_sign: np.ndarray
+    g2b: list  # geom id -> belt index (-1: not a belt geom)
+    side: list  # belt index -> side index
+    sign: list  # belt index -> sign of its forward motion
 
 
 def effective_config(cfg: RobotConfig, effects=()) -> RobotConfig:
@@ -192,8 +225,8 @@ class Twin:
             return self.shear.traction.copy()
         if self._mode != "voltage" and self._traction_stale:
             c = self.__dict__.get("_belt_cache")  # _belt_update's views and indices, when current
-            if c is not None and c[1] is self.data and c[2] is self._belt_ids:
-                zax = c[7][c[8]].tolist()
+            if c is not None and c.data is self.data and c.ids is self._belt_ids:
+                zax = c.xmat[c.zaxis].tolist()
             else:
                 zax = self.data.geom_xmat[self._belt_ids][:, 2::3].tolist()
             self.traction[:] = self._traction(zax)
@@ -218,7 +251,7 @@ class Twin:
         # the bit (checked against it).
         m, d = self.model, self.data
         c = self.__dict__.get("_belt_cache")
-        if c is None or c[0] is not m or c[1] is not d or c[2] is not self._belt_ids:
+        if c is None or c.model is not m or c.data is not d or c.ids is not self._belt_ids:
             # flat views of MuJoCo's arrays (fixed for the life of model and data) and indices into them
             ids = self._belt_ids
             sens = [self._linvel_adr + i for i in range(3)] + [self._angvel_adr + i for i in range(3)] \
@@ -228,7 +261,7 @@ class Twin:
                 v = a.view()
                 v.shape = (-1,)  # raises rather than copy
                 flat.append(v)
-            c = self._belt_cache = (
+            c = self._belt_cache = _BeltCache(
                 m, d, ids,
                 flat[0], ids * m.geom_surfacevel.shape[1] + 2,  # surfacevel z
                 flat[1], ids * m.geom_friction.shape[1],  # sliding friction
@@ -236,16 +269,14 @@ class Twin:
                 flat[3], ids[:, None] * d.geom_xpos.shape[1] + np.arange(3),  # centres
                 d.sensordata, np.array(sens), d.qvel, self._dof.copy(),
                 list(zip(self._belt_side.tolist(), self._belt_sign.tolist())))
-        (_, _, ids, surf, surf_idx, fric, fric_idx, xmat, zax_idx, xpos, xpos_idx, sd, sens, qvel, dof,
-         side_sign) = c
-        wl, wr = (qvel[dof] * self.belt_scale * self.r_s).tolist()  # belt speed per side, m/s
-        v0x, v0y, _, w0, w1, w2, px, py, pz = sd[sens].tolist()  # hull velocity, rate, position
-        zax = xmat[zax_idx].tolist()  # belt geom z axes (third column of each 3x3)
+        wl, wr = (c.qvel[c.dof] * self.belt_scale * self.r_s).tolist()  # belt speed per side, m/s
+        v0x, v0y, _, w0, w1, w2, px, py, pz = c.sensordata[c.sensors].tolist()  # hull velocity, rate, position
+        zax = c.xmat[c.zaxis].tolist()  # belt geom z axes (third column of each 3x3)
         mu_s, mu_d, v_s, v_d = self._mu
         dv, dmu = v_d - v_s, mu_d - mu_s
         mu_hi = mu_s + dmu * 1.0 * 1.0 * (3.0 - 2.0 * 1.0)  # the law at u = 1
         svs, mus = [], []
-        for (side, sign), (zx, zy, _), (gx, gy, gz) in zip(side_sign, zax, xpos[xpos_idx].tolist()):
+        for (side, sign), (zx, zy, _), (gx, gy, gz) in zip(c.side_sign, zax, c.xpos[c.centre].tolist()):
             sv = sign * (wr if side else wl)  # surfacevel z of the geom
             # slip speed of the geom's surface at its centre, from the hull's motion
             rx, ry, rz = gx - px, gy - py, gz - pz
@@ -254,8 +285,8 @@ class Twin:
             u = (math.sqrt(vx * vx + vy * vy) - v_s) / dv  # _friction_law, inlined (NaN stays NaN)
             svs.append(sv)
             mus.append(mu_s if u <= 0.0 else mu_hi if u >= 1.0 else mu_s + dmu * u * u * (3.0 - 2.0 * u))
-        surf[surf_idx] = svs
-        fric[fric_idx] = mus
+        c.surfacevel[c.surfacevel_z] = svs
+        c.friction[c.friction_slide] = mus
         # torque mode: the belt's traction loads the sprocket (the motor must supply it).  Speed mode:
         # the speed is prescribed (the paper's kinematic input), so the load only sets the torque the
         # servo supplies; it is computed when asked (sprocket_torque), not every period.
@@ -285,11 +316,12 @@ class Twin:
         if n == 0:
             return np.zeros(2)
         c = self.__dict__.get("_traction_cache")
-        if c is None or c[0] is not self._geom_to_belt or c[1] is not self._belt_side or c[2] is not self._belt_sign:
-            c = self._traction_cache = (self._geom_to_belt, self._belt_side, self._belt_sign,
-                                        self._geom_to_belt.tolist(), self._belt_side.tolist(),
-                                        self._belt_sign.tolist())
-        _, _, _, g2b, bside, bsign = c
+        if (c is None or c.geom_to_belt is not self._geom_to_belt or c.belt_side is not self._belt_side
+                or c.belt_sign is not self._belt_sign):
+            c = self._traction_cache = _TractionCache(self._geom_to_belt, self._belt_side, self._belt_sign,
+                                                      self._geom_to_belt.tolist(), self._belt_side.tolist(),
+                                                      self._belt_sign.tolist())
+        g2b, bside, bsign = c.g2b, c.side, c.sign
         if isinstance(zax, np.ndarray):
             zax = zax.tolist()
         con = d.contact

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common import yaw_from_quat as quat_yaw  # noqa: F401 - the package's one quaternion yaw
+
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of quaternions (w, x, y, z)."""
@@ -15,12 +17,6 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
                      w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def quat_yaw(q: np.ndarray) -> float:
-    """Heading (rad, about world z) of quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:

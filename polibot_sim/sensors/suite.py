@@ -5,12 +5,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common import SPROCKET_JOINTS
+
 from .encoder import EncoderReading, Encoders
 from .gnss import Gnss, GnssFix
 from .imu import Imu, ImuReading
 from .power import BatteryMonitor, BatteryReading, CurrentSensors, MotorCurrents
 
-SPROCKET_JOINTS = ("left_sprocket_joint", "right_sprocket_joint")
 
 
 @dataclass

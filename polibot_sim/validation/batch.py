@@ -56,21 +56,21 @@ def validate_one(bag: str, model: str | None, terrain: str | None, profile, repo
                  mcap: str | None) -> dict:
     """Validate one bag (in a worker process); the row of the summary, with ``error`` when it failed."""
     from ..config import load_config
-    from .validate import append_history, json_safe, validate_bag
+    from .validate import append_history, history_record, json_safe, validate_bag
     row = {"bag": str(bag), "name": Path(bag).name}
     try:
         cfg = load_config(model)
         v = validate_bag(bag, cfg, terrain=terrain, profile=profile)
         if report:
-            from ..cli import _report_run
             from .report import write_report
             rd = Path(report) / v.name
-            hist = append_history(rd, v, str(model or "nominal"))
-            write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
+            hist, rec = history_record(rd, v, str(model or "nominal"))
+            write_report(rd, v, [h for h in hist if h.get("bag") == v.name])
+            append_history(rd, rec)
         if mcap:
             from .mcap_export import write_mcap
             write_mcap(Path(mcap) / f"{v.name}.mcap", v, frame=profile.frames["world"] if profile else "map")
-        row["metrics"] = json_safe({k: x for k, x in v.metrics.items() if not isinstance(x, (list, dict))})
+        row["metrics"] = json_safe(v.scalar_metrics())
     except UserError as err:
         row["error"] = str(err)
     return row

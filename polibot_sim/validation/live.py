@@ -24,12 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import metrics as M
+from . import result as R
 
 TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % TWO_PI - math.pi
 
 
 def valid_orientation(q_wxyz, cov0: float = 0.0) -> bool:
@@ -254,15 +251,13 @@ class LiveMetrics:
     The ENU origin is the first valid measured fix for both sides.  :meth:`compute` samples the
     simulation at the measured stamps inside the simulated span (linear interpolation of ENU positions
     and of the unwrapped simulated heading) and returns a dict: ``E``, ``E_p``, ``E_psi_deg``,
-    ``samples_used``, ``samples_excluded`` (E_p's near-origin samples), ``d_mea_m``, ``gps_pairs``,
+    ``samples_used``, ``samples_excluded_near_origin``, ``d_mea_m``, ``gps_pairs``,
     ``imu_pairs``, ``t_first``, ``t_last`` (NaN metrics until there are two pairs) and
     ``measured_fixes_after_sim`` (measured fixes stamped after the newest simulated one: not paired, yet).
     """
 
-    def __init__(self, ep_min_radius: float | None = None, smooth_s: float = 1.0):
-        from .validate import EP_MIN_RADIUS
-
-        self.ep_min_radius = EP_MIN_RADIUS if ep_min_radius is None else float(ep_min_radius)
+    def __init__(self, ep_min_radius: float | None = None, smooth_s: float = R.D_MEA_SMOOTH_S):
+        self.ep_min_radius = R.EP_MIN_RADIUS if ep_min_radius is None else float(ep_min_radius)
         self.smooth_s = float(smooth_s)
         self.origin: tuple[float, float, float] | None = None
         self.mea_fix, self.sim_fix = _Series(3), _Series(3)
@@ -299,27 +294,23 @@ class LiveMetrics:
         return t, M.geodetic_to_enu(v[:, 0], v[:, 1], v[:, 2], self.origin)[:, :2]
 
     def compute(self) -> dict:
-        from .validate import _smooth
-
+        """The metrics of the run so far (:mod:`.result`'s functions and names) and the pairing counts."""
         nan = float("nan")
-        out = {"E": nan, "E_p": nan, "E_psi_deg": nan, "samples_used": 0, "samples_excluded": 0, "d_mea_m": nan,
-               "gps_pairs": 0, "imu_pairs": 0, "t_first": nan, "t_last": nan, "ep_min_radius_m": self.ep_min_radius,
-               "measured_fixes": len(self.mea_fix), "sim_fixes": len(self.sim_fix),
-               "measured_imu": len(self.mea_yaw), "sim_imu": len(self.sim_yaw), "measured_fixes_after_sim": 0}
+        out = {"E": nan, "E_p": nan, "E_psi_deg": nan, "samples_used": 0, "samples_excluded_near_origin": 0,
+               "d_mea_m": nan, "gps_pairs": 0, "imu_pairs": 0, "t_first": nan, "t_last": nan,
+               "ep_min_radius_m": self.ep_min_radius, "measured_fixes": len(self.mea_fix),
+               "sim_fixes": len(self.sim_fix), "measured_imu": len(self.mea_yaw), "sim_imu": len(self.sim_yaw),
+               "measured_fixes_after_sim": 0}
         if self.origin is None or len(self.sim_fix) < 2:
             return out
         ts, rs = self._enu(self.sim_fix)
         tm, rm = self._enu(self.mea_fix)
         out["measured_fixes_after_sim"] = int((tm > ts[-1]).sum())
-        keep = (tm >= ts[0]) & (tm <= ts[-1])
-        tm, rm = tm[keep], rm[keep]
+        tm, rm, r_sim, _ = R.pair_positions(tm, rm, ts, rs)
         if len(tm) >= 2:
-            r_sim = np.stack([np.interp(tm, ts, rs[:, i]) for i in range(2)], axis=1)
-            d_mea = M.path_length(_smooth(tm, rm, self.smooth_s))
-            ep, n_used, n_excl = M.position_error_Ep(rm, r_sim, self.ep_min_radius)
-            out.update(E=float(M.final_error_E(rm, r_sim, d_mea)), E_p=float(ep), samples_used=int(n_used),
-                       samples_excluded=int(n_excl), d_mea_m=float(d_mea), gps_pairs=int(len(tm)),
-                       t_first=float(tm[0]), t_last=float(tm[-1]))
+            pos = R.position_metrics(rm, r_sim, R.measured_distance(tm, rm, self.smooth_s), self.ep_min_radius)
+            out.update({k: pos[k] for k in ("E", "E_p", "samples_used", "samples_excluded_near_origin", "d_mea_m")},
+                       gps_pairs=int(len(tm)), t_first=float(tm[0]), t_last=float(tm[-1]))
         if len(self.sim_yaw) >= 2 and len(self.mea_yaw):
             tsy, ys = self.sim_yaw.arrays()
             tmy, ym = self.mea_yaw.arrays()
@@ -327,5 +318,5 @@ class LiveMetrics:
             if k.sum() >= 1:
                 psi_mea = np.unwrap(ym[k, 0])
                 psi_sim = np.interp(tmy[k], tsy, np.unwrap(ys[:, 0]))
-                out.update(E_psi_deg=float(M.heading_error_Epsi(psi_mea, psi_sim)), imu_pairs=int(k.sum()))
+                out.update(R.heading_metrics(psi_mea, psi_sim), imu_pairs=int(k.sum()))
         return out

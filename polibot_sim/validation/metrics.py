@@ -25,6 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..common import pitch_roll_from_quat, wrap_angle, yaw_from_quat
+
 __all__ = [
     "PHASES",
     "geodetic_to_enu",
@@ -37,6 +39,7 @@ __all__ = [
     "torque_rms_error",
     "rms",
     "yaw_from_quat",
+    "pitch_roll_from_quat",
     "wrap_angle",
     "speed_from_positions",
     "yaw_rate_from_heading",
@@ -73,12 +76,6 @@ def _vec(x, name: str) -> np.ndarray:
     return a
 
 
-def wrap_angle(a):
-    """Wrap angle(s) in radians to the half-open interval (-pi, pi]. Scalars in, float out."""
-    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
-    return float(w) if np.ndim(w) == 0 else w
-
-
 def rms(x) -> float:
     """Root mean square of the finite entries of ``x`` (NaN/inf ignored); NaN when none is finite."""
     a = np.asarray(x, dtype=float).ravel()
@@ -86,30 +83,6 @@ def rms(x) -> float:
     if a.size == 0:
         return float("nan")
     return float(np.sqrt(np.mean(a * a)))
-
-
-def yaw_from_quat(q_wxyz):
-    """Yaw (heading about ENU z, radians in (-pi, pi]) of quaternion(s) ordered ``(w, x, y, z)``.
-
-    Accepts shape ``(4,)`` (returns a float) or ``(N, 4)`` (returns ``(N,)``). The
-    quaternion need not be normalised. ROS messages are ``(x, y, z, w)``: reorder first.
-    """
-    q = np.asarray(q_wxyz, dtype=float)
-    if q.shape[-1] != 4:
-        raise ValueError(f"quaternion array must end in 4 components (w, x, y, z), got shape {q.shape}")
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    yaw = np.arctan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
-    return float(yaw) if yaw.ndim == 0 else yaw
-
-
-def pitch_roll_from_quat(q_wxyz) -> np.ndarray:
-    """(pitch, roll) in radians of quaternions ``(w, x, y, z)`` (Z-Y-X Euler angles), shape (N, 2)."""
-    q = np.atleast_2d(np.asarray(q_wxyz, dtype=float))
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    n = w * w + x * x + y * y + z * z
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x) / n, -1.0, 1.0))
-    roll = np.arctan2(2.0 * (w * x + y * z), w * w - x * x - y * y + z * z)
-    return np.stack([pitch, roll], axis=1)
 
 
 # --------------------------------------------------------------------------- positions

@@ -14,9 +14,7 @@ import numpy as np
 
 from ..effects import apply_measurement
 from ..physics.core import Twin
-from .metrics import pitch_roll_from_quat, yaw_from_quat
-
-G = 9.81
+from ..common import G, pitch_roll_from_quat, yaw_from_quat
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """One self-contained HTML validation report of a field run against the twin.
 
-``write_report(out_dir, run)`` writes, atomically (temp names in a hidden
-folder inside ``out_dir``, renamed at the end, ``report.html`` last):
+``write_report(out_dir, result, history)`` shows a :class:`~.result.ValidationResult` (its metrics, under
+their one set of names, are not computed again here) and writes, each file atomically, ``report.html`` last:
 
 * ``report.html`` -- metrics table first, then the plots as base64 ``data:`` URIs,
   so the one file can be mailed or attached to a CI run;
@@ -19,24 +19,21 @@ phase, and the error across model revisions when ``history`` has two entries or 
 from __future__ import annotations
 
 import base64
-import dataclasses
 import html
 import io
 import json
 import math
 import numbers
-import os
-import shutil
-import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
 
+from ..common import atomic_write
 from . import metrics as M
+from .result import WORST_WINDOW_S, ValidationResult
 
-__all__ = ["ValidationRun", "compute_metrics", "write_report", "PLOT_FILES", "METRIC_ALIASES"]
+__all__ = ["write_report", "PLOT_FILES"]
 
 #: Every PNG the report may write, by plot key.
 PLOT_FILES = {
@@ -53,204 +50,36 @@ _PHASE_COLOURS = {"straight": "#4c72b0", "pivot": "#dd8452", "curve": "#55a868",
 _MEA = dict(color="#d62728", ls="--", lw=1.6, label="measured")
 _SIM = dict(color="#1f77b4", ls="-", lw=1.6, label="simulated")
 
-# metric key -> (label, unit) for the table; other keys are shown by name
+# metric key (the one vocabulary of polibot_sim.validation.result) -> (label, unit); other keys by name
 _METRIC_LABELS = {
-    "E_pct": ("E, final position error (Eq. 12)", "%"),
-    "E_p_pct": ("E_p, local relative position error (Eq. 13)", "%"),
-    "E_p_n_used": ("E_p samples used", ""),
-    "E_p_n_excluded": ("E_p samples left out (|r_mea| < min radius or no fix)", ""),
-    "E_p_min_radius_m": ("E_p min radius", "m"),
+    "E": ("E, final position error (Eq. 12)", "%"),
+    "E_p": ("E_p, local relative position error (Eq. 13)", "%"),
+    "samples_used": ("E_p samples used", ""),
+    "samples_excluded_near_origin": ("E_p samples left out (|r_mea| < min radius or no fix)", ""),
+    "ep_min_radius_m": ("E_p min radius", "m"),
     "E_psi_deg": ("E_psi, RMS heading error (Eq. 14)", "deg"),
     "d_mea_m": ("d_mea, measured path length", "m"),
     "d_final_m": ("d, final position distance", "m"),
     "pos_err_rms_m": ("RMS position error", "m"),
     "pos_err_max_m": ("max position error", "m"),
     "duration_s": ("duration", "s"),
-    "n_samples": ("samples", ""),
-    "az_rms_mea": ("RMS vertical acceleration, measured (mean removed)", "m/s²"),
-    "az_rms_sim": ("RMS vertical acceleration, simulated (mean removed)", "m/s²"),
-    "az_rms_err_pct": ("RMS vertical acceleration error", "%"),
-    "T_rms_err_Nm": ("RMS torque error (Eq. 11 estimate vs simulated)", "N m"),
-    "T_rms_err_pct": ("RMS torque percentage error, 100 rms(dT)/rms(T_est)", "%"),
-}
-
-#: Other spellings of the standard keys (those of ``validate.py`` / ``history.jsonl``): a value given
-#: under an alias in ``run.metrics`` or ``history`` is stored and shown under the canonical key.
-METRIC_ALIASES = {
-    "E": "E_pct",
-    "E_p": "E_p_pct",
-    "E_psi": "E_psi_deg",
-    "samples_used": "E_p_n_used",
-    "samples_excluded_near_origin": "E_p_n_excluded",
-    "ep_min_radius_m": "E_p_min_radius_m",
-    "torque_rms_error_Nm": "T_rms_err_Nm",
-    "torque_rms_error_pct": "T_rms_err_pct",
-    "vertical_acc_rms_mea": "az_rms_mea",
-    "vertical_acc_rms_sim": "az_rms_sim",
-    "vertical_acc_rms_error_pct": "az_rms_err_pct",
+    "gps_samples": ("fixes compared", ""),
+    "imu_samples": ("IMU headings compared", ""),
+    "vertical_acc_rms_mea": ("RMS vertical acceleration, measured (mean removed)", "m/s²"),
+    "vertical_acc_rms_sim": ("RMS vertical acceleration, simulated (mean removed)", "m/s²"),
+    "vertical_acc_rms_error_pct": ("RMS vertical acceleration error", "%"),
+    "torque_rms_error_Nm": ("RMS torque error (Eq. 11 estimate vs simulated)", "N m"),
+    "torque_rms_error_pct": ("RMS torque percentage error, 100 rms(dT)/rms(T_est)", "%"),
 }
 
 
-def _canonical(d: Mapping) -> dict:
-    return {METRIC_ALIASES.get(k, k): v for k, v in d.items()}
-
-
-@dataclass
-class ValidationRun:
-    """One field run and its simulation, sampled at the measured timestamps.
-
-    Required: ``name``; ``t`` (N,) s; ``r_mea``, ``r_sim`` (N, 2) or (N, 3) ENU m;
-    ``psi_mea``, ``psi_sim`` (N,) rad (absolute heading).
-    Optional: vertical acceleration ``az_mea``, ``az_sim`` on their own time base
-    ``t_az`` (M,); torque ``T_est`` (Eq. 11) and ``T_sim`` (sum of the simulated
-    sprocket torques) on ``t_T`` (K,); ``phases`` (N,) labels (computed from the
-    measured heading rate and speed when ``None``); ``metrics`` -- extra or
-    overriding values (merged over the computed ones, alias keys of :data:`METRIC_ALIASES` renamed);
-    ``notes`` -- lines shown in the report; ``history`` -- one dict of metrics per model revision (key
-    ``"revision"`` names it), oldest first.
-    """
-
-    name: str
-    t: Any
-    r_mea: Any
-    r_sim: Any
-    psi_mea: Any
-    psi_sim: Any
-    t_az: Any = None
-    az_mea: Any = None
-    az_sim: Any = None
-    t_T: Any = None
-    T_est: Any = None
-    T_sim: Any = None
-    phases: Any = None
-    metrics: dict = field(default_factory=dict)
-    notes: list = field(default_factory=list)
-    history: list = field(default_factory=list)
-    min_radius: float = 0.5
-    d_mea: float | None = None
-    window_s: float = 2.0
-
-    @classmethod
-    def coerce(cls, run: "ValidationRun | Mapping") -> "ValidationRun":
-        """A validated copy with numpy arrays; accepts a ValidationRun or a plain dict. Raises ValueError."""
-        if isinstance(run, cls):
-            d = {f.name: getattr(run, f.name) for f in dataclasses.fields(cls)}
-        elif isinstance(run, Mapping):
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = set(run) - names
-            if unknown:
-                raise ValueError(f"unknown ValidationRun field(s): {sorted(unknown)}")
-            d = dict(run)
-        else:
-            raise ValueError(f"run must be a ValidationRun or a dict, got {type(run).__name__}")
-        for req in ("name", "t", "r_mea", "r_sim", "psi_mea", "psi_sim"):
-            if d.get(req) is None:
-                raise ValueError(f"ValidationRun field {req!r} is required")
-        out = cls(**d)
-        out.name = str(out.name)
-        out.t = _arr1(out.t, "t")
-        n = len(out.t)
-        if n < 2:
-            raise ValueError(f"a run needs at least 2 samples, got {n}")
-        out.r_mea = _arr2(out.r_mea, "r_mea", n)
-        out.r_sim = _arr2(out.r_sim, "r_sim", n)
-        if out.r_mea.shape != out.r_sim.shape:
-            raise ValueError(f"r_mea {out.r_mea.shape} and r_sim {out.r_sim.shape} must have the same shape")
-        out.psi_mea = _arr1(out.psi_mea, "psi_mea", n)
-        out.psi_sim = _arr1(out.psi_sim, "psi_sim", n)
-        if out.phases is not None:
-            out.phases = np.asarray(out.phases).astype(str)
-            if out.phases.shape != (n,):
-                raise ValueError(f"phases has shape {out.phases.shape}, expected ({n},) like t")
-        out.t_az, out.az_mea, out.az_sim = _optional_series(out.t_az, out.az_mea, out.az_sim,
-                                                            "t_az", "az_mea", "az_sim")
-        out.t_T, out.T_est, out.T_sim = _optional_series(out.t_T, out.T_est, out.T_sim, "t_T", "T_est", "T_sim")
-        out.metrics = dict(out.metrics or {})
-        out.notes = [str(s) for s in (out.notes or [])]
-        out.history = [dict(h) for h in (out.history or [])]
-        return out
-
-
-def _arr1(x, name: str, n: int | None = None) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim != 1:
-        raise ValueError(f"{name} must be 1-D, got shape {a.shape}")
-    if n is not None and len(a) != n:
-        raise ValueError(f"{name} has {len(a)} samples, t has {n}")
-    return a
-
-
-def _arr2(x, name: str, n: int) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim != 2 or a.shape[1] not in (2, 3):
-        raise ValueError(f"{name} must be (N, 2) or (N, 3), got shape {a.shape}")
-    if len(a) != n:
-        raise ValueError(f"{name} has {len(a)} samples, t has {n}")
-    return a
-
-
-def _optional_series(t, a, b, nt: str, na: str, nb: str):
-    given = [v is not None for v in (t, a, b)]
-    if not any(given):
-        return None, None, None
-    if not all(given):
-        raise ValueError(f"{nt}, {na} and {nb} go together: give all three or none")
-    t = _arr1(t, nt)
-    return t, _arr1(a, na, len(t)), _arr1(b, nb, len(t))
-
-
-# --------------------------------------------------------------------------- metrics
-def _derived(run: ValidationRun) -> dict:
-    """Per-sample series shared by the metrics and the plots."""
-    pos_err = np.linalg.norm(run.r_mea - run.r_sim, axis=1)
-    head_err = np.degrees(M.wrap_angle(run.psi_mea - run.psi_sim))
-    dist = M.cumulative_distance(run.r_mea)
-    if run.phases is not None:
-        phases = run.phases
-    else:
-        yaw_rate = M.yaw_rate_from_heading(run.t, run.psi_mea)
-        speed = M.speed_from_positions(run.t, run.r_mea)
-        phases = M.manoeuvre_phases(run.t, yaw_rate, speed)
-    worst = M.worst_windows(run.t, pos_err, window_s=run.window_s, n=3)
-    return dict(pos_err=pos_err, head_err=head_err, dist=dist, phases=phases, worst=worst)
-
-
-def _fluct_rms(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    return M.rms(x - x.mean()) if x.size else float("nan")
-
-
-def compute_metrics(run: "ValidationRun | Mapping", derived: dict | None = None) -> dict:
-    """The standard metrics of a run (keys as in the report table), with ``run.metrics`` merged over them."""
-    run = ValidationRun.coerce(run)
-    dv = derived or _derived(run)
-    d_mea = M.path_length(run.r_mea) if run.d_mea is None else float(run.d_mea)
-    ok = np.all(np.isfinite(run.r_mea), axis=1) & np.all(np.isfinite(run.r_sim), axis=1)
-    d_final = float(dv["pos_err"][np.flatnonzero(ok)[-1]]) if ok.any() else float("nan")
-    ep, n_used, n_excl = M.position_error_Ep(run.r_mea, run.r_sim, min_radius=run.min_radius)
-    m = {
-        "E_pct": M.final_error_E(run.r_mea, run.r_sim, d_mea=d_mea),
-        "E_p_pct": ep,
-        "E_p_n_used": n_used,
-        "E_p_n_excluded": n_excl,
-        "E_p_min_radius_m": float(run.min_radius),
-        "E_psi_deg": M.heading_error_Epsi(run.psi_mea, run.psi_sim),
-        "d_mea_m": d_mea,
-        "d_final_m": d_final,
-        "pos_err_rms_m": M.rms(dv["pos_err"]),
-        "pos_err_max_m": float(np.nanmax(dv["pos_err"])) if np.isfinite(dv["pos_err"]).any() else float("nan"),
-        "duration_s": float(run.t[-1] - run.t[0]),
-        "n_samples": int(len(run.t)),
-    }
-    if run.az_mea is not None:
-        a_m, a_s = _fluct_rms(run.az_mea), _fluct_rms(run.az_sim)
-        m["az_rms_mea"] = a_m
-        m["az_rms_sim"] = a_s
-        m["az_rms_err_pct"] = 100.0 * abs(a_s - a_m) / a_m if a_m > 0 else float("nan")
-    if run.T_est is not None:
-        m["T_rms_err_Nm"], m["T_rms_err_pct"] = M.torque_rms_error(run.T_est, run.T_sim)
-    m.update(_canonical(run.metrics))
-    return m
+def _derived(v: ValidationResult) -> dict:
+    """The per-sample series the plots show, all from the result."""
+    m = v.metrics
+    worst = [tuple(w) for w in m.get("worst_windows_position", [])]
+    return dict(pos_err=v.residuals["pos_err"], head_err=v.residuals["head_err_deg"],
+                dist=M.cumulative_distance(v.r_mea), phases=v.phases, worst=worst,
+                by_pos=m.get("phases", {}).get("position_m", {}), by_head=m.get("phases", {}).get("heading_deg", {}))
 
 
 # --------------------------------------------------------------------------- formatting
@@ -307,7 +136,7 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _plot_path(run: ValidationRun, mtr: dict) -> bytes:
+def _plot_path(run: ValidationResult, mtr: dict) -> bytes:
     fig = _figure(6.4, 6.0)
     ax = fig.add_subplot()
     a, b = run.r_mea, run.r_sim
@@ -321,15 +150,16 @@ def _plot_path(run: ValidationRun, mtr: dict) -> bytes:
         ax.plot(b[k, 0], b[k, 1], "s", color=_SIM["color"], ms=7, label="end, simulated")
         ax.plot([a[k, 0], b[k, 0]], [a[k, 1], b[k, 1]], ":", color="k", lw=1.2,
                 label=f"d = {_fmt(mtr.get('d_final_m'))} m")
-    if run.min_radius > 0:
+    radius = float(mtr.get("ep_min_radius_m", 0.0))
+    if radius > 0:
         from matplotlib.patches import Circle
-        ax.add_patch(Circle((0, 0), run.min_radius, fill=False, ls=":", color="0.5", lw=0.8))
+        ax.add_patch(Circle((0, 0), radius, fill=False, ls=":", color="0.5", lw=0.8))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("East (m)")
     ax.set_ylabel("North (m)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{run.name}: path  (E = {_fmt(mtr.get('E_pct'))} %, E_p = {_fmt(mtr.get('E_p_pct'))} %)",
+    ax.set_title(f"{run.name}: path  (E = {_fmt(mtr.get('E'))} %, E_p = {_fmt(mtr.get('E_p'))} %)",
                  fontsize=10)
     return _png(fig)
 
@@ -343,7 +173,7 @@ def _shade_phases(ax, t, phases):
         seen.add(lab)
 
 
-def _plot_heading(run: ValidationRun, dv: dict, mtr: dict) -> bytes:
+def _plot_heading(run: ValidationResult, dv: dict, mtr: dict) -> bytes:
     fig = _figure(8.0, 5.2)
     ax, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
     pm = np.degrees(np.unwrap(np.nan_to_num(run.psi_mea)))
@@ -352,8 +182,8 @@ def _plot_heading(run: ValidationRun, dv: dict, mtr: dict) -> bytes:
     pm[~np.isfinite(run.psi_mea)] = np.nan
     ps[~np.isfinite(run.psi_sim)] = np.nan
     _shade_phases(ax, run.t, dv["phases"])
-    ax.plot(run.t, pm, **_MEA)
-    ax.plot(run.t, ps, **_SIM)
+    ax.plot(run.t_psi, pm, **_MEA)
+    ax.plot(run.t_psi, ps, **_SIM)
     ax.set_ylabel("heading (deg, unwrapped)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8, ncol=3)
@@ -366,7 +196,7 @@ def _plot_heading(run: ValidationRun, dv: dict, mtr: dict) -> bytes:
     return _png(fig)
 
 
-def _plot_position_error(run: ValidationRun, dv: dict) -> bytes:
+def _plot_position_error(run: ValidationResult, dv: dict) -> bytes:
     fig = _figure(8.0, 5.6)
     ax, ax2 = fig.subplots(2, 1)
     t, e, dist = run.t, dv["pos_err"], dv["dist"]
@@ -391,7 +221,7 @@ def _plot_position_error(run: ValidationRun, dv: dict) -> bytes:
     return _png(fig)
 
 
-def _plot_vertical_accel(run: ValidationRun, mtr: dict) -> bytes:
+def _plot_vertical_accel(run: ValidationResult, mtr: dict) -> bytes:
     fig = _figure(9.0, 3.8)
     gs = fig.add_gridspec(1, 4)
     ax = fig.add_subplot(gs[0, :3])
@@ -403,18 +233,18 @@ def _plot_vertical_accel(run: ValidationRun, mtr: dict) -> bytes:
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title("Vertical acceleration (cf. paper Fig. 8)", fontsize=10)
-    vals = [mtr.get("az_rms_mea", float("nan")), mtr.get("az_rms_sim", float("nan"))]
+    vals = [mtr.get("vertical_acc_rms_mea", float("nan")), mtr.get("vertical_acc_rms_sim", float("nan"))]
     bars = axb.bar(["measured", "simulated"], vals, color=[_MEA["color"], _SIM["color"]])
     for bar, v in zip(bars, vals):
         axb.annotate(_fmt(v), xy=(bar.get_x() + bar.get_width() / 2, bar.get_height()),
                      xytext=(0, 2), textcoords="offset points", ha="center", fontsize=8)
     axb.set_ylabel("RMS, mean removed (m/s²)")
-    axb.set_title(f"RMS (Fig. 9), error {_fmt(mtr.get('az_rms_err_pct'))} %", fontsize=9)
+    axb.set_title(f"RMS (Fig. 9), error {_fmt(mtr.get('vertical_acc_rms_error_pct'))} %", fontsize=9)
     axb.margins(y=0.15)
     return _png(fig)
 
 
-def _plot_torque(run: ValidationRun, mtr: dict) -> bytes:
+def _plot_torque(run: ValidationResult, mtr: dict) -> bytes:
     fig = _figure(8.0, 3.8)
     ax = fig.add_subplot()
     ax.plot(run.t_T, run.T_est, **{**_MEA, "label": "estimated from battery (Eq. 11)"})
@@ -423,8 +253,8 @@ def _plot_torque(run: ValidationRun, mtr: dict) -> bytes:
     ax.set_ylabel("overall motor torque (N m)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"Torque (cf. paper Fig. 11): RMS error {_fmt(mtr.get('T_rms_err_Nm'))} N m, "
-                 f"{_fmt(mtr.get('T_rms_err_pct'))} %", fontsize=10)
+    ax.set_title(f"Torque (cf. paper Fig. 11): RMS error {_fmt(mtr.get('torque_rms_error_Nm'))} N m, "
+                 f"{_fmt(mtr.get('torque_rms_error_pct'))} %", fontsize=10)
     return _png(fig)
 
 
@@ -447,14 +277,13 @@ def _plot_phases(by_pos: dict, by_head: dict) -> bytes:
     return _png(fig)
 
 
-_HISTORY_PCT = ("E_pct", "E_p_pct", "az_rms_err_pct", "T_rms_err_pct")
+_HISTORY_PCT = ("E", "E_p", "vertical_acc_rms_error_pct", "torque_rms_error_pct")
 _HISTORY_DEG = ("E_psi_deg",)
 
 
 def _plot_history(history: list) -> bytes:
     fig = _figure(8.0, 3.8)
     ax = fig.add_subplot()
-    history = [_canonical(h) for h in history]
     x = np.arange(len(history))
     labels = [str(h.get("revision", i)) for i, h in enumerate(history)]
 
@@ -510,7 +339,7 @@ def _table(headers, rows) -> str:
     return f"<table><thead><tr>{h}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
-def _html(run: ValidationRun, mtr: dict, dv: dict, by_pos: dict, by_head: dict,
+def _html(run: ValidationResult, mtr: dict, dv: dict, history: list,
           pngs: dict[str, bytes], captions: dict[str, str]) -> str:
     rows = []
     for k, v in mtr.items():
@@ -528,17 +357,18 @@ def _html(run: ValidationRun, mtr: dict, dv: dict, by_pos: dict, by_head: dict,
     ]
     if run.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in run.notes) + "</ul>")
+    by_pos, by_head = dv["by_pos"], dv["by_head"]
     phase_rows = [(p, by_pos[p]["rms"], 100 * by_pos[p]["share"], by_head.get(p, {}).get("rms"),
                    100 * by_head.get(p, {}).get("share", float("nan")), by_pos[p]["count"]) for p in by_pos]
     parts += ["<h2>Error by manoeuvre phase</h2>",
               _table(("phase", "RMS position error (m)", "share of pos. err² (%)", "RMS heading error (deg)",
                       "share of heading err² (%)", "samples"), phase_rows)]
     if dv["worst"]:
-        parts += [f"<h2>Worst {run.window_s:g} s windows (RMS position error)</h2>",
+        parts += [f"<h2>Worst {WORST_WINDOW_S:g} s windows (RMS position error)</h2>",
                   _table(("#", "t0 (s)", "t1 (s)", "RMS position error (m)"),
                          [(i + 1, a, b, v) for i, (a, b, v) in enumerate(dv["worst"])])]
-    if run.history:
-        hist = [_canonical(h) for h in run.history]
+    if history:
+        hist = history
         scalar = (str, numbers.Real, type(None))
         keys = ["revision"] + [k for k in dict.fromkeys(k for h in hist for k in h)
                                if k != "revision" and all(isinstance(h.get(k), scalar) for h in hist)]
@@ -554,70 +384,65 @@ def _html(run: ValidationRun, mtr: dict, dv: dict, by_pos: dict, by_head: dict,
 
 
 # --------------------------------------------------------------------------- entry point
-def write_report(out_dir, run: "ValidationRun | Mapping") -> Path:
-    """Write ``report.html`` (self-contained), the PNGs and ``metrics.json`` into ``out_dir``.
+def _plots(run: ValidationResult, mtr: dict, dv: dict, history: list) -> tuple[dict, dict]:
+    """Every plot this run has, as PNG bytes, and its caption."""
+    pngs: dict[str, bytes] = {}
+    captions: dict[str, str] = {}
+    pngs["path"] = _plot_path(run, mtr)
+    captions["path"] = "Measured (dashed red) vs simulated (solid blue) path, equal axes (cf. paper Figs. 12-13)"
+    pngs["heading"] = _plot_heading(run, dv, mtr)
+    captions["heading"] = "Absolute heading vs time, manoeuvre phases shaded; wrapped heading error below"
+    pngs["position_error"] = _plot_position_error(run, dv)
+    captions["position_error"] = (f"Position error vs time and vs distance travelled; the {len(dv['worst'])} "
+                                  f"worst {WORST_WINDOW_S:g} s windows shaded")
+    if run.az_mea is not None:
+        pngs["vertical_accel"] = _plot_vertical_accel(run, mtr)
+        captions["vertical_accel"] = "Vertical acceleration and its RMS (cf. paper Figs. 8-9)"
+    if run.T_est is not None:
+        pngs["torque"] = _plot_torque(run, mtr)
+        captions["torque"] = "Overall torque estimated from the battery (Eq. 11) vs simulated (cf. paper Fig. 11)"
+    pngs["phases"] = _plot_phases(dv["by_pos"], dv["by_head"])
+    captions["phases"] = "RMS error by manoeuvre phase, with each phase's share of the total squared error"
+    if len(history) >= 2:
+        pngs["history"] = _plot_history(history)
+        captions["history"] = "Validation metrics across model revisions"
+    return pngs, captions
 
-    All files are first written under a hidden temp folder in ``out_dir`` and
-    renamed into place at the end, ``report.html`` last: a failure (e.g. the
-    ValueError of mismatched array lengths) leaves neither a new nor a partial
-    ``report.html``. PNGs of plots that this run does not have (no torque, say)
-    left over from an earlier report in the same folder are removed. Returns the
-    path of ``report.html``.
+
+def write_report(out_dir, run: ValidationResult, history: list | None = None) -> Path:
+    """Write ``report.html`` (self-contained), the PNGs and ``metrics.json`` of *run* into ``out_dir``.
+
+    *history*: one dict of metrics per model revision (key ``"revision"`` names it), oldest first.  Everything
+    is rendered in memory first, then each file is written atomically (:func:`polibot_sim.common.atomic_write`),
+    ``report.html`` last: a failure (a plot that raises) leaves the folder as it was.  PNGs of plots that this
+    run does not have (no torque, say) left over from an earlier report in the same folder are removed.
+    Returns the path of ``report.html``.
     """
-    run = ValidationRun.coerce(run)  # validates before anything touches the disk
+    if not isinstance(run, ValidationResult):
+        raise ValueError(f"run must be a ValidationResult (ValidationResult.from_series builds one from series), "
+                         f"got {type(run).__name__}")
+    history = [dict(h) for h in (history or [])]
+    mtr = run.scalar_metrics()
+    dv = _derived(run)
+    pngs, captions = _plots(run, mtr, dv, history)
+    doc = {
+        "name": run.name,
+        "metrics": {k: x for k, x in run.metrics.items() if k not in ("phases", "worst_windows_position")},
+        "by_phase": {"position_error_m": dv["by_pos"], "heading_error_deg": dv["by_head"]},
+        "worst_windows": [{"t0": a, "t1": b, "rms_position_error_m": v} for a, b, v in dv["worst"]],
+        "window_s": WORST_WINDOW_S,
+        "notes": run.notes,
+        "history": history,
+        "plots": [PLOT_FILES[k] for k in pngs],
+    }
+    text = json.dumps(_jsonable(doc), indent=2, allow_nan=False) + "\n"
+    page = _html(run, mtr, dv, history, pngs, captions)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".report-tmp-", dir=out))
-    try:
-        dv = _derived(run)
-        mtr = compute_metrics(run, dv)
-        by_pos = M.error_by_phase(dv["phases"], dv["pos_err"])
-        by_head = M.error_by_phase(dv["phases"], dv["head_err"])
-
-        pngs: dict[str, bytes] = {}
-        captions: dict[str, str] = {}
-        pngs["path"] = _plot_path(run, mtr)
-        captions["path"] = "Measured (dashed red) vs simulated (solid blue) path, equal axes (cf. paper Figs. 12-13)"
-        pngs["heading"] = _plot_heading(run, dv, mtr)
-        captions["heading"] = "Absolute heading vs time, manoeuvre phases shaded; wrapped heading error below"
-        pngs["position_error"] = _plot_position_error(run, dv)
-        captions["position_error"] = (f"Position error vs time and vs distance travelled; the {len(dv['worst'])} "
-                                      f"worst {run.window_s:g} s windows shaded")
-        if run.az_mea is not None:
-            pngs["vertical_accel"] = _plot_vertical_accel(run, mtr)
-            captions["vertical_accel"] = "Vertical acceleration and its RMS (cf. paper Figs. 8-9)"
-        if run.T_est is not None:
-            pngs["torque"] = _plot_torque(run, mtr)
-            captions["torque"] = "Overall torque estimated from the battery (Eq. 11) vs simulated (cf. paper Fig. 11)"
-        pngs["phases"] = _plot_phases(by_pos, by_head)
-        captions["phases"] = "RMS error by manoeuvre phase, with each phase's share of the total squared error"
-        if len(run.history) >= 2:
-            pngs["history"] = _plot_history(run.history)
-            captions["history"] = "Validation metrics across model revisions"
-
-        for key, data in pngs.items():
-            (tmp / PLOT_FILES[key]).write_bytes(data)
-        doc = {
-            "name": run.name,
-            "metrics": mtr,
-            "by_phase": {"position_error_m": by_pos, "heading_error_deg": by_head},
-            "worst_windows": [{"t0": a, "t1": b, "rms_position_error_m": v} for a, b, v in dv["worst"]],
-            "window_s": run.window_s,
-            "notes": run.notes,
-            "history": run.history,
-            "plots": [PLOT_FILES[k] for k in pngs],
-        }
-        (tmp / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2, allow_nan=False) + "\n",
-                                          encoding="utf-8")
-        (tmp / "report.html").write_text(_html(run, mtr, dv, by_pos, by_head, pngs, captions), encoding="utf-8")
-
-        for key in pngs:
-            os.replace(tmp / PLOT_FILES[key], out / PLOT_FILES[key])
-        for key, name in PLOT_FILES.items():
-            if key not in pngs and (out / name).is_file():
-                (out / name).unlink()
-        os.replace(tmp / "metrics.json", out / "metrics.json")
-        os.replace(tmp / "report.html", out / "report.html")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return out / "report.html"
+    for key, data in pngs.items():
+        atomic_write(out / PLOT_FILES[key], data)
+    for key, name in PLOT_FILES.items():
+        if key not in pngs and (out / name).is_file():
+            (out / name).unlink()
+    atomic_write(out / "metrics.json", text)
+    return atomic_write(out / "report.html", page)

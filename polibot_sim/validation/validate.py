@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..common import G
 from ..config import RobotConfig, load_config
 from ..effects import effect_from_dict
 from ..errors import UserError
 from . import metrics as M
 from .replay_sim import SimTrace, simulate_bag, terrain_for_bag
+from .result import (EP_MIN_RADIUS, ValidationResult, measured_distance, pair_positions, torque_metrics,
+                     vertical_acc_metrics)
 
 OBSTACLE_TERRAINS = ("strips", "bump", "ditch", "step", "iso")  # (prefixes: 'iso_c' is an ISO terrain)
 
@@ -28,7 +30,6 @@ OBSTACLE_TERRAINS = ("strips", "bump", "ditch", "step", "iso")  # (prefixes: 'is
 def on_obstacles(terrain: str) -> bool:
     """Whether a terrain is one of the obstacle courses (strips, bump, ditch, step, ISO roughness)."""
     return str(terrain).startswith(OBSTACLE_TERRAINS)
-EP_MIN_RADIUS = 1.0  # m: E_p leaves out samples closer to the origin than this (GNSS noise ~1.5 cm is 1.5 %)
 # s: the drive comes from the encoder angles, interpolated between samples; across a gap longer than this (25
 # periods at 50 Hz) the interpolation would invent how the tracks turned, so the validation keeps to the
 # longest stretch of encoder data without one
@@ -55,29 +56,8 @@ def longest_encoder_stretch(fd):
     return fd.between(ta, tb), note
 
 
-@dataclass
-class Validation:
-    name: str
-    metrics: dict
-    t: np.ndarray
-    r_mea: np.ndarray
-    r_sim: np.ndarray
-    t_psi: np.ndarray
-    psi_mea: np.ndarray
-    psi_sim: np.ndarray
-    phases: np.ndarray
-    sim: SimTrace
-    residuals: dict = field(default_factory=dict)  # per-sample signals for diagnosis
-    notes: list = field(default_factory=list)
-    t_T: np.ndarray | None = None
-    T_est: np.ndarray | None = None
-    T_sim: np.ndarray | None = None
-    t_az: np.ndarray | None = None
-    az_mea: np.ndarray | None = None
-    az_sim: np.ndarray | None = None
-    origin: tuple | None = None  # (lat, lon, alt) of the first valid fix: the ENU origin
-    llh_mea: np.ndarray | None = None  # (N, 3) the measured fixes at t (lat, lon deg; alt m)
-    clock_offset_s: float = 0.0  # the bag's recording time minus header time (see bags.reader)
+#: the name of the result before issue 11 (one result: :class:`~.result.ValidationResult`)
+Validation = ValidationResult
 
 
 def model_effects(cfg: RobotConfig) -> list:
@@ -126,121 +106,116 @@ def _require_defined(name: str, d_mea: float, n_used: int, values: dict) -> None
 
 
 def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = "", terrain: str | None = None,
-                  sim: SimTrace | None = None) -> Validation:
+                  sim: SimTrace | None = None) -> ValidationResult:
+    """Simulate the bag's data *fd* (unless *sim* is given) and compare: the :class:`ValidationResult`."""
     cfg = cfg if cfg is not None else load_config()
     effects = model_effects(cfg) if effects is None else list(effects)
     r_mea, origin = _measured_path(fd, name or "bag")
     if sim is None:
         sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
     terr = terrain or terrain_for_bag(name)[0]
-    tg = fd.gps.t
-    keep = (tg >= sim.t[0]) & (tg <= sim.t[-1])
-    tg, r_mea = tg[keep], r_mea[keep]
-    r_sim = np.stack([np.interp(tg, sim.t, sim.gps[:, i]) for i in range(2)], axis=1)
+    tg, r_mea, r_sim, keep = pair_positions(fd.gps.t, r_mea, sim.t, sim.gps)
     ti = fd.imu.t
     ki = (ti >= sim.t[0]) & (ti <= sim.t[-1]) & np.isfinite(fd.imu.quat).all(axis=1)  # heading where given
     ti = ti[ki]
     psi_mea = np.unwrap(M.yaw_from_quat(fd.imu.quat[ki]))
     psi_sim = np.interp(ti, sim.t, sim.yaw)
-    # d_mea: length of the measured path, smoothed over 1 s so GNSS noise does not add length
-    d_mea = M.path_length(_smooth(tg, r_mea, 1.0))
-    E = M.final_error_E(r_mea, r_sim, d_mea)
-    Ep, n_used, n_excl = M.position_error_Ep(r_mea, r_sim, EP_MIN_RADIUS)
-    Epsi = M.heading_error_Epsi(psi_mea, psi_sim)
-    _require_defined(name or "bag", d_mea, n_used, {"E": E, "E_p": Ep, "E_psi": Epsi})
     # manoeuvre phases from the measured yaw rate (IMU gyro z) and the measured speed (GNSS)
     yaw_rate = np.interp(tg, fd.imu.t, fd.imu.gyro[:, 2])
     speed = M.speed_from_positions(tg, r_mea)
     phases = M.manoeuvre_phases(tg, yaw_rate, speed)
-    pos_err = np.linalg.norm(r_mea - r_sim, axis=1)
-    psi_mea_g, psi_sim_g = np.interp(tg, ti, psi_mea), np.interp(tg, ti, psi_sim)  # at the fixes
-    head_err_at_gps = np.degrees(M.wrap_angle(psi_mea_g - psi_sim_g))
-    metrics = {"E": E, "E_p": Ep, "E_psi_deg": Epsi, "d_mea_m": d_mea, "samples_used": n_used,
-               "samples_excluded_near_origin": n_excl, "ep_min_radius_m": EP_MIN_RADIUS,
-               "gps_samples": int(len(tg)), "imu_samples": int(len(ti)),
-               "duration_s": float(sim.t[-1] - sim.t[0]), "sim_wall_s": sim.wall_s,
-               "effects": [e.as_dict() for e in effects]}
-    metrics["phases"] = {"position_m": M.error_by_phase(phases, pos_err),
-                         "heading_deg": M.error_by_phase(phases, head_err_at_gps)}
-    metrics["worst_windows_position"] = [list(w) for w in M.worst_windows(tg, pos_err)]
-    v = Validation(name, metrics, tg, r_mea, r_sim, ti, psi_mea, psi_sim, phases, sim)
-    v.origin = origin
+    d_mea = measured_distance(tg, r_mea)
+    v = ValidationResult.from_series(name, tg, r_mea, r_sim, psi_mea, psi_sim, t_psi=ti, phases=phases, d_mea=d_mea,
+                                     min_radius=EP_MIN_RADIUS)
+    metrics = v.metrics
+    _require_defined(name or "bag", d_mea, metrics["samples_used"],
+                     {k: metrics[k] for k in ("E", "E_p", "E_psi_deg")})
+    metrics.update(duration_s=float(sim.t[-1] - sim.t[0]), sim_wall_s=sim.wall_s,
+                   effects=[e.as_dict() for e in effects])
+    v.sim, v.origin = sim, origin
     v.llh_mea = np.stack([fd.gps.lat[keep], fd.gps.lon[keep], fd.gps.alt[keep]], axis=1)
     v.clock_offset_s = float(getattr(fd, "report", {}).get("clock_offset_s", 0.0) or 0.0)
-    v.residuals = {"t": tg, "pos_err": pos_err, "head_err_deg": head_err_at_gps, "yaw_rate": yaw_rate,
-                   "speed": speed, "dx": r_mea[:, 0] - r_sim[:, 0], "dy": r_mea[:, 1] - r_sim[:, 1]}
-    # attitude: the IMU's pitch and roll against the simulated IMU's (a grade, a displaced CoG tilt the hull)
-    # (pitch and roll per sample, then interpolated: q and -q give the same angles, not their average)
-    qi, fin = fd.imu.quat[ki], np.isfinite(fd.imu.quat[ki]).all(axis=1)
-    if sim.attitude is not None and fin.sum() >= 2:
-        att_i = M.pitch_roll_from_quat(qi[fin])
-        att_mea = np.stack([np.interp(tg, ti[fin], att_i[:, i]) for i in range(2)], axis=1)
-        att_sim = np.stack([np.interp(tg, sim.t, sim.attitude[:, i]) for i in range(2)], axis=1)
-        att_err = np.degrees(att_mea - att_sim)
-        metrics["attitude_rms_error_deg"] = float(np.sqrt(np.mean(np.sum(att_err ** 2, axis=1))))
-        metrics["pitch_mean_mea_deg"] = float(np.degrees(att_mea[:, 0].mean()))
-        metrics["pitch_mean_sim_deg"] = float(np.degrees(att_sim[:, 0].mean()))
-        v.residuals["att_err_deg"] = att_err
-    v.residuals.update(segment_residuals(phases, r_mea, r_sim, psi_mea_g, psi_sim_g))
-    # torque: Eq. (11) from the battery vs the simulated motor torques (straight driving)
-    if fd.battery is not None and fd.joints is not None and len(fd.battery.t) > 5:
-        tb = fd.battery.t
-        kb = (tb >= sim.t[0]) & (tb <= sim.t[-1])
-        tb = tb[kb]
-        G_ = cfg["drive.gear_ratio"]
-        w_mean = G_ * np.interp(tb, fd.joints.t, fd.joints.velocity.mean(axis=1))
-        # Eq. (11) with the drain measured at standstill (electronics) taken out of C when the bag has any
-        C = fd.battery.current[kb].astype(float)
-        still = np.abs(np.interp(tb, fd.joints.t, np.abs(fd.joints.velocity).max(axis=1))) < 0.05
-        c0 = float(np.median(C[still])) if still.sum() >= 3 else 0.0
-        metrics["battery_standstill_current_A"] = c0
-        T_est = M.torque_from_battery(C - c0, fd.battery.voltage[kb], w_mean, cfg["drive.efficiency"],
-                                      omega_min=0.3 * G_)
-        # the model's prediction of the same estimate: Eq. (11) applied to the simulated battery drain
-        # and voltage (so the motors' no-load and copper losses, which Eq. (11) books as torque, are on
-        # both sides); the simulated shaft torque itself is in metrics torque_mean_shaft_sim_Nm
-        C_s = np.interp(tb, sim.t, sim.battery[:, 0])
-        V_s = np.interp(tb, sim.t, sim.battery[:, 1])
-        w_sim = G_ * np.interp(tb, sim.t, sim.sprocket_speed.mean(axis=1))
-        still_s = np.abs(np.interp(tb, sim.t, np.abs(sim.sprocket_speed).max(axis=1))) < 0.05
-        c0_s = float(np.median(C_s[still_s])) if still_s.sum() >= 3 else c0
-        T_sim = M.torque_from_battery(C_s - c0_s, V_s, w_sim, cfg["drive.efficiency"], omega_min=0.3 * G_)
-        T_shaft = np.interp(tb, sim.t, sim.torque_motor)
-        ph_b = M.manoeuvre_phases(tb, np.interp(tb, fd.imu.t, fd.imu.gyro[:, 2]), np.interp(tb, tg, speed))
-        # straight driving with both estimates defined (Eq. 11 is NaN below its speed guard)
-        straight = (ph_b == "straight") & np.isfinite(T_est) & np.isfinite(T_sim)
-        if straight.sum() > 5:
-            rms_nm, rms_pct = M.torque_rms_error(T_est[straight], T_sim[straight])
-            metrics["torque_rms_error_Nm"] = rms_nm
-            metrics["torque_rms_error_pct"] = rms_pct
-            metrics["torque_mean_est_Nm"] = float(np.nanmean(T_est[straight]))
-            metrics["torque_mean_sim_Nm"] = float(np.nanmean(T_sim[straight]))
-            metrics["torque_mean_shaft_sim_Nm"] = float(np.nanmean(T_shaft[straight]))
-            v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
-            err_t = (T_est - T_sim)[straight]
-            if not on_obstacles(terr):
-                # diagnosis compares torque on smooth ground only (the paper's Fig. 11 is on asphalt): over
-                # strips and bumps the drain is dominated by impacts the twin does not reproduce sample by sample
-                v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
-        v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
-    # vertical acceleration where the run is about it (strips, bump)
-    if terr in ("strips", "bump"):
-        ta = fd.imu.t[ki]
-        az_mea = fd.imu.acc[ki, 2] - 9.81
-        az_sim = np.interp(ta, sim.t, sim.acc_z)
-        from ..scenarios.runner import lowpass
-        fs = 1.0 / float(np.median(np.diff(ta)))
-        az_mea_f, az_sim_f = lowpass(az_mea, fs, 30.0), lowpass(az_sim, fs, 30.0)
-        moving = np.abs(np.interp(ta, tg, speed)) > 0.03
-        metrics["vertical_acc_rms_mea"] = M.rms(az_mea_f[moving] - az_mea_f[moving].mean())
-        metrics["vertical_acc_rms_sim"] = M.rms(az_sim_f[moving] - az_sim_f[moving].mean())
-        metrics["vertical_acc_rms_error_pct"] = 100 * abs(metrics["vertical_acc_rms_sim"]
-                                                          - metrics["vertical_acc_rms_mea"]) \
-            / metrics["vertical_acc_rms_mea"]
-        v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
-    for k in [k for k, x in metrics.items() if isinstance(x, float) and not math.isfinite(x)]:
-        v.notes.append(f"note: {k} left out: it comes out {metrics.pop(k)} from this bag's data")
+    res = v.residuals
+    res.update(yaw_rate=yaw_rate, speed=speed)
+    _attitude(v, fd, ki, sim)
+    res.update(segment_residuals(phases, r_mea, r_sim, res.pop("psi_mea_at_t"), res.pop("psi_sim_at_t")))
+    _torque(v, fd, cfg, sim, terr)
+    if terr in ("strips", "bump"):  # vertical acceleration where the run is about it
+        _vertical_acc(v, fd, ki, sim)
+    v.drop_undefined()
     return v
+
+
+def _attitude(v: ValidationResult, fd, ki, sim) -> None:
+    """The IMU's pitch and roll against the simulated IMU's (a grade, a displaced CoG tilt the hull); pitch and
+    roll per sample, then interpolated (q and -q give the same angles, not their average)."""
+    qi, fin = fd.imu.quat[ki], np.isfinite(fd.imu.quat[ki]).all(axis=1)
+    if sim.attitude is None or fin.sum() < 2:
+        return
+    tg, ti = v.t, v.t_psi
+    att_i = M.pitch_roll_from_quat(qi[fin])
+    att_mea = np.stack([np.interp(tg, ti[fin], att_i[:, i]) for i in range(2)], axis=1)
+    att_sim = np.stack([np.interp(tg, sim.t, sim.attitude[:, i]) for i in range(2)], axis=1)
+    att_err = np.degrees(att_mea - att_sim)
+    v.metrics["attitude_rms_error_deg"] = float(np.sqrt(np.mean(np.sum(att_err ** 2, axis=1))))
+    v.metrics["pitch_mean_mea_deg"] = float(np.degrees(att_mea[:, 0].mean()))
+    v.metrics["pitch_mean_sim_deg"] = float(np.degrees(att_sim[:, 0].mean()))
+    v.residuals["att_err_deg"] = att_err
+
+
+def _torque(v: ValidationResult, fd, cfg, sim, terr: str) -> None:
+    """Eq. (11) from the battery against the same estimate from the simulated battery (straight driving)."""
+    if fd.battery is None or fd.joints is None or len(fd.battery.t) <= 5:
+        return
+    metrics, tg, speed = v.metrics, v.t, v.residuals["speed"]
+    tb = fd.battery.t
+    kb = (tb >= sim.t[0]) & (tb <= sim.t[-1])
+    tb = tb[kb]
+    G_ = cfg["drive.gear_ratio"]
+    w_mean = G_ * np.interp(tb, fd.joints.t, fd.joints.velocity.mean(axis=1))
+    # Eq. (11) with the drain measured at standstill (electronics) taken out of C when the bag has any
+    C = fd.battery.current[kb].astype(float)
+    still = np.abs(np.interp(tb, fd.joints.t, np.abs(fd.joints.velocity).max(axis=1))) < 0.05
+    c0 = float(np.median(C[still])) if still.sum() >= 3 else 0.0
+    metrics["battery_standstill_current_A"] = c0
+    T_est = M.torque_from_battery(C - c0, fd.battery.voltage[kb], w_mean, cfg["drive.efficiency"],
+                                  omega_min=0.3 * G_)
+    # the model's prediction of the same estimate: Eq. (11) applied to the simulated battery drain and voltage
+    # (so the motors' no-load and copper losses, which Eq. (11) books as torque, are on both sides); the
+    # simulated shaft torque itself is in metrics torque_mean_shaft_sim_Nm
+    C_s = np.interp(tb, sim.t, sim.battery[:, 0])
+    V_s = np.interp(tb, sim.t, sim.battery[:, 1])
+    w_sim = G_ * np.interp(tb, sim.t, sim.sprocket_speed.mean(axis=1))
+    still_s = np.abs(np.interp(tb, sim.t, np.abs(sim.sprocket_speed).max(axis=1))) < 0.05
+    c0_s = float(np.median(C_s[still_s])) if still_s.sum() >= 3 else c0
+    T_sim = M.torque_from_battery(C_s - c0_s, V_s, w_sim, cfg["drive.efficiency"], omega_min=0.3 * G_)
+    T_shaft = np.interp(tb, sim.t, sim.torque_motor)
+    ph_b = M.manoeuvre_phases(tb, np.interp(tb, fd.imu.t, fd.imu.gyro[:, 2]), np.interp(tb, tg, speed))
+    # straight driving with both estimates defined (Eq. 11 is NaN below its speed guard)
+    straight = (ph_b == "straight") & np.isfinite(T_est) & np.isfinite(T_sim)
+    if straight.sum() > 5:
+        metrics.update(torque_metrics(T_est[straight], T_sim[straight]))
+        metrics["torque_mean_shaft_sim_Nm"] = float(np.nanmean(T_shaft[straight]))
+        v.residuals["torque_err"] = float(np.nanmean(T_est[straight] - T_sim[straight]))
+        err_t = (T_est - T_sim)[straight]
+        if not on_obstacles(terr):
+            # diagnosis compares torque on smooth ground only (the paper's Fig. 11 is on asphalt): over strips
+            # and bumps the drain is dominated by impacts the twin does not reproduce sample by sample
+            v.residuals["torque_err_series"] = err_t[np.isfinite(err_t)]
+    v.t_T, v.T_est, v.T_sim = tb, T_est, T_sim
+
+
+def _vertical_acc(v: ValidationResult, fd, ki, sim) -> None:
+    """RMS vertical acceleration (mean removed, 30 Hz low-pass) while moving, measured and simulated."""
+    from ..scenarios.runner import lowpass
+    ta = fd.imu.t[ki]
+    az_mea = fd.imu.acc[ki, 2] - G
+    az_sim = np.interp(ta, sim.t, sim.acc_z)
+    fs = 1.0 / float(np.median(np.diff(ta)))
+    az_mea_f, az_sim_f = lowpass(az_mea, fs, 30.0), lowpass(az_sim, fs, 30.0)
+    moving = np.abs(np.interp(ta, v.t, v.residuals["speed"])) > 0.03
+    v.metrics.update(vertical_acc_metrics(az_mea_f[moving], az_sim_f[moving]))
+    v.t_az, v.az_mea, v.az_sim = ta, az_mea_f, az_sim_f
 
 
 def segment_residuals(phases, r_mea, r_sim, psi_mea, psi_sim) -> dict:
@@ -275,21 +250,8 @@ def segment_residuals(phases, r_mea, r_sim, psi_mea, psi_sim) -> dict:
     return {"seg_head_deg": np.degrees(dpsi), "seg_fwd": fm - fs, "seg_lat": lm - ls}
 
 
-def _smooth(t: np.ndarray, r: np.ndarray, window_s: float) -> np.ndarray:
-    """Centred moving average over *window_s* seconds (edges shrink the window)."""
-    if len(t) < 3:
-        return r
-    dt = float(np.median(np.diff(t)))
-    h = max(1, int(round(window_s / dt / 2)))
-    c = np.cumsum(np.vstack([np.zeros((1, r.shape[1])), r]), axis=0)
-    idx = np.arange(len(r))
-    lo = np.clip(idx - h, 0, len(r))
-    hi = np.clip(idx + h + 1, 0, len(r))
-    return (c[hi] - c[lo]) / (hi - lo)[:, None]
-
-
 def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: str | None = None,
-                 profile=None) -> Validation:
+                 profile=None) -> ValidationResult:
     """Validate the model against the bag at *path*; *profile* (:class:`~polibot_sim.bags.profile.BagProfile`)
     says how the bag names its topics and joints and which units it uses (default: interface.md's)."""
     import threading
@@ -323,7 +285,7 @@ def _quietly(fn, *args) -> None:
         pass
 
 
-def history_record(report_dir: Path, v: Validation, model: str) -> tuple[list[dict], dict]:
+def history_record(report_dir: Path, v: ValidationResult, model: str) -> tuple[list[dict], dict]:
     """This run's record for ``history.jsonl`` beside the report, and the history with it (nothing written)."""
     h = Path(report_dir) / "history.jsonl"
     rec = {"bag": v.name, "model": model, "revision": None,
