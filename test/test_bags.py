@@ -645,3 +645,27 @@ def test_another_clock_that_cannot_be_aligned_is_refused(tmp_path):
     with pytest.raises(BagError, match=refused) as err:
         read_field_bag(path)
     assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+# -- the terrain is a fact of the bag's metadata, not of its name (issue 11) ----------------------------------
+@pytest.mark.parametrize("storage", STORAGES)
+def test_terrain_round_trips_through_the_metadata(tmp_path, storage):
+    from polibot_sim.validation.replay_sim import terrain_of
+    params = {"height": 0.1, "spacing": 0.8}
+    fd = read_field_bag(write_run(tmp_path / "flat_looking_name", storage, terrain="strips", terrain_params=params))
+    assert terrain_of(fd, "flat_looking_name") == ("strips", params, None)  # the name would have said flat
+
+
+def test_terrain_falls_back_to_the_name_and_says_so(tmp_path):
+    from polibot_sim.validation.replay_sim import terrain_of
+    fd = read_field_bag(write_run(tmp_path / "bump_old"))  # a bag written before the terrain was recorded
+    terrain, params, note = terrain_of(fd, "bump_old")
+    assert (terrain, params) == ("bump", {}) and "guessed from its folder name 'bump_old'" in note
+
+
+def test_bad_terrain_params_in_the_metadata_are_one_line(tmp_path):
+    from polibot_sim.validation.replay_sim import terrain_of
+    fd = read_field_bag(write_run(tmp_path / "run"))
+    fd.meta["custom"].update({"polibot_sim.terrain": "strips", "polibot_sim.terrain_params": "{height: 0.1"})
+    with pytest.raises(UserError, match="polibot_sim.terrain_params is not JSON"):
+        terrain_of(fd, "run")

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from polibot_sim.config import load_config
+from polibot_sim.physics.motor import Battery, MotorConstants
 from polibot_sim.physics.core import Twin
 from polibot_sim.physics.drive import (DriveController, DriveParams, PISpeedLoop, RateLimiter, Watchdog, body_twist,
                                        track_speeds)
@@ -170,8 +171,40 @@ def test_pi_reaches_the_target_on_the_twin_in_duty_mode():
     assert np.all(rec[:, 1:].std(axis=0) * R < 0.05)  # and steady
 
 
-def test_params_from_config():
+def test_the_drive_limits_are_what_the_motors_can_do():
+    """max_speed and max_accel are promises of the velocity interface; the DC motor model must keep them at the
+    battery's voltage.  Worst case on level ground: accelerating at max_accel at max_speed, each side pushing
+    half the robot's mass through its sprocket (rolling losses are the hidden effects', not the nominal
+    model's).  The voltage the motor needs there (R i + k_e G omega) must stay under the battery's terminal
+    voltage under the drain of both motors (V0 - R_batt 2 i).  A sprocket radius, gear ratio or motor constant
+    read from the wrong key, or the two limits swapped with a larger one, breaks it."""
     p = DriveParams.from_config(CFG)
-    assert (p.track_gauge, p.sprocket_radius, p.max_speed, p.max_accel) == (B, R, VMAX, AMAX)
+    m, batt = MotorConstants.from_config(CFG), Battery.from_config(CFG)
+    omega = p.max_speed / p.sprocket_radius
+    T_s = CFG["inertia.mass"] / 2 * p.max_accel * p.sprocket_radius
+    i = m.current_from_torque(T_s, omega)
+    assert m.voltage_for(T_s, omega) < batt.V0 - batt.R * 2 * i
+    # and the track's no-load speed at that voltage is above the limit (else max_speed could never be reached)
+    assert batt.V0 / (m.k_e * m.G) * p.sprocket_radius > p.max_speed
     with pytest.raises(ValueError):
         DriveController(p, 0.5, "torque")
+
+
+def test_the_pi_speed_loop_is_stable_at_the_control_period():
+    """The PI loop (PISpeedLoop: V = kp e + ki sum(e dt), once a control period, the duty held in between) on the
+    motor model with the robot on its tracks: each motor turns its sprocket's armature plus half the robot's mass
+    at the pitch radius (the inertia the twin adds in duty mode).  The sprocket then obeys J w' = b J (V - k_e G w)
+    with b = eta G k_t / (R J); held over a period the voltage gives exactly w+ = phi w + (1 - phi) V / (k_e G),
+    phi = exp(-a dt), a = b k_e G.  The loop is stable when the spectral radius of the closed loop's 2x2 matrix
+    (speed, integral) is below 1; a kp or ki ten times larger, or a period much longer, is not."""
+    from polibot_sim.model.templates import sprocket_armature
+    p = DriveParams.from_config(CFG)
+    m = MotorConstants.from_config(CFG)
+    J = sprocket_armature(CFG) + CFG["inertia.mass"] / 2 * p.sprocket_radius ** 2
+    a = m.eta * m.G ** 2 * m.k_t * m.k_e / (m.R * J)
+    phi = math.exp(-a * DT)
+    g = (1.0 - phi) / (m.k_e * m.G)  # speed per volt held over one period
+    closed = np.array([[phi - g * (p.kp + p.ki * DT), g], [-p.ki * DT, 1.0]])
+    assert max(abs(np.linalg.eigvals(closed))) < 1.0
+    tenfold = np.array([[phi - g * 10 * (p.kp + p.ki * DT), g], [-10 * p.ki * DT, 1.0]])
+    assert max(abs(np.linalg.eigvals(tenfold))) > 1.0  # the check can fail: ten times the gains is unstable

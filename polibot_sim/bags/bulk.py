@@ -24,6 +24,8 @@ import struct
 
 import numpy as np
 
+from .reader import decode_errors
+
 _F64 = 0x4123456700000000  # marker bit patterns: finite doubles / int32 values unlikely to occur by chance
 _I32 = 0x6B6B0000
 
@@ -109,7 +111,7 @@ def learn_layout(data: bytes, msg, msgtype: str, typestore) -> Layout | None:
             if np.asarray(got).tobytes() != np.asarray(want, dtype=kind).tobytes():
                 return None
         return Layout(len(data), offsets, np.flatnonzero(~covered), bytes(data))
-    except Exception:  # noqa: BLE001 - any surprise: the per-message path handles the stream
+    except decode_errors():  # a message rosbags cannot write back as it read it: the per-message path reads it
         return None
 
 

@@ -11,6 +11,7 @@ far as they go (zstd and lz4 streaming decoders), and its complete records are k
 from __future__ import annotations
 
 import io
+import struct
 from pathlib import Path
 
 from mcap.data_stream import ReadDataStream
@@ -20,6 +21,18 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _decoder_errors() -> tuple[type[BaseException], ...]:
+    import zstandard
+    return (zstandard.ZstdError, RuntimeError)  # lz4.frame raises RuntimeError on a bad frame
+
+
+#: What reading damaged MCAP bytes raises: the library's typed errors (EndOfFile, InvalidMagic, a failed CRC
+#: is a ValueError), and what it lets through from below: the parsers' (struct, a name that is not UTF-8: a
+#: ValueError, an unknown opcode: ValueError, a length past the end: IndexError) and the decompressors'
+MCAP_ERRORS: tuple[type[BaseException], ...] = (McapError, ValueError, struct.error, EOFError, IndexError,
+                                                KeyError, OverflowError) + _decoder_errors()
 
 
 def _one_line(err: BaseException) -> str:
@@ -84,7 +97,7 @@ class McapScan:
                     break  # the footer is there, the closing magic is not: every record was read
                 self._cut(pos)
                 return
-            except Exception as err:  # noqa: BLE001 - EndOfFile, McapError, struct.error, UnicodeDecodeError
+            except MCAP_ERRORS as err:
                 if self._runs_past_end(pos):
                     self._cut(pos)
                 else:
@@ -110,7 +123,7 @@ class McapScan:
             self.chunks += 1
             try:
                 inner = breakup_chunk(rec, validate_crc=True)
-            except Exception as err:  # noqa: BLE001 - a corrupt chunk (bad zstd frame, CRC): skip it, say so
+            except MCAP_ERRORS as err:  # a corrupt chunk (bad zstd frame, CRC): skip it, say so
                 self.skipped.append(f"the chunk at byte {pos} is corrupt ({_one_line(err)})")
                 return
             for r in inner:
@@ -136,7 +149,7 @@ class McapScan:
         try:
             chunk = Chunk.read(ReadDataStream(io.BytesIO(buf[pos + 9:])))
             raw = _partial_decompress(chunk.data, chunk.compression)
-        except Exception as err:  # noqa: BLE001 - nothing of the cut chunk is readable
+        except MCAP_ERRORS as err:  # nothing of the cut chunk is readable
             self.problems.append(f"its chunk is unreadable ({_one_line(err)})")
             return
         self.chunks += 1
@@ -144,5 +157,5 @@ class McapScan:
         try:
             for rec in records:  # ends with EndOfFile at the cut inner record
                 self._take(rec, pos)
-        except Exception:  # noqa: BLE001 - EndOfFile or a garbled tail: the records before it are kept
+        except MCAP_ERRORS:  # EndOfFile or a garbled tail: the records before it are kept
             pass

@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .reader import SPROCKET_JOINTS, STREAM_TOPICS, STREAM_TYPES, BagError, BagSource, FieldData, read_field_bag
+from .reader import (SPROCKET_JOINTS, STREAM_TOPICS, STREAM_TYPES, BagError, BagSource, FieldData, decode_errors,
+                     read_field_bag)
 
 REQUIRED = ("imu", "gps", "joints")
 OPTIONAL_USE = {  # what an optional stream is for: said when it is absent
@@ -225,7 +226,7 @@ def _joint_error(src: BagSource, plan: Plan) -> BagError | None:
             continue
         try:
             names = [str(n) for n in src.deserialize(data, msgtype).name]
-        except Exception:  # noqa: BLE001 - an undecodable first message: the reader's own line decides
+        except decode_errors():  # an undecodable first message: the reader's own line decides
             return None
         for ours, theirs in zip(SPROCKET_JOINTS, plan.joints):
             if theirs in names:

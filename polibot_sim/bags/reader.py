@@ -41,6 +41,7 @@ import dataclasses
 import functools
 import math
 import sqlite3
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Iterator
@@ -72,6 +73,9 @@ STREAM_TYPES: dict[str, tuple[str, ...]] = {
     "pwm": ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray"),
     "cmd_vel": ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"),
 }
+#: custom_data keys of the bag's metadata written by :class:`~polibot_sim.bags.writer.FieldBagWriter`: the terrain
+#: the run was on (a name of :func:`polibot_sim.terrain.make_terrain`) and its parameters (JSON)
+TERRAIN_KEY, TERRAIN_PARAMS_KEY = "polibot_sim.terrain", "polibot_sim.terrain_params"
 GAP_FACTOR = 5.0  # a gap is an interval longer than this many median periods
 
 
@@ -84,6 +88,44 @@ def _typestore():
     """The ROS 2 Jazzy typestore (shared, never registered into: custom types get a store of their own)."""
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+@functools.cache
+def storage_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags raises for a bag it cannot open or read (its typed errors: AnyReaderError, the rosbag2
+    ReaderError, TypesysError for a bad message definition, SerdeError), with sqlite3's, the OS's and what
+    damaged MCAP bytes raise (:data:`.mcap_read.MCAP_ERRORS`)."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag2 import ReaderError
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    from .mcap_read import MCAP_ERRORS
+    return (AnyReaderError, ReaderError, TypesysError, SerdeError, sqlite3.Error, OSError) + MCAP_ERRORS
+
+
+#: What decoding one message's CDR bytes (or the extractors reading the result) raises for a corrupt or
+#: unexpected payload: rosbags' SerdeError, the struct and index errors of bytes cut short, a string that is not
+#: UTF-8 (a ValueError), a field of the wrong shape (TypeError, AttributeError, KeyError)
+DECODE_ERRORS: tuple[type[BaseException], ...] = (struct.error, ValueError, IndexError, KeyError, TypeError,
+                                                  AttributeError, OverflowError)
+
+
+def decode_errors() -> tuple[type[BaseException], ...]:
+    from rosbags.serde import SerdeError
+    return (SerdeError,) + DECODE_ERRORS
+
+
+class _LazyJazzy:
+    """The Jazzy typestore for rosbags' AnyReader, loaded (0.15 s) only if the reader uses it: for a bag whose
+    storage carries no message definitions (AnyReader reads ``default_typestore.fielddefs`` then only)."""
+
+    def __bool__(self) -> bool:
+        return True
+
+    @property
+    def fielddefs(self):
+        return _typestore().fielddefs
 
 
 def _one_line(err: BaseException) -> str:
@@ -122,9 +164,7 @@ class BagSource:
         try:
             self._resolve()
             self._open()
-        except BagError:
-            raise
-        except Exception as err:  # noqa: BLE001 - never a traceback for a bad bag
+        except storage_errors() as err:  # never a traceback for a bad bag
             raise BagError(f"{self.path}: unreadable bag ({_one_line(err)})") from None
 
     # -- opening -------------------------------------------------------------------------------------
@@ -169,7 +209,7 @@ class BagSource:
                     entry.get("message_count", 0))
                 self.topics[str(tm["name"])] = str(tm["type"])
             self.custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
-        except Exception as err:  # noqa: BLE001 - yaml errors, missing keys, wrong shapes
+        except (yaml.YAMLError, OSError, KeyError, TypeError, ValueError, AttributeError) as err:  # wrong shapes
             raise BagError(f"{where}: corrupt metadata.yaml ({_one_line(err)})") from None
         if storage not in ("mcap", "sqlite3"):
             raise BagError(f"{where}: unsupported storage {storage!r} (expected mcap or sqlite3)")
@@ -198,7 +238,7 @@ class BagSource:
             if not self.index_counts:
                 self.index_counts = counts
             self.start_ns, self.end_ns = start, end
-        except Exception as err:  # noqa: BLE001
+        except storage_errors() as err:
             if self.storage != "mcap":
                 raise BagError(f"{self.path}: unreadable {self.storage} storage ({_one_line(err)})") from None
             self._scan(err)
@@ -211,21 +251,10 @@ class BagSource:
     def _reader(self, unit):
         """rosbags' AnyReader, open, on one storage unit.  It builds its typestore from the definitions the
         bag carries (MCAP schemas, rosbag2's message_definitions); the Jazzy store (0.15 s to load) is
-        passed only for a bag without them."""
-        from rosbags.highlevel import AnyReader, AnyReaderError
-        reader = None
-        if not self._needs_default:
-            reader = AnyReader([unit])
-            try:
-                reader.open()
-            except AnyReaderError as err:
-                if "no type definitions" not in str(err):
-                    raise
-                reader = None
-                self._needs_default = True
-        if reader is None:
-            reader = AnyReader([unit], default_typestore=self._default_ts)
-            reader.open()
+        loaded only for a bag without them (:class:`_LazyJazzy`)."""
+        from rosbags.highlevel import AnyReader
+        reader = AnyReader([unit], default_typestore=_LazyJazzy())
+        reader.open()
         try:
             yield reader
         finally:
@@ -281,8 +310,8 @@ class BagSource:
                 ts = get_typestore(Stores.ROS2_JAZZY)
                 ts.register(get_types_from_msg(schema[2], msgtype))
                 self._stores[msgtype] = ts
-            except Exception:  # noqa: BLE001 - an unknown type stays undecodable; raw replay still works
-                pass
+            except storage_errors():  # a definition rosbags cannot parse (TypesysError): the type stays
+                pass  # undecodable; raw replay still works
 
     # -- reading -------------------------------------------------------------------------------------
     def messages(self) -> Iterator[tuple[str, str, int, bytes]]:
@@ -298,7 +327,7 @@ class BagSource:
                     for conn, stamp, data in reader.messages():
                         n += 1
                         yield conn.topic, conn.msgtype, stamp, bytes(data)
-        except (Exception, sqlite3.Error) as err:  # noqa: BLE001 - a storage that breaks part way
+        except storage_errors() as err:  # a storage that breaks part way
             self.truncated = f"reading stopped after {n} messages ({_one_line(err)})"
 
     def _mcap_messages(self) -> Iterator[tuple[str, str, int, bytes]]:
@@ -784,7 +813,7 @@ def _decode_stream(src: BagSource, stream: str, types: list, stamps: list, datas
         except _Drop as why:
             rep["dropped"][why.args[0]] = rep["dropped"].get(why.args[0], 0) + 1
             continue
-        except Exception:  # noqa: BLE001 - a corrupt payload: count it, go on
+        except decode_errors():  # a corrupt payload: count it, go on
             rep["dropped"]["undecodable"] = rep["dropped"].get("undecodable", 0) + 1
             continue
         out[i] = (h, stamps[i], vals)
@@ -818,7 +847,7 @@ def _decode_bulk(src, stream, msgtype, stamps, datas, out, done, notes, joint_na
         if any(f not in layout.offsets for f in fields):
             return
         rows, v = bulk.gather(layout, datas, fields)  # same skeleton: the same array lengths as msg0
-    except Exception:  # noqa: BLE001 - the per-message path decides
+    except decode_errors():  # the per-message path decides
         return
     h = v[:, 0].astype(np.int64) * 1_000_000_000 + v[:, 1].astype(np.int64)
     v = v[:, 2:]

@@ -5,6 +5,8 @@ time ``t`` in ns plus :data:`EPOCH_OFFSET_NS` (1 700 000 000 s, 2023-11-14T22:13
 show recording times as dates (``ros2 bag info``, Foxglove) show a plausible one.  The offset is stored in
 the bag's custom_data as ``polibot_sim.epoch_offset_ns``; :func:`polibot_sim.bags.read_field_bag` maps
 the recording times back onto the header stamps (and the ``replay`` node subtracts it for /clock).
+With ``terrain=`` the ground of the run goes there too (``polibot_sim.terrain``, and its parameters as JSON in
+``polibot_sim.terrain_params``): the validation simulates the run on it (:func:`polibot_sim.bags.terrain_of`).
 
 Atomic: the bag is written into a temporary sibling directory (``.<name>.<random>.tmp``) and renamed
 into place only when the ``with`` block ends without an exception; on an exception nothing is left.
@@ -20,15 +22,17 @@ and rosbags read; SQLite3 bags are written uncompressed.
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
+import sqlite3
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from .reader import BagError, _typestore
+from .reader import TERRAIN_KEY, TERRAIN_PARAMS_KEY, BagError, _typestore
 
 EPOCH_OFFSET_NS = 1_700_000_000 * 1_000_000_000
 FRAMES = {"/gps/fix": "gps_link", "/gps/aux/fix": "gps_aux_link"}
@@ -60,7 +64,8 @@ class FieldBagWriter:
     """
 
     def __init__(self, path: str | Path, storage: str = "mcap", *, compress: bool = True, overwrite: bool = False,
-                 epoch_offset_ns: int = EPOCH_OFFSET_NS):
+                 epoch_offset_ns: int = EPOCH_OFFSET_NS, terrain: str | None = None,
+                 terrain_params: dict | None = None):
         if storage not in ("mcap", "sqlite3"):
             raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
         self.path = Path(path)
@@ -68,6 +73,10 @@ class FieldBagWriter:
         self.compress = compress and storage == "mcap"
         self.overwrite = overwrite
         self.epoch_offset_ns = int(epoch_offset_ns)
+        self.custom_data = {"polibot_sim.epoch_offset_ns": str(self.epoch_offset_ns)}
+        if terrain is not None:  # the ground the run was on, a fact the validation reads (polibot_sim.terrain)
+            self.custom_data[TERRAIN_KEY] = str(terrain)
+            self.custom_data[TERRAIN_PARAMS_KEY] = json.dumps(terrain_params or {}, sort_keys=True)
         self.typestore = _typestore()
         self.counts: dict[str, int] = {}
         self._writer = None
@@ -88,7 +97,8 @@ class FieldBagWriter:
         self._writer = Writer(self._tmpdir / self.path.name, version=9, storage_plugin=plugin)
         if self.compress:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        self._writer.set_custom_data("polibot_sim.epoch_offset_ns", str(self.epoch_offset_ns))
+        for key, value in self.custom_data.items():
+            self._writer.set_custom_data(key, value)
         self._writer.open()
         return self
 
@@ -113,9 +123,10 @@ class FieldBagWriter:
         """Throw the bag away: nothing is left at *path* or beside it."""
         writer, self._writer = self._writer, None
         if writer is not None:
+            from rosbags.rosbag2 import WriterError
             try:
                 writer.abort()
-            except Exception:  # noqa: BLE001 - aborting must not mask the first error
+            except (WriterError, OSError, sqlite3.Error):  # aborting must not mask the first error
                 pass
         if self._tmpdir is not None:
             shutil.rmtree(self._tmpdir, ignore_errors=True)

@@ -269,14 +269,17 @@ class Twin:
                 flat[3], ids[:, None] * d.geom_xpos.shape[1] + np.arange(3),  # centres
                 d.sensordata, np.array(sens), d.qvel, self._dof.copy(),
                 list(zip(self._belt_side.tolist(), self._belt_sign.tolist())))
-        wl, wr = (c.qvel[c.dof] * self.belt_scale * self.r_s).tolist()  # belt speed per side, m/s
-        v0x, v0y, _, w0, w1, w2, px, py, pz = c.sensordata[c.sensors].tolist()  # hull velocity, rate, position
-        zax = c.xmat[c.zaxis].tolist()  # belt geom z axes (third column of each 3x3)
+        # the cache's fields as locals, in _BeltCache's order (one unpack: no attribute lookups on the hot path)
+        (_, _, _, surfacevel, surfacevel_z, friction, friction_slide, xmat, zaxis, xpos, centre, sensordata,
+         sensors, qvel, dof, side_sign) = c
+        wl, wr = (qvel[dof] * self.belt_scale * self.r_s).tolist()  # belt speed per side, m/s
+        v0x, v0y, _, w0, w1, w2, px, py, pz = sensordata[sensors].tolist()  # hull velocity, rate, position
+        zax = xmat[zaxis].tolist()  # belt geom z axes (third column of each 3x3)
         mu_s, mu_d, v_s, v_d = self._mu
         dv, dmu = v_d - v_s, mu_d - mu_s
         mu_hi = mu_s + dmu * 1.0 * 1.0 * (3.0 - 2.0 * 1.0)  # the law at u = 1
         svs, mus = [], []
-        for (side, sign), (zx, zy, _), (gx, gy, gz) in zip(c.side_sign, zax, c.xpos[c.centre].tolist()):
+        for (side, sign), (zx, zy, _), (gx, gy, gz) in zip(side_sign, zax, xpos[centre].tolist()):
             sv = sign * (wr if side else wl)  # surfacevel z of the geom
             # slip speed of the geom's surface at its centre, from the hull's motion
             rx, ry, rz = gx - px, gy - py, gz - pz
@@ -285,8 +288,8 @@ class Twin:
             u = (math.sqrt(vx * vx + vy * vy) - v_s) / dv  # _friction_law, inlined (NaN stays NaN)
             svs.append(sv)
             mus.append(mu_s if u <= 0.0 else mu_hi if u >= 1.0 else mu_s + dmu * u * u * (3.0 - 2.0 * u))
-        c.surfacevel[c.surfacevel_z] = svs
-        c.friction[c.friction_slide] = mus
+        surfacevel[surfacevel_z] = svs
+        friction[friction_slide] = mus
         # torque mode: the belt's traction loads the sprocket (the motor must supply it).  Speed mode:
         # the speed is prescribed (the paper's kinematic input), so the load only sets the torque the
         # servo supplies; it is computed when asked (sprocket_torque), not every period.

@@ -174,7 +174,8 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
     hist_yaw: list[float] = []
     latency = max([e["delay"] for e in meas if e.name == "gps_latency"] or [0.0])
     path = Path(out_dir) / run.name
-    with FieldBagWriter(path, storage=storage or run.storage, overwrite=True) as bag:
+    with FieldBagWriter(path, storage=storage or run.storage, overwrite=True, terrain=run.terrain,
+                        terrain_params=run.terrain_params) as bag:
         k = 0
         max_steps = int(600.0 / dt)
         while not teleop.done and k < max_steps:

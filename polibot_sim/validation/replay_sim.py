@@ -8,13 +8,17 @@ measured timestamps (:mod:`polibot_sim.validation.validate`).
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..effects import apply_measurement
 from ..physics.core import Twin
+from ..bags.reader import TERRAIN_KEY, TERRAIN_PARAMS_KEY
 from ..common import G, pitch_roll_from_quat, yaw_from_quat
+from ..errors import UserError
+from .live import angles_at, unwrap_angles
 
 
 @dataclass
@@ -32,13 +36,33 @@ class SimTrace:
 
 
 def terrain_for_bag(name: str) -> tuple[str, dict]:
-    """Terrain of a bundled run, from its folder name (asphalt and circle: flat hard ground)."""
+    """Terrain of a bundled run guessed from its folder name (asphalt and circle: flat hard ground): the last
+    resort of :func:`terrain_of`, for bags written before the terrain went into their metadata."""
     n = name.lower()
     if n.startswith("strips"):
         return "strips", {}
     if n.startswith("bump"):
         return "bump", {}
     return "flat", {}
+
+
+def terrain_of(fd, name: str = "") -> tuple[str, dict, str | None]:
+    """(terrain, its parameters, note) of the run in *fd*: the terrain its bag's metadata names (custom_data
+    ``polibot_sim.terrain``, written by :class:`~polibot_sim.bags.writer.FieldBagWriter`); for a bag without
+    it, the guess from the bag's folder *name* (:func:`terrain_for_bag`), and a note saying so."""
+    custom = (getattr(fd, "meta", None) or {}).get("custom") or {}
+    terrain = custom.get(TERRAIN_KEY)
+    if terrain:
+        try:
+            params = json.loads(custom.get(TERRAIN_PARAMS_KEY) or "{}")
+        except json.JSONDecodeError as err:
+            raise UserError(f"{name or 'bag'}: the metadata's {TERRAIN_PARAMS_KEY} is not JSON ({err})") from None
+        if not isinstance(params, dict):
+            raise UserError(f"{name or 'bag'}: the metadata's {TERRAIN_PARAMS_KEY} = {params!r} is not a mapping")
+        return str(terrain), params, None
+    terrain, params = terrain_for_bag(name)
+    return terrain, params, (f"note: the bag's metadata names no terrain ({TERRAIN_KEY}); '{terrain}' is guessed "
+                             f"from its folder name '{name}' (pass --terrain to say it)")
 
 
 def initial_state(fd, t0: float) -> tuple[float, np.ndarray]:
@@ -64,7 +88,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     import time as _time
 
     if terrain is None:
-        terrain, tp = terrain_for_bag(name)
+        terrain, tp, _ = terrain_of(fd, name)
         terrain_params = {**tp, **(terrain_params or {})}
     t0 = float(fd.gps.t[0]) if t_start is None else float(t_start)
     yaw0, _ = initial_state(fd, t0)
@@ -74,7 +98,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     dt = tw.control_period
     # the sprocket speed over each control period comes from the encoder *angles* at its ends, so the
     # simulated sprockets turn exactly as far as the measured ones (velocity samples lag by their window)
-    jt, jp = fd.joints.t, np.unwrap(fd.joints.position, axis=0)
+    jt, jp = fd.joints.t, unwrap_angles(fd.joints.position)[0]  # the live estimator's functions
     t_end = float(min(jt[-1], fd.gps.t[-1] if fd.gps is not None else jt[-1]))
     n = max(1, int((t_end - t0) / dt))
     G_ = cfg["drive.gear_ratio"]
@@ -83,7 +107,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     batt = np.full((n + 1, 2), np.nan)
     p_ant0 = tw.sensor("gps_pos")[:2].copy()
     tk_all = t0 + dt * np.arange(n + 1)
-    ang = np.stack([np.interp(tk_all, jt, jp[:, i]) for i in range(2)], axis=1)
+    ang = angles_at(tk_all, jt, jp)
     speeds = np.diff(ang, axis=0) / dt
     torque_every = max(1, int(round(0.1 / dt)))  # torque at 10 Hz (the /battery rate), interpolated between
     # every control period, one row of MuJoCo's sensor data is kept (gps_pos, base_pos, base_quat, imu_acc,

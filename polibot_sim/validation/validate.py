@@ -20,7 +20,7 @@ from ..config import RobotConfig, load_config
 from ..effects import effect_from_dict
 from ..errors import UserError
 from . import metrics as M
-from .replay_sim import SimTrace, simulate_bag, terrain_for_bag
+from .replay_sim import SimTrace, simulate_bag, terrain_of
 from .result import (EP_MIN_RADIUS, ValidationResult, measured_distance, pair_positions, torque_metrics,
                      vertical_acc_metrics)
 
@@ -111,9 +111,9 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     cfg = cfg if cfg is not None else load_config()
     effects = model_effects(cfg) if effects is None else list(effects)
     r_mea, origin = _measured_path(fd, name or "bag")
+    terr, _, terrain_note = (terrain, {}, None) if terrain else terrain_of(fd, name)
     if sim is None:
         sim = simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
-    terr = terrain or terrain_for_bag(name)[0]
     tg, r_mea, r_sim, keep = pair_positions(fd.gps.t, r_mea, sim.t, sim.gps)
     ti = fd.imu.t
     ki = (ti >= sim.t[0]) & (ti <= sim.t[-1]) & np.isfinite(fd.imu.quat).all(axis=1)  # heading where given
@@ -142,6 +142,8 @@ def validate_data(fd, cfg: RobotConfig | None = None, effects=None, name: str = 
     _torque(v, fd, cfg, sim, terr)
     if terr in ("strips", "bump"):  # vertical acceleration where the run is about it
         _vertical_acc(v, fd, ki, sim)
+    if terrain_note:
+        v.notes.append(terrain_note)
     v.drop_undefined()
     return v
 
@@ -279,9 +281,10 @@ def validate_bag(path, cfg: RobotConfig | None = None, effects=None, terrain: st
 
 def _quietly(fn, *args) -> None:
     """Run a warm-up; a failure is left for the real call to raise, with its proper message."""
+    import mujoco
     try:
         fn(*args)
-    except Exception:  # noqa: BLE001
+    except (UserError, ValueError, KeyError, RuntimeError, OSError, mujoco.FatalError):  # config, MuJoCo
         pass
 
 
