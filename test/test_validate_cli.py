@@ -1,11 +1,14 @@
 """Offline validation end to end: the chain's own error, the bundled bag, bad input."""
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from polibot_sim.config import load_config
 from polibot_sim.effects import make_effect
 from polibot_sim.tools.fieldgen import FIELD_EFFECTS, RUNS, generate
 from polibot_sim.validation.validate import validate_bag
@@ -46,17 +49,35 @@ def test_bundled_asphalt_bag_shows_errors_of_the_papers_order(tmp_path):
         assert k in m
     # paper (asphalt): E 3.25 %, E_p 6.23 %, E_psi 2.30 deg: the hidden effects give errors of that order
     assert m["E"] > 3.25 / 3 and m["E_p"] > 6.23 / 3 and m["E_psi_deg"] > 2.30 / 3
-    # The bag is the twin plus known hidden effects (fieldgen.FIELD_EFFECTS["asphalt"]) plus sensor noise.
-    # A twin that models them must explain the bag down to the noise: the errors left are those of the
-    # GNSS noise (the config's 2 cm per fix, averaged by E, E_p over ~580 fixes) and of the chain itself, a
-    # small fraction of the nominal errors. Half is a margin that a twin broken anywhere on the path (drive,
-    # contact, sensors, metrics) cannot meet; the nominal errors are several times the fitted ones in the
-    # README's loop table.
-    true = validate_bag(ROOT / "bags" / "asphalt_turns",
-                        effects=[make_effect(n, **p) for n, p in FIELD_EFFECTS["asphalt"]]).metrics
+    # The bag is the twin plus known hidden effects (fieldgen.FIELD_EFFECTS["asphalt"]) plus sensor noise. A twin
+    # that models them must explain the bag down to the noise and the chain's own error; the bounds come from the
+    # config's noise, at about three standard deviations, plus the chain's 0.2 % (of the path; 0.2 deg) that the
+    # noiseless test above holds:
+    # * the positions are measured from the first fix, so each carries two fixes' noise (sigma_h per axis): the
+    #   final error d about 3.7 sigma_h sqrt(2) (the 99.9 % point of a 2-D normal), and the start heading is
+    #   one IMU sample (sigma_psi), which turns the final point, |r_end| from the start, by 3 sigma_psi |r_end|;
+    # * E_psi: the per-sample heading noise (sigma_psi, RMS) and the start heading's offset (3 sigma_psi), in
+    #   quadrature;
+    # * E_p: the expected relative noise sqrt(mean(4 sigma_h^2 / |r|^2)) over the samples it uses, doubled (its
+    #   weighting puts the few samples near 1 m first), and the start heading's 3 sigma_psi, in quadrature.
+    # A twin broken anywhere on the path (drive, contact, sensors, metrics) leaves errors of the nominal's order.
+    cfg = load_config()
+    sig_h, sig_psi = cfg["sensors.gps_horizontal_noise"], cfg["sensors.imu_orientation_noise"]
+    tv = validate_bag(ROOT / "bags" / "asphalt_turns",
+                      effects=[make_effect(n, **p) for n, p in FIELD_EFFECTS["asphalt"]])
+    true = tv.metrics
     print({k: (round(m[k], 3), round(true[k], 3)) for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct")})
-    for k in ("E", "E_p", "E_psi_deg", "torque_rms_error_pct"):
-        assert true[k] < 0.5 * m[k], k
+    r_end = float(np.linalg.norm(tv.r_mea[-1]))
+    d_noise = math.hypot(3.7 * sig_h * math.sqrt(2), 3 * sig_psi * r_end)
+    assert true["E"] < 100 * d_noise / true["d_mea_m"] + 0.2
+    assert true["E_psi_deg"] < math.degrees(math.hypot(sig_psi, 3 * sig_psi)) + 0.2
+    rad = np.linalg.norm(tv.r_mea, axis=1)
+    ep_noise = 100 * math.sqrt(np.mean(4 * sig_h ** 2 / rad[rad >= true["ep_min_radius_m"]] ** 2))
+    assert true["E_p"] < math.hypot(2 * ep_noise, 100 * 3 * sig_psi) + 0.2
+    # torque: the battery's current and voltage carry no noise in the config (sensors.power), so what is left
+    # is the chain's (encoder speeds in Eq. 11); the nominal model misses the rolling resistance (c_rr 0.04: 38 N
+    # on 97 kg, of the order of all the traction straight driving needs), the fitted one must take most of it away
+    assert true["torque_rms_error_pct"] < 0.5 * m["torque_rms_error_pct"]
     html = (tmp_path / "rep" / "report.html").read_text()
     assert "data:image/png;base64" in html and (tmp_path / "rep" / "history.jsonl").exists()
 

@@ -55,9 +55,7 @@ if __name__ == "__main__":  # before the heavy imports: a SIGINT while they run 
 
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -72,6 +70,7 @@ try:  # the C++ event queue: the IMU topics come at 100 Hz times the replay rate
 except ImportError:  # pragma: no cover - older rclpy
     _Executor = SingleThreadedExecutor
 
+from ..common import atomic_write
 from ..errors import UserError
 from ..validation.live import LiveMetrics, stamp_seconds
 from ..validation.validate import json_safe
@@ -145,23 +144,10 @@ def _fmt(v) -> str:
 
 
 def write_json_atomic(path: str | Path, data: dict) -> None:
-    """Write *data* as JSON to *path* via a temporary file in the same folder and a rename."""
+    """Write *data* as JSON to *path* atomically (:func:`polibot_sim.common.atomic_write`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(json_safe(data), f, indent=2, sort_keys=True)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, json.dumps(json_safe(data), indent=2, sort_keys=True) + "\n")
 
 
 class Validator(Node):

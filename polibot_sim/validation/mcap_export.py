@@ -24,15 +24,15 @@ layout for it.  :func:`render_png` draws the same file's data with matplotlib.
 """
 from __future__ import annotations
 
+import io
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from ..common import atomic_write
 from ..errors import UserError
-from . import metrics as M
 
 PREFIX = "/validation"
 TOPICS = {  # topic -> type
@@ -83,13 +83,13 @@ def _series(v) -> dict:
     lat_s, lon_s, alt_s = pymap3d.enu2geodetic(v.r_sim[:, 0], v.r_sim[:, 1], np.zeros(len(t)), lat0, lon0, alt0)
     return {"t": t, "r_mea": v.r_mea, "r_sim": v.r_sim, "psi_mea": psi_mea, "psi_sim": psi_sim,
             "llh_mea": np.asarray(v.llh_mea, dtype=float), "llh_sim": np.stack([lat_s, lon_s, alt_s], axis=1),
-            "pos_err": np.linalg.norm(v.r_mea - v.r_sim, axis=1),
-            "head_err_deg": np.degrees(M.wrap_angle(psi_mea - psi_sim)), "phases": np.asarray(v.phases)}
+            "pos_err": v.residuals["pos_err"], "head_err_deg": v.residuals["head_err_deg"],
+            "phases": np.asarray(v.phases)}
 
 
 def write_mcap(path: str | Path, v, *, frame: str = "map", metrics: dict | None = None) -> Path:
-    """Write validation *v* (:class:`~polibot_sim.validation.validate.Validation`) to the MCAP *path*,
-    atomically (a temporary sibling renamed into place; nothing is left on an error)."""
+    """Write validation *v* (:class:`~polibot_sim.validation.result.ValidationResult`) to the MCAP *path*,
+    atomically (:func:`polibot_sim.common.atomic_write`: nothing is left on an error)."""
     from mcap.writer import CompressionType, Writer
     out = Path(path)
     if out.is_dir():
@@ -98,31 +98,26 @@ def write_mcap(path: str | Path, v, *, frame: str = "map", metrics: dict | None 
     m = _Msgs(frame)
     offset_ns = int(round(getattr(v, "clock_offset_s", 0.0) * 1e9))
     ns = np.round(s["t"] * 1e9).astype(np.int64)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    fh = io.BytesIO()  # the whole file in memory (a few MB), then written atomically
+    w = Writer(fh, compression=CompressionType.ZSTD)
+    w.start(profile="ros2", library="polibot_sim")
+    chans = {}
+    for topic, msgtype in TOPICS.items():
+        sid = w.register_schema(msgtype, "ros2msg", m.ts.generate_msgdef(msgtype, ros_version=2)[0].encode())
+        chans[topic] = (w.register_channel(topic, "cdr", sid), msgtype)
+
+    def put(topic, t_ns, msg):
+        cid, msgtype = chans[topic]
+        w.add_message(cid, log_time=int(t_ns) + offset_ns, data=bytes(m.ts.serialize_cdr(msg, msgtype)),
+                      publish_time=int(t_ns) + offset_ns)
+
+    _write_messages(put, m, s, ns, metrics if metrics is not None else v.metrics)
+    w.finish()
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        with tmp.open("wb") as fh:
-            w = Writer(fh, compression=CompressionType.ZSTD)
-            w.start(profile="ros2", library="polibot_sim")
-            chans = {}
-            for topic, msgtype in TOPICS.items():
-                sid = w.register_schema(msgtype, "ros2msg", m.ts.generate_msgdef(msgtype, ros_version=2)[0].encode())
-                chans[topic] = (w.register_channel(topic, "cdr", sid), msgtype)
-
-            def put(topic, t_ns, msg):
-                cid, msgtype = chans[topic]
-                w.add_message(cid, log_time=int(t_ns) + offset_ns, data=bytes(m.ts.serialize_cdr(msg, msgtype)),
-                              publish_time=int(t_ns) + offset_ns)
-
-            _write_messages(put, m, s, ns, metrics if metrics is not None else v.metrics)
-            w.finish()
-        tmp.replace(out)
+        atomic_write(out, fh.getvalue())
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise UserError(f"--mcap {out}: cannot write ({err.strerror or err})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return out
 
 
