@@ -1,6 +1,6 @@
 """Issue 11: what was written several times is written once; the shared pieces agree with the references
-they replace (numpy's unwrap and interp, scipy's Euler angles) and with each other, to the bit where a copy
-used to be kept equal by hand."""
+they replace (scipy's Euler angles), and the one copy kept for speed (the live speed estimator) is held to
+the offline replay's arithmetic to the bit."""
 import pickle
 
 import numpy as np
@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from polibot_sim.common import atomic_write, pitch_roll_from_quat, wrap_angle, yaw_from_quat
-from polibot_sim.validation.live import SprocketSpeedEstimator, angles_at, unwrap_angles
+from polibot_sim.validation.live import SprocketSpeedEstimator
 
 
 def wrapped_encoder(n=400, seed=3):
@@ -22,26 +22,18 @@ def wrapped_encoder(n=400, seed=3):
     return t, p
 
 
-def test_unwrap_is_numpys_and_the_same_split_any_way():
-    t, p = wrapped_encoder()
-    whole, _ = unwrap_angles(p)
-    assert np.array_equal(whole, np.unwrap(p, axis=0))
-    parts, last, carried = [], None, None
-    for chunk in np.array_split(p, 37):
-        tr, carried = unwrap_angles(chunk, last, carried)
-        parts.append(tr)
-        last = chunk[-1]
-    assert np.array_equal(np.vstack(parts), whole)
-
-
 def test_live_estimator_gives_the_offline_replays_speeds_to_the_bit():
+    """The live SprocketSpeedEstimator keeps np.unwrap's and np.interp's arithmetic step by step (for speed);
+    with the same samples, wrapped angles and an exact pi step included, its period speeds are those of
+    simulate_bag's np.unwrap / np.interp / diff, to the bit."""
     t, p = wrapped_encoder()
     est = SprocketSpeedEstimator(keep_s=1e9)
     for tk, pk in zip(t, p):
         est.add(tk, pk)
     t0, dt = float(t[3]) + 0.0037, 0.01
     n = int((t[-1] - t0) / dt) - 1
-    ang = angles_at(t0 + dt * np.arange(n + 1), t, unwrap_angles(p)[0])  # simulate_bag's arithmetic
+    track = np.unwrap(p, axis=0)  # simulate_bag's arithmetic
+    ang = np.stack([np.interp(t0 + dt * np.arange(n + 1), t, track[:, i]) for i in range(2)], axis=1)
     offline = np.diff(ang, axis=0) / dt
     live = np.array([est.period_speed(t0, dt, k) for k in range(n)])
     assert np.array_equal(live, offline)

@@ -26,50 +26,29 @@ import numpy as np
 from . import metrics as M
 from . import result as R
 
+TWO_PI = 2.0 * math.pi
+
 def valid_orientation(q_wxyz, cov0: float = 0.0) -> bool:
     """An IMU orientation is usable: finite, not all zero, and not flagged absent (covariance[0] == -1)."""
     return cov0 != -1.0 and all(math.isfinite(v) for v in q_wxyz) and any(v != 0.0 for v in q_wxyz)
 
 
 # --------------------------------------------------------------------------- sprocket speeds
-def unwrap_angles(position, last_raw=None, carried=None) -> tuple[np.ndarray, np.ndarray]:
-    """Encoder positions (n, 2) (rad, perhaps wrapped) to continuous track angles, and the correction to carry.
-
-    ``np.unwrap``'s arithmetic (period 2 pi, discontinuity pi, its correction summed in sample order), with the
-    running correction *carried* from the call before and *last_raw*, that call's last raw position: so a track
-    unwrapped a sample at a time (the live estimator) is the track of all samples at once (the offline replay),
-    to the bit, and one call without *last_raw* is ``np.unwrap(position, axis=0)``.
-    """
-    p = np.asarray(position, dtype=float).reshape(-1, 2)
-    seq = p if last_raw is None else np.vstack([np.asarray(last_raw, dtype=float).reshape(1, 2), p])
-    dd = np.diff(seq, axis=0)
-    ddmod = np.mod(dd + np.pi, 2.0 * np.pi) - np.pi
-    np.copyto(ddmod, np.pi, where=(ddmod == -np.pi) & (dd > 0))
-    corr = ddmod - dd
-    np.copyto(corr, 0.0, where=np.abs(dd) < np.pi)
-    start = np.zeros((1, 2)) if carried is None else np.asarray(carried, dtype=float).reshape(1, 2)
-    cum = np.cumsum(np.vstack([start, corr]), axis=0)  # row k: sample k's correction, summed in order
-    out = seq + cum
-    return (out if last_raw is None else out[1:]), cum[-1].copy()
-
-
-def angles_at(t_query, t, track) -> np.ndarray:
-    """Track angles (m, 2) at the times *t_query*, linearly interpolated (``np.interp``, clamped at the ends)."""
-    tq = np.asarray(t_query, dtype=float)
-    tr = np.asarray(track, dtype=float).reshape(-1, 2)
-    return np.stack([np.interp(tq, t, tr[:, i]) for i in range(2)], axis=-1)
-
-
 class SprocketSpeedEstimator:
     """Left/right sprocket angle tracks from encoder samples; speed over [ta, tb] = angle increment / (tb - ta).
 
+    Kept step by step, not through ``np.unwrap``/``np.interp`` on its samples: those cost some 15 times as much
+    per encoder sample and control period here (numpy's per-call overhead on one or two rows), a real share
+    of the simulator node's period.  ``test/test_one_copy.py`` holds it to the offline replay's arithmetic
+    (:func:`polibot_sim.validation.replay_sim.simulate_bag`) bit for bit, wrapped encoders included.
+
     ``add(t, position, velocity)``: *position* = (left, right) rad or None, *velocity* = (left, right)
-    rad/s or None.  Positions are unwrapped and interpolated by :func:`unwrap_angles` and :func:`angles_at`,
-    the functions :func:`polibot_sim.validation.replay_sim.simulate_bag` uses, so that with the same samples
-    the speeds are the offline replay's to the bit (the twin's contact dynamics are sensitive enough that
-    last-bit differences show in the metrics after a minute).  A sample with only velocities advances the
-    track by the trapezoidal integral of the velocity.  Samples must come in stamp order: an older or equal
-    stamp is dropped (counted in ``dropped``).
+    rad/s or None.  Positions are unwrapped sample to sample as ``np.unwrap`` does, and the angle at a time
+    is interpolated as ``np.interp`` does, so that with the same samples the speeds are those of
+    :func:`polibot_sim.validation.replay_sim.simulate_bag` to the bit (the twin's contact dynamics are
+    sensitive enough that last-bit differences show in the metrics after a minute).  A sample with only
+    velocities advances the track by the trapezoidal integral of the velocity.  Samples must come in
+    stamp order: an older or equal stamp is dropped (counted in ``dropped``).
 
     ``speed(ta, tb)`` is None until a sample at or after *tb* has arrived (the increment is not known
     yet); before the first sample the track is flat (zero speed), as ``np.interp`` clamps offline.
@@ -80,7 +59,7 @@ class SprocketSpeedEstimator:
         self.t: list[float] = []
         self.a: list[tuple[float, float]] = []  # track angles (left, right)
         self._raw: tuple[float, float] | None = None  # last raw position (None: the last sample had none)
-        self._corr = np.zeros(2)  # the unwrapping correction carried (track = raw + correction)
+        self._corr = [0.0, 0.0]  # np.unwrap's cumulative correction (track = raw + correction)
         self._vel: tuple[float, float] | None = None  # last velocity
         self.dropped = 0
         self.from_velocity = 0  # samples integrated from velocity (no position)
@@ -91,6 +70,16 @@ class SprocketSpeedEstimator:
     @property
     def latest(self) -> float:
         return self.t[-1] if self.t else -math.inf
+
+    @staticmethod
+    def _unwrap_step(d: float) -> float:
+        """np.unwrap's correction for one increment *d* (period 2 pi, discontinuity pi)."""
+        if abs(d) < math.pi:
+            return 0.0
+        dm = float(np.mod(d + math.pi, TWO_PI)) - math.pi
+        if dm == -math.pi and d > 0:
+            dm = math.pi
+        return dm - d
 
     def add(self, t: float, position=None, velocity=None) -> bool:
         """Add one encoder sample; False when it was unusable (no finite data, or out of order)."""
@@ -110,10 +99,12 @@ class SprocketSpeedEstimator:
             v0 = self._vel if self._vel is not None else v1
             a = (prev[0] + 0.5 * (v0[0] + v1[0]) * dt, prev[1] + 0.5 * (v0[1] + v1[1]) * dt) if v1 else prev
             if pos is not None:  # positions again: go on from the integrated track
-                self._corr = np.array([a[0] - pos[0], a[1] - pos[1]])
+                self._corr = [a[0] - pos[0], a[1] - pos[1]]
         elif pos is not None:
-            track, self._corr = unwrap_angles([pos], self._raw, self._corr)
-            a = (float(track[0, 0]), float(track[0, 1]))
+            if self._raw is not None:
+                for i in range(2):
+                    self._corr[i] += self._unwrap_step(pos[i] - self._raw[i])
+            a = (pos[0] + self._corr[0], pos[1] + self._corr[1])
         else:  # the first sample, velocity only
             a = (0.0, 0.0)
         if pos is None:
@@ -129,13 +120,19 @@ class SprocketSpeedEstimator:
         return True
 
     def angle(self, t: float) -> tuple[float, float] | None:
-        """Track angles at *t* (:func:`angles_at`; clamped before the first sample); None past the newest."""
+        """Track angles at *t* (``np.interp``'s arithmetic; clamped before the first sample); None past the newest."""
         ts = self.t
         if not ts or t > ts[-1]:
             return None
-        j = max(0, bisect.bisect_right(ts, t) - 1)  # ts[j] <= t < ts[j + 1]: np.interp reads these two only
-        a = angles_at(t, ts[j:j + 2], self.a[j:j + 2])
-        return float(a[0]), float(a[1])
+        if t >= ts[-1]:
+            return self.a[-1]
+        if t <= ts[0]:
+            return self.a[0]
+        j = bisect.bisect_right(ts, t) - 1  # ts[j] <= t < ts[j + 1]
+        if ts[j] == t:
+            return self.a[j]
+        (l0, r0), (l1, r1), x0, x1 = self.a[j], self.a[j + 1], ts[j], ts[j + 1]
+        return (l1 - l0) / (x1 - x0) * (t - x0) + l0, (r1 - r0) / (x1 - x0) * (t - x0) + r0
 
     def speed(self, ta: float, tb: float) -> tuple[float, float] | None:
         """Mean sprocket speeds (left, right), rad/s, over [ta, tb]; None until a sample at or after tb arrived."""
