@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..effects import catalog
-from ..validation.replay_sim import SimTrace, model_readings, terrain_for_bag
+from ..validation.replay_sim import SimTrace, model_readings, terrain_of
 from ..validation.validate import model_effects, on_obstacles, validate_data
 from .null import STEP_FACTORS
 from .stepwise import ALPHA, bonferroni, bounded_gain, effect_blocks, gain, intervals, p_value, vec, wald
@@ -96,7 +96,7 @@ def _with_measurement(trace: SimTrace, eff) -> SimTrace:
 
 def applicable(effect_cls, cases) -> tuple[bool, str]:
     """Whether the bags can show the effect at all (its driven metric exists in them)."""
-    terrains = [c.terrain or terrain_for_bag(c.name)[0] for c in cases]
+    terrains = [c.terrain or terrain_of(c.fd, c.name)[0] for c in cases]
     if effect_cls.metric == "vertical_acceleration" and not any(t in ("strips", "bump") for t in terrains):
         return False, "no vertical excitation in these bags (flat runs): the shocks cannot be seen"
     if effect_cls.metric == "torque" and not all(getattr(c.fd, "battery", None) is not None for c in cases):

@@ -71,19 +71,18 @@ def _validate_row(bag: str, cfg, terrain: str | None, profile, shown: str | None
     except UserError as err:
         row["error"] = str(err).replace(str(bag), shown)
         return row, None
-    row["metrics"] = json_safe({k: x for k, x in v.metrics.items() if not isinstance(x, (list, dict))})
+    row["metrics"] = json_safe(v.scalar_metrics())
     return row, v
 
 
 def _write_outputs(v, model, profile, report: str | None, mcap: str | None) -> None:
     """The bag's report (with its history) and MCAP under the folders *report* and *mcap*, as for one bag."""
     if report:
-        from ..cli import _report_run
         from .report import write_report
         from .validate import append_history, history_record
         rd = Path(report) / v.name
         hist, rec = history_record(rd, v, str(model or "nominal"))
-        write_report(rd, _report_run(v, [h for h in hist if h.get("bag") == v.name]))
+        write_report(rd, v, [h for h in hist if h.get("bag") == v.name])
         append_history(rd, rec)  # once its report is written, as validate BAG does
     if mcap:
         from .mcap_export import write_mcap
