@@ -3,6 +3,8 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     polibot_sim.epoch_offset_ns: '1700000000000000000'
+    polibot_sim.terrain: flat
+    polibot_sim.terrain_params: '{}'
   duration:
     nanoseconds: 59210000000
   files:

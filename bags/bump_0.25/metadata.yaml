@@ -3,6 +3,8 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     polibot_sim.epoch_offset_ns: '1700000000000000000'
+    polibot_sim.terrain: bump
+    polibot_sim.terrain_params: '{}'
   duration:
     nanoseconds: 14260000000
   files:
