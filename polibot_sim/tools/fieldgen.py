@@ -150,13 +150,39 @@ def _effects(kind: str | None, hidden=None):
     return [make_effect(n, **p) for n, p in FIELD_EFFECTS[kind]]
 
 
+def _record_imu(bag, suite, meas, t: float) -> None:
+    """One IMU sample, its orientation turned by any heading-bias effect of the field robot's IMU."""
+    from ..effects import apply_measurement
+    from ..sensors.imu import quat_mul
+    r = suite.read_imu()
+    q = np.asarray(r.orientation, dtype=float)
+    _, yb = apply_measurement(meas, "yaw", np.array([t]), np.array([0.0]), {"role": "field"})
+    if yb[0] != 0.0:
+        dq = np.array([math.cos(yb[0] / 2), 0.0, 0.0, math.sin(yb[0] / 2)])
+        q = quat_mul(dq, q)
+    bag.imu(t, q, r.angular_velocity, r.linear_acceleration)
+
+
+def _record_fixes(bag, suite, meas, t: float, antennas: dict, yaw: float, rng, sig) -> None:
+    """Both GNSS fixes at *t*: the antennas' true positions (*antennas*, taken a latency earlier), then the
+    lever-arm effects on the primary, then noise (horizontal, vertical sigma in *sig*)."""
+    from ..effects import apply_measurement
+    for topic, frame in (("/gps/fix", "gps_link"), ("/gps/aux/fix", "gps_aux_link")):
+        enu = antennas[frame].copy()
+        if frame == "gps_link":
+            _, xy = apply_measurement([e for e in meas if e.name != "gps_latency"], "gps", np.array([t]),
+                                      enu[None, :2], {"yaw": np.array([yaw]), "role": "field"})
+            enu[:2] = xy[0]
+        enu = enu + np.array([rng.normal(0, sig[0]), rng.normal(0, sig[0]), rng.normal(0, sig[1])])
+        lat, lon, alt = suite.gnss.to_geodetic(enu)
+        bag.fix(topic, t, lat, lon, alt, status=0, frame=frame)
+
+
 def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True, seed: int = 1,
              storage: str | None = None, progress=None) -> Path:
     """Drive the field twin through *run* and write the bag ``out_dir/run.name``."""
     from ..bags.writer import FieldBagWriter
-    from ..effects import apply_measurement
     from ..sensors import SensorSuite
-    from ..sensors.imu import quat_mul
 
     cfg = cfg if cfg is not None else load_config()
     effs = _effects(run.effects, effects)
@@ -197,13 +223,7 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
             k += 1
             t = tw.time
             if k % k_imu == 0:
-                r = suite.read_imu()
-                q = np.asarray(r.orientation, dtype=float)
-                _, yb = apply_measurement(meas, "yaw", np.array([t]), np.array([0.0]), {"role": "field"})
-                if yb[0] != 0.0:
-                    dq = np.array([math.cos(yb[0] / 2), 0.0, 0.0, math.sin(yb[0] / 2)])
-                    q = quat_mul(dq, q)
-                bag.imu(t, q, r.angular_velocity, r.linear_acceleration)
+                _record_imu(bag, suite, meas, t)
             if k % k_js == 0:
                 js = suite.joint_states()
                 bag.joint_state(t, js.name[:2], js.position[:2], js.velocity[:2], js.effort[:2])
@@ -214,18 +234,9 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
             hist_ant["gps_link"].append(tw.sensor("gps_pos").copy())
             hist_ant["gps_aux_link"].append(tw.sensor("gps_aux_pos").copy())
             if k % k_gps == 0:
-                for topic, frame in (("/gps/fix", "gps_link"), ("/gps/aux/fix", "gps_aux_link")):
-                    tt = t - latency
-                    j = int(np.clip(np.searchsorted(hist_t, tt), 0, len(hist_t) - 1))
-                    enu = hist_ant[frame][j].copy()
-                    if frame == "gps_link":
-                        _, xy = apply_measurement([e for e in meas if e.name != "gps_latency"], "gps",
-                                                  np.array([t]), enu[None, :2],
-                                                  {"yaw": np.array([hist_yaw[j]]), "role": "field"})
-                        enu[:2] = xy[0]
-                    enu = enu + np.array([rng.normal(0, sig_h), rng.normal(0, sig_h), rng.normal(0, sig_v)])
-                    lat, lon, alt = suite.gnss.to_geodetic(enu)
-                    bag.fix(topic, t, lat, lon, alt, status=0, frame=frame)
+                j = int(np.clip(np.searchsorted(hist_t, t - latency), 0, len(hist_t) - 1))
+                _record_fixes(bag, suite, meas, t, {f: a[j] for f, a in hist_ant.items()}, hist_yaw[j], rng,
+                              (sig_h, sig_v))
                 b = suite.read_battery()
                 bag.battery(t, b.voltage, b.current)
             if progress is not None and k % 500 == 0:
