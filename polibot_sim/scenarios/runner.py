@@ -159,6 +159,32 @@ def _event_window(terrain, x_base: np.ndarray, t: np.ndarray) -> tuple[float, fl
     return float(t[idx[0]]), float(t[idx[-1]])
 
 
+def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
+    """The scenario's signals from the recorded sensor rows (columns in the order of *names*): body vertical
+    velocity and acceleration, pitch rate and acceleration, longitudinal acceleration, height, pitch, x."""
+    o = 0
+    cols = {}
+    for n in names:
+        dim = sens[n][1]
+        cols[n] = data[:, o:o + dim]
+        o += dim
+    quat = cols["base_quat"]
+    w_, x_, y_, z_ = quat.T
+    pitch = np.arcsin(np.clip(2 * (w_ * y_ - z_ * x_), -1, 1))
+    yaw = np.arctan2(2 * (w_ * z_ + x_ * y_), 1 - 2 * (y_ * y_ + z_ * z_))
+    # hull lateral axis (y) and forward axis (x) in world
+    yax = np.stack([2 * (x_ * y_ - w_ * z_), 1 - 2 * (x_ * x_ + z_ * z_), 2 * (y_ * z_ + w_ * x_)], axis=1)
+    xax = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
+    acc = cols["cog_linacc"] - np.array([0.0, 0.0, 9.81])
+    return {
+        "BV": cols["cog_linvel"][:, 2], "BA": acc[:, 2], "VA": acc[:, 2],
+        "AV": np.degrees((cols["base_angvel"] * yax).sum(axis=1)),
+        "AA": np.degrees((cols["cog_angacc"] * yax).sum(axis=1)),
+        "LA": (acc * xax).sum(axis=1),
+        "z": cols["cog_pos"][:, 2], "pitch": np.degrees(pitch), "x": cols["base_pos"][:, 0],
+    }
+
+
 def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | None = None,
                  speed: float | None = None, progress=None, terrain_params: dict | None = None,
                  cutoff: float | None = None) -> ScenarioResult:
@@ -210,27 +236,7 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
         progress(1.0)
     data = np.array(rows)
     t = np.array(times)
-    o = 0
-    cols = {}
-    for n in names:
-        dim = sens[n][1]
-        cols[n] = data[:, o:o + dim]
-        o += dim
-    quat = cols["base_quat"]
-    w_, x_, y_, z_ = quat.T
-    pitch = np.arcsin(np.clip(2 * (w_ * y_ - z_ * x_), -1, 1))
-    yaw = np.arctan2(2 * (w_ * z_ + x_ * y_), 1 - 2 * (y_ * y_ + z_ * z_))
-    # hull lateral axis (y) and forward axis (x) in world
-    yax = np.stack([2 * (x_ * y_ - w_ * z_), 1 - 2 * (x_ * x_ + z_ * z_), 2 * (y_ * z_ + w_ * x_)], axis=1)
-    xax = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
-    acc = cols["cog_linacc"] - np.array([0.0, 0.0, 9.81])
-    signals = {
-        "BV": cols["cog_linvel"][:, 2], "BA": acc[:, 2], "VA": acc[:, 2],
-        "AV": np.degrees((cols["base_angvel"] * yax).sum(axis=1)),
-        "AA": np.degrees((cols["cog_angacc"] * yax).sum(axis=1)),
-        "LA": (acc * xax).sum(axis=1),
-        "z": cols["cog_pos"][:, 2], "pitch": np.degrees(pitch), "x": cols["base_pos"][:, 0],
-    }
+    signals = _signals(data, names, sens)
     fs = 1.0 / tw.dt
     cutoff = accel_cutoff(cfg) if cutoff is None else float(cutoff)
     for q in ("BA", "VA", "AA", "LA"):
