@@ -633,6 +633,21 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
     """
     src = source if source is not None else BagSource(path)
     names = dict(STREAM_TOPICS, **(topics or {}))
+    raw, reps, counts = _collect(src, names, skip, tuple(joint_names))
+    offset, shifts, clock_notes = _clocks(raw, names, reps, src.path)
+    out = FieldData(path=str(src.path))
+    for stream, topic in names.items():
+        rep = reps.get(topic)
+        if rep is not None and not rep.get("ignored") and raw[stream][2]:
+            _stream_arrays(out, stream, raw[stream], rep, offset, shifts.get(stream, 0))
+    _describe(out, src, names, reps, counts, skip, offset, clock_notes)
+    _require(out, names, reps, require)
+    return out
+
+
+def _collect(src, names: dict, skip, joint_names: tuple[str, str]):
+    """Every message of the streams wanted, decoded: (raw per stream as header ns, recording ns and values,
+    the per-topic reports, the message count of every topic)."""
     by_topic = {topic: stream for stream, topic in names.items()}
     raw: dict[str, tuple[list, list, list]] = {s: ([], [], []) for s in names}  # header ns, rec ns, values
     reps: dict[str, dict] = {}
@@ -658,41 +673,41 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         if rep.get("ignored"):
             continue
         hs, rs, vs = raw[stream]
-        for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep, tuple(joint_names)):
+        for h, stamp, vals in _decode_stream(src, stream, types, stamps, datas, rep, joint_names):
             hs.append(h)
             rs.append(stamp)
             vs.append(vals)
+    return raw, reps, counts
 
-    offset, shifts, clock_notes = _clocks(raw, names, reps, src.path)
-    out = FieldData(path=str(src.path))
-    for stream, topic in names.items():
-        rep = reps.get(topic)
-        if rep is None:
-            continue
-        hs, rs, vs = raw[stream]
-        if rep.get("ignored") or not vs:
-            continue
-        h = np.array(hs, dtype=np.int64)
-        t_ns = np.where(h != 0, h + shifts.get(stream, 0), np.array(rs, dtype=np.int64) - offset)
-        rep["header_zero"] = int(np.count_nonzero(h == 0)) if _has_header(rep["type"]) else 0
-        rep["out_of_order"] = int(np.count_nonzero(np.diff(t_ns) < 0))
-        order = np.argsort(t_ns, kind="stable")
-        t_ns, v = t_ns[order], np.array(vs, dtype=float)[order]
-        keep = np.ones(len(t_ns), dtype=bool)
-        keep[1:] = t_ns[1:] != t_ns[:-1]
-        if (dups := int(np.count_nonzero(~keep))):
-            rep["dropped"]["duplicate"] = dups
-        t = t_ns[keep].astype(np.float64) * 1e-9
-        v = v[keep]
-        ok = ~checks.implausible(stream, t, v, rep["dropped"])
-        t, v = t[ok], v[ok]
-        rep["used"] = len(t)
-        if not len(t):
-            continue
-        rep["t0"], rep["t1"] = float(t[0]), float(t[-1])
-        _gaps(rep, t)
-        setattr(out, stream, _build(stream, t, v))
 
+def _stream_arrays(out, stream: str, raw, rep: dict, offset: int, shift: int) -> None:
+    """One stream's samples on the common clock, ordered, without duplicates and implausible values."""
+    hs, rs, vs = raw
+    h = np.array(hs, dtype=np.int64)
+    t_ns = np.where(h != 0, h + shift, np.array(rs, dtype=np.int64) - offset)
+    rep["header_zero"] = int(np.count_nonzero(h == 0)) if _has_header(rep["type"]) else 0
+    rep["out_of_order"] = int(np.count_nonzero(np.diff(t_ns) < 0))
+    order = np.argsort(t_ns, kind="stable")
+    t_ns, v = t_ns[order], np.array(vs, dtype=float)[order]
+    keep = np.ones(len(t_ns), dtype=bool)
+    keep[1:] = t_ns[1:] != t_ns[:-1]
+    if (dups := int(np.count_nonzero(~keep))):
+        rep["dropped"]["duplicate"] = dups
+    t = t_ns[keep].astype(np.float64) * 1e-9
+    v = v[keep]
+    ok = ~checks.implausible(stream, t, v, rep["dropped"])
+    t, v = t[ok], v[ok]
+    rep["used"] = len(t)
+    if not len(t):
+        return
+    rep["t0"], rep["t1"] = float(t[0]), float(t[-1])
+    _gaps(rep, t)
+    setattr(out, stream, _build(stream, t, v))
+
+
+def _describe(out, src, names: dict, reps: dict, counts: dict, skip, offset: int, clock_notes: list) -> None:
+    """The read's report (per topic: used, dropped, notes) and the bag's metadata, onto *out*."""
+    by_topic = {topic: stream for stream, topic in names.items()}
     for stream, topic in names.items():
         if topic not in reps:
             if stream in skip and counts.get(topic, 0):
@@ -728,8 +743,6 @@ def read_field_bag(path: str | Path, *, topics: dict[str, str] | None = None,
         "custom": dict(src.custom),
         "truncated": src.truncated,
     }
-    _require(out, names, reps, require)
-    return out
 
 
 def _gaps(rep: dict, t: np.ndarray) -> None:
