@@ -156,3 +156,28 @@ def test_diagnose_cli_max_effects_and_json(tmp_path):
     r = subprocess.run([sys.executable, "-m", "polibot_sim", "diagnose", str(ROOT / "bags" / "asphalt_turns"),
                         "--max-effects", "0"], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 2 and "--max-effects" in r.stderr and "'0'" in r.stderr
+
+
+@pytest.mark.slow
+def test_an_effect_outside_the_catalog_is_called_unexplained(tmp_path):
+    """A post-hoc edit of a nominal bag: the IMU's heading gains 8 % of every left turn (a gyro scale error
+    in left turns only, an effect the catalog does not hold).  No catalog effect may be forced onto it:
+    the report says the residual stays above what the model leaves on copies of itself, and that the heading
+    error grows in left turns."""
+    import dataclasses
+
+    from scipy.spatial.transform import Rotation
+    p = generate(RUNS["diag_loop"], tmp_path, effects=[], seed=41)
+    fd = read_field_bag(p)
+    q = fd.imu.quat
+    yaw = np.unwrap(Rotation.from_quat(q, scalar_first=True).as_euler("ZYX")[:, 0])
+    dpsi = np.diff(yaw, prepend=yaw[0])
+    extra = np.cumsum(np.where(dpsi > 0, 0.08 * dpsi, 0.0))
+    q2 = (Rotation.from_euler("z", extra) * Rotation.from_quat(q, scalar_first=True)).as_quat(scalar_first=True)
+    fd = dataclasses.replace(fd, imu=dataclasses.replace(fd.imu, quat=q2))
+    res = diagnose([BagCase("diag_loop", fd)], load_config(), workers=2)
+    _show(res)
+    u = res["unexplained"]
+    print(u.get("text"))
+    assert u["unexplained"], u
+    assert u["signature"]["turning_left_share"] > 0.7

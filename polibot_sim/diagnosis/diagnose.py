@@ -614,10 +614,10 @@ def signature(v, key: str) -> dict:
     """Where an error grows: by manoeuvre phase, by turning direction and by speed."""
     g = growth_by_phase(v, key)
     e = np.asarray(v.residuals[key], float)
-    de = np.abs(np.diff(e, prepend=e[0]))
+    de = np.diff(e, prepend=e[0])  # signed: the net change over a set of samples, where noise cancels
     yr, sp = np.asarray(v.residuals["yaw_rate"]), np.abs(np.asarray(v.residuals["speed"]))
-    left, right = float(de[yr > 0.15].sum()), float(de[yr < -0.15].sum())
-    fast, slow = float(de[sp > 0.3].sum()), float(de[(sp > 0.05) & (sp <= 0.3)].sum())
+    left, right = abs(float(de[yr > 0.15].sum())), abs(float(de[yr < -0.15].sum()))
+    fast, slow = abs(float(de[sp > 0.3].sum())), abs(float(de[(sp > 0.05) & (sp <= 0.3)].sum()))
     ph, share = max(g.items(), key=lambda kv: kv[1]) if g else ("", 0.0)
     what = "heading error" if key == "head_err_deg" else "position error"
     turn = ("" if left + right == 0 else
