@@ -54,6 +54,11 @@ def _bag(tmp_path, hidden: dict, run: str = "diag_loop") -> BagCase:
 
 
 def _show(res):
+    for s in res["steps"]:
+        print(f"step {s['step']}: chosen {s['chosen']}" + (f", dropped {s['dropped']}" if s.get("dropped") else ""))
+        for c in s["candidates"][:3]:
+            print(f"   {c['effect']:<24} gain {c['gain_predicted']:.3g} fitted {c['gain_fitted']} null "
+                  f"{c['null_gain_mean']:.3g} p {c['p']:.2g} (level {c['level']:.2g})")
     for e in res["ranking"]:
         print(f"  {e['effect']:<24} significant {e['significant']!s:<5} score {e['score']:.3f} "
               f"improvement {e['improvement']:.2f} {e['params']}")

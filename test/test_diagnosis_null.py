@@ -28,10 +28,10 @@ MULTI_PIVOT = Run("multi_pivot", "flat", [Segment("stop", 1.0)] + [
     s for i in range(8) for s in (Segment("straight", 1.5, 0.4), Segment("stop", 0.5),
                                   Segment("pivot", (1 if i % 2 == 0 else -1) * math.pi / 2, 0.45),
                                   Segment("stop", 0.5))] + [Segment("stop", 1.0)], "asphalt")
-# arcs both ways at 3 m radius and a straight: a physical and a measurement effect together
+# arcs both ways at 3 m radius, then a straight there and back: a physical and a measurement effect together
 ARCS = Run("arcs", "flat", [Segment("stop", 1.0), Segment("arc", 6.0, 0.5, 3.0), Segment("stop", 0.5),
                             Segment("arc", 6.0, 0.5, -3.0), Segment("stop", 0.5), Segment("straight", 4.0, 0.55),
-                            Segment("stop", 1.0)], "asphalt")
+                            Segment("stop", 0.5), Segment("straight", 4.0, -0.55), Segment("stop", 1.0)], "asphalt")
 
 
 def _show(res):

@@ -364,15 +364,23 @@ def _candidates(search, skip, cur_blocks, kept) -> list[dict]:
         F, p = p_value(d, nulls, Xn.shape[1])
         out.append({"effect": n, "blocks": blocks, "pred": d, "null": nulls, "F": F, "p": p, "k": Xn.shape[1],
                     "c0": 0.5 * float(y @ y), "pred_params": pred})
-    return sorted(out, key=lambda c: -c["F"])
+    return sorted(out, key=lambda c: -_excess(c, "pred"))
+
+
+def _excess(c, key: str) -> float:
+    """The share of the residual on the candidate's blocks that its fit removes beyond what the same fit
+    removes on the null copies (its mean): how candidates are ranked and the better of two refits chosen.
+    (The ratio F would penalise an effect with two parameters twice for its null, the excess only once.)"""
+    g = c.get(key)
+    if g is None or not c["c0"] > 0:
+        return float("-inf")
+    return (g - (float(np.mean(c["null"])) if len(c["null"]) else 0.0)) / c["c0"]
 
 
 def _refit_top(search, kept, theta, cur_blocks, cands) -> list[dict]:
     """Joint refits of the kept effects with the best candidate, and with the runner-up where it is predicted
     to remove at least RUNNER_UP of what the best removes (a look-alike: fitting, not the prediction, decides)."""
-    def share(c, key):
-        return c[key] / c["c0"] if c["c0"] > 0 else 0.0
-    top = cands[:1] + [c for c in cands[1:] if share(c, "pred") >= RUNNER_UP * share(cands[0], "pred")][:1]
+    top = cands[:1] + [c for c in cands[1:] if _excess(c, "pred") >= RUNNER_UP * _excess(cands[0], "pred")][:1]
     jobs = [(kept + [c["effect"]], np.concatenate([theta, [q.off for q in search.cat[c["effect"]].params]]),
              cur_blocks, c["blocks"]) for c in top]
     for c, (th, vals, blk, cost, n_eval, _J) in zip(top, search.refit_many(jobs)):
@@ -395,8 +403,9 @@ def _alike(best, rival, alpha) -> bool:
 
 def _best(top, alpha):
     fitted = [c for c in top if c["fit"][1] is not None]
-    best = max(fitted, key=lambda c: c["F_obs"]) if fitted else top[0]
-    return best, bool(fitted) and best["p_obs"] < alpha
+    sig = [c for c in fitted if c["p_obs"] < alpha]
+    best = max(sig or fitted, key=lambda c: _excess(c, "obs")) if fitted else top[0]
+    return best, bool(sig)
 
 
 def _weakest(search, kept, theta, J, blocks, alpha):

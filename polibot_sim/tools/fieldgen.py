@@ -234,9 +234,15 @@ def generate(run: Run, out_dir: Path, cfg=None, effects=None, noise: bool = True
             hist_ant["gps_link"].append(tw.sensor("gps_pos").copy())
             hist_ant["gps_aux_link"].append(tw.sensor("gps_aux_pos").copy())
             if k % k_gps == 0:
-                j = int(np.clip(np.searchsorted(hist_t, t - latency), 0, len(hist_t) - 1))
-                _record_fixes(bag, suite, meas, t, {f: a[j] for f, a in hist_ant.items()}, hist_yaw[j], rng,
-                              (sig_h, sig_v))
+                # the antennas a latency earlier, interpolated between control periods (a delay is not
+                # rounded to the 10 ms grid)
+                tl = float(np.clip(t - latency, hist_t[0], hist_t[-1]))
+                j = int(np.clip(np.searchsorted(hist_t, tl), 1, len(hist_t) - 1)) if len(hist_t) > 1 else 0
+                f = 0.0 if j == 0 else (tl - hist_t[j - 1]) / max(hist_t[j] - hist_t[j - 1], 1e-12)
+                ant = {n: a[j] if j == 0 else a[j - 1] + f * (a[j] - a[j - 1]) for n, a in hist_ant.items()}
+                yaw_l = hist_yaw[j] if j == 0 else hist_yaw[j - 1] + f * math.remainder(hist_yaw[j] - hist_yaw[j - 1],
+                                                                                          2 * math.pi)
+                _record_fixes(bag, suite, meas, t, ant, yaw_l, rng, (sig_h, sig_v))
                 b = suite.read_battery()
                 bag.battery(t, b.voltage, b.current)
             if progress is not None and k % 500 == 0:
