@@ -162,7 +162,7 @@ def test_replay_loops_until_interrupted(tmp_path):
                                  "-p", "rate:=10.0", "-p", "loop:=true"], cwd=ROOT, env=env(), stdout=fh,
                                 stderr=subprocess.STDOUT)
         try:
-            end = time.monotonic() + 60.0
+            end = time.monotonic() + 120.0  # a node start under every core loaded can take tens of seconds
             while "pass 2: published 290 messages" not in log.read_text() and proc.poll() is None:
                 assert time.monotonic() < end, log.read_text()
                 time.sleep(0.05)

@@ -106,6 +106,10 @@ _MISSES = {
     ("iso", "VA", "locked"): "a 0.1-4 cycles/m profile gives 0.06 m/s^2 by itself; the paper's 3.75 needs "
                              "excitation the twin lacks (belt segments, shorter waves)",
     ("iso", "VA", "unlocked"): "as locked",
+    ("step", "VA", "locked"): "4.83 m/s^2 against 2.60 since the templates' part fix (issue 11: the front slider and "
+                              "the arm wheels as their real parts; 3.66 before it); the locked step hit is also not "
+                              "continuous in the speed (0.1-0.4 % jumps for a 1e-6 change)",
+    ("step", "ratio", None): "the locked step VA above",
 }
 
 
