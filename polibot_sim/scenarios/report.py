@@ -89,13 +89,7 @@ def plot_scenario(results: dict[str, ScenarioResult], path: Path) -> Path:
     axes[0].set_title(f"{sc.name}: {sc.speed:g} m/s (grey: event window)")
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save_png(fig, path)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -176,6 +170,12 @@ def plot_skid(rows: list[dict], path: Path) -> Path:
         ax.legend(fontsize=8)
     fig.suptitle("Steady skid steering on flat ground: twin vs firm-ground theory (Wong-Chiang, same K and mu)")
     fig.tight_layout()
+    return _save_png(fig, path)
+
+
+def _save_png(fig, path) -> Path:
+    """Write *fig* to *path* through a temporary file (no half-written PNG), and close it."""
+    import matplotlib.pyplot as plt
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.png")
