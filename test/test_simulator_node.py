@@ -460,10 +460,11 @@ def test_bad_start_up_parameter_exits_2_with_one_line(tmp_path, name, value):
 def test_twist_stamped_at_full_speed(tmp_path, sim):
     """cmd_vel_stamped:=true takes TwistStamped; at real_time_factor 0 the commands are still served."""
     sim.release()  # the shared node idles (watchdog) meanwhile
-    # cmd_timeout counts simulation time: at real_time_factor 0 the twin runs > 12x real time, so 0.5 s of
-    # it is < 40 ms of wall time, two periods of the 50 Hz sender -- a stalled sender thread would trip it
+    # cmd_timeout counts simulation time: at real_time_factor 0 the twin runs > 12x real time, so 60 s of it
+    # is a few seconds of wall time: long enough that a sender thread stalled by a loaded machine (CI runs
+    # this beside other work) does not trip it, short beside the run
     with simulator(tmp_path / "stamped.log", DOMAIN_ID_STAMPED, real_time_factor=0.0, cmd_vel_stamped=True,
-                   noise=False, cmd_timeout=5.0, cmd_timeout_clock="sim",
+                   noise=False, cmd_timeout=60.0, cmd_timeout_clock="sim",
                    **{"rates.imu": 0.0, "rates.gps": 0.0}) as fast:
         msg = Twist()
         msg.linear.x = 0.5
