@@ -1,4 +1,4 @@
-"""Compare the installed distributions with requirements.txt; print the key versions (exit 1 on a mismatch)."""
+"""Compare the installed distributions with requirements.lock; print the key versions (exit 1 on a mismatch)."""
 import re
 import sys
 from importlib import metadata
@@ -16,10 +16,10 @@ def main(lock_path: str) -> int:
     have = {canon(d.metadata["Name"]): d.version for d in metadata.distributions() if d.metadata["Name"]}
     bad = [f"{n} {have.get(n, 'missing')} (lock {v})" for n, v in sorted(pins.items()) if have.get(n) != v]
     if bad:
-        print("setup_venv.sh: installed versions differ from requirements.txt: " + ", ".join(bad), file=sys.stderr)
+        print("setup_venv.sh: installed versions differ from requirements.lock: " + ", ".join(bad), file=sys.stderr)
         return 1
     keys = " ".join(f"{k}=={pins[k]}" for k in KEY if k in pins)
-    print(f"setup_venv.sh: {len(pins)} packages as in requirements.txt: {keys}", file=sys.stderr)
+    print(f"setup_venv.sh: {len(pins)} packages as in requirements.lock: {keys}", file=sys.stderr)
     return 0
 
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerate requirements.txt on purpose: resolve requirements.in (plus setup.py's ranges) with pip's
+# Regenerate requirements.lock on purpose: resolve requirements.in (plus setup.py's ranges) with pip's
 # own resolver in a throw-away venv and write every package with its exact version and sha256.
 #   bash scripts/lock.sh                      # newest versions the ranges allow
 #   bash scripts/lock.sh 'mujoco==4.1.0'      # extra constraints: try one pin
@@ -19,7 +19,7 @@ grep -v '^\s*#' requirements.holds | grep -v '^\s*$' >> "${tmp}/constraints.txt"
 for c in "$@"; do echo "${c}" >> "${tmp}/constraints.txt"; done
 "${pip[@]}" install --dry-run --ignore-installed --report "${tmp}/report.json" \
     -c "${tmp}/constraints.txt" -r requirements.in
-"${tmp}/venv/bin/python" - "${tmp}/report.json" "${tmp}/venv" requirements.txt <<'PY'
+"${tmp}/venv/bin/python" - "${tmp}/report.json" "${tmp}/venv" requirements.lock <<'PY'
 import json, subprocess, sys
 report, venv, out = sys.argv[1:]
 pip_version = subprocess.run([f"{venv}/bin/python", "-m", "pip", "--version"], capture_output=True,

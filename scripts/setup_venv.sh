@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Create / refresh the repository's .venv from requirements.txt (idempotent). Run it or source it:
+# Create / refresh the repository's .venv from requirements.lock (idempotent). Run it or source it:
 #   bash scripts/setup_venv.sh          # or: source scripts/setup_venv.sh
 # Every package (ROS 2 Jazzy wheels, mujoco, numpy, ..., pip itself) is installed at the exact version
-# and sha256 of requirements.txt; the package itself goes in editable mode without build isolation,
+# and sha256 of requirements.lock; the package itself goes in editable mode without build isolation,
 # so nothing unpinned is downloaded. A stamp in .venv skips pip when nothing it depends on changed;
 # POLIBOT_FORCE_SETUP=1 forces it. POLIBOT_UNLOCKED=1 uses .venv-unlocked instead, with the newest
 # releases that setup.py's ranges allow (the check before moving a pin: see the README).
@@ -32,7 +32,7 @@ fi
 _polibot_stamp="${_polibot_venv}/.polibot_setup_stamp"
 _polibot_want="$(cat "${_polibot_root}/scripts/setup_venv.sh" "${_polibot_root}/setup.py" \
     "${_polibot_root}/setup.cfg" "${_polibot_root}/package.xml" "${_polibot_root}/requirements.in" \
-    "${_polibot_root}/requirements.txt" "${_polibot_root}/scripts/check_lock.py" | sha256sum | cut -d' ' -f1)"
+    "${_polibot_root}/requirements.lock" "${_polibot_root}/scripts/check_lock.py" | sha256sum | cut -d' ' -f1)"
 _polibot_pip=("${_polibot_venv}/bin/python" -m pip --disable-pip-version-check -qq)
 
 if [ "${POLIBOT_UNLOCKED:-0}" != "0" ]; then
@@ -44,15 +44,15 @@ if [ "${POLIBOT_UNLOCKED:-0}" != "0" ]; then
     echo >&2
 elif [ "${POLIBOT_FORCE_SETUP:-0}" != "0" ] || [ ! -f "${_polibot_stamp}" ] \
         || [ "$(cat "${_polibot_stamp}")" != "${_polibot_want}" ]; then
-    echo "setup_venv.sh: installing requirements.txt into ${_polibot_venv}" >&2
-    _polibot_pip_pin="$(sed -n 's/^# pip==\(.*\)$/\1/p' "${_polibot_root}/requirements.txt")"
+    echo "setup_venv.sh: installing requirements.lock into ${_polibot_venv}" >&2
+    _polibot_pip_pin="$(sed -n 's/^# pip==\(.*\)$/\1/p' "${_polibot_root}/requirements.lock")"
     "${_polibot_pip[@]}" install "pip==${_polibot_pip_pin}"
-    "${_polibot_pip[@]}" install --require-hashes --no-deps -r "${_polibot_root}/requirements.txt"
+    "${_polibot_pip[@]}" install --require-hashes --no-deps -r "${_polibot_root}/requirements.lock"
     "${_polibot_pip[@]}" install --no-deps --no-build-isolation -e "${_polibot_root}"
-    "${_polibot_venv}/bin/python" "${_polibot_root}/scripts/check_lock.py" "${_polibot_root}/requirements.txt"
+    "${_polibot_venv}/bin/python" "${_polibot_root}/scripts/check_lock.py" "${_polibot_root}/requirements.lock"
     echo "${_polibot_want}" > "${_polibot_stamp}"
 else
-    "${_polibot_venv}/bin/python" "${_polibot_root}/scripts/check_lock.py" "${_polibot_root}/requirements.txt"
+    "${_polibot_venv}/bin/python" "${_polibot_root}/scripts/check_lock.py" "${_polibot_root}/requirements.lock"
 fi
 
 POLIBOT_PY="${_polibot_venv}/bin/python"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Run the test suite in the repository's .venv (from requirements.txt); extra arguments go to pytest.
+# Run the test suite in the repository's .venv (from requirements.lock); extra arguments go to pytest.
 # The house rules first: ruff check (ruff.toml) must be clean.
 # POLIBOT_UNLOCKED=1 runs it against the newest releases setup.py allows instead (.venv-unlocked).
 set -euo pipefail

@@ -13,7 +13,7 @@ from polibot_sim import cli
 from polibot_sim.validation.batch import expand_bags, validate_many
 
 ROOT = Path(__file__).resolve().parents[1]
-NO_RAY = "ray is not installed (the cluster extra: pip install '.[cluster]'; requirements.txt has it)"
+NO_RAY = "ray is not installed (the cluster extra: pip install '.[cluster]'; requirements.lock has it)"
 
 
 @pytest.fixture(scope="module")
