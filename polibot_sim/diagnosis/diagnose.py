@@ -19,14 +19,13 @@ the Coulomb track (``track_ground.model: 0``) whose cost is jagged; ``fit_model`
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..effects import catalog
-from ..validation.replay_sim import SimTrace, model_readings, terrain_of
+from ..validation.replay_sim import SimTrace, terrain_of
 from ..validation.validate import model_effects, on_obstacles, validate_data
 from .null import STEP_FACTORS
 from .stepwise import ALPHA, bonferroni, bounded_gain, effect_blocks, gain, intervals, p_value, vec, wald
@@ -89,9 +88,8 @@ def residual_vector(v, metrics=ALL_METRICS, frame: str = "world") -> np.ndarray:
 
 
 def _with_measurement(trace: SimTrace, eff) -> SimTrace:
-    t = copy.copy(trace)
-    t.gps, t.yaw = model_readings([eff], trace.t, trace.gps, trace.yaw)
-    return t
+    from .search import with_measurement
+    return with_measurement(trace, [eff])
 
 
 def applicable(effect_cls, cases) -> tuple[bool, str]:

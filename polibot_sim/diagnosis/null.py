@@ -18,9 +18,9 @@ import numpy as np
 import pymap3d
 from scipy.spatial.transform import Rotation
 
+from ..common import G
 from ..validation.replay_sim import SimTrace, simulate_bag
 
-G = 9.81
 STEP_FACTORS = (0.8, 0.5)  # the copies' time steps, in turn, as a fraction of the model's
 
 

@@ -23,8 +23,6 @@ vertical-acceleration RMS, each divided by its scale.  An effect is judged on th
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy import stats
 
@@ -143,16 +141,8 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
     return th, r, c, n_eval, J
 
 
-def confidence_text(p: float) -> str:
-    return "p < 1e-6" if p < 1e-6 else f"p = {p:.2g}"
-
-
 def bonferroni(n_candidates: int) -> float:
     return ALPHA / max(1, n_candidates)
-
-
-def sigma_text(x: float) -> str:
-    return "inf" if not math.isfinite(x) else f"{x:.1f}"
 
 
 def wald(J: np.ndarray, theta: np.ndarray, off: np.ndarray, idx: list[int], null_vecs: list[np.ndarray]):
