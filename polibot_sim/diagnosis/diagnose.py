@@ -28,7 +28,8 @@ from ..effects import catalog
 from ..validation.replay_sim import SimTrace, terrain_of
 from ..validation.validate import model_effects, on_obstacles, validate_data
 from .null import STEP_FACTORS
-from .stepwise import ALPHA, bonferroni, bounded_gain, effect_blocks, gain, intervals, p_value, vec, wald
+from .stepwise import (ALPHA, SPLITS, bonferroni, bounded_gain, effect_blocks, gain, intervals, p_value, split_masks,
+                       stability, vec, wald)
 
 SIGMA_P = 0.05  # m: position residual scale (GNSS noise plus model tolerance)
 SIGMA_PSI = math.radians(1.0)  # rad
@@ -37,6 +38,7 @@ SIGMA_ATT = 0.3  # deg, IMU pitch / roll (the attitude filter's noise, 0.005 rad
 SIGMA_A = 0.1  # m/s^2, vertical acceleration (IMU noise 0.02 plus the unmodelled high-frequency content)
 FALLBACKS = 2  # candidates significant by prediction refitted in turn when the best one's fit fails the test
 RUNNER_UP = 0.7  # the runner-up is refitted too when it is predicted to remove this share of what the best does
+RUNNER_UP_EVALS = 4  # its refit's evaluations (it runs beside the best's; the best's refit takes 2-4)
 PARSIMONY = 0.02  # fit_effects: a fitted parameter must cut its cost by this fraction to leave its start
 METRIC_KEYS = {"E": "E", "E_p": "E_p", "E_psi": "E_psi_deg", "torque": "torque_rms_error_pct",
                "vertical_acceleration": "vertical_acc_rms_error_pct", "attitude": "attitude_rms_error_deg"}
@@ -380,7 +382,7 @@ def _refit_top(search, kept, theta, cur_blocks, cands) -> list[dict]:
     to remove at least RUNNER_UP of what the best removes (a look-alike: fitting, not the prediction, decides)."""
     top = cands[:1] + [c for c in cands[1:] if _excess(c, "pred") >= RUNNER_UP * _excess(cands[0], "pred")][:1]
     jobs = [(kept + [c["effect"]], np.concatenate([theta, [q.off for q in search.cat[c["effect"]].params]]),
-             cur_blocks, c["blocks"]) for c in top]
+             cur_blocks, c["blocks"], None if i == 0 else RUNNER_UP_EVALS) for i, c in enumerate(top)]
     for c, (th, vals, blk, cost, n_eval, _J) in zip(top, search.refit_many(jobs)):
         c["obs"] = c["c0"] - cost
         c["F_obs"], c["p_obs"] = p_value(c["obs"], c["null"], c["k"])
@@ -545,7 +547,8 @@ def _other_entries(search, st, base_cost_all) -> list:
                     "confounded_with": [], "evidence": dropped.get(c["effect"], "") +
                     f"{cls.name} would remove {100 * share:.0f} % of what is left on its residuals "
                                 f"(linear prediction), {c['pred']:.3g} against the copies' {nm:.3g}: "
-                                f"F = {c['F']:.3g}, p = {c['p']:.2g}, not significant"})
+                                f"F = {c['F']:.3g}, p = {c['p']:.2g}" +
+                    (", not significant" if c["effect"] not in dropped else "")})
     return out
 
 
@@ -566,6 +569,7 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
     try:
         st = stepwise(search, max_effects)
         blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+        _drop_stand_ins(search, st, blocks_all)
         base_all = _half_cost(search.base_blocks, blocks_all)
         kept, final = _kept_entries(search, st, base_all, blocks_all)
         final_vals = final.get("vals", search.base_vals)
@@ -593,6 +597,88 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
             "_base_vals": base_vals, "_final_vals": final_vals}
 
 
+def _stand_ins(search, st, alpha) -> list[dict]:
+    """The kept effects whose parameters are not one constant over the run (:func:`stepwise.stability`):
+    each split of the data in two, each effect, at *alpha* over all of them (Bonferroni)."""
+    kept = st["kept"]
+    blocks = _union_blocks(kept, search.cat)
+    X, r, nulls = search.X(kept, blocks), vec(st["blocks"], blocks), search.null_vecs(blocks)
+    tests, k = [], 0
+    for n in kept:
+        idx = list(range(k, k + len(search.cat[n].params)))
+        k += len(idx)
+        for split in SPLITS:
+            m1, m2 = split_masks(st["vals"], st["blocks"], blocks, split)
+            t = stability(X[:, idx], r, nulls, m1, m2)
+            if t is not None:
+                tests.append({"effect": n, "split": split, "p": t[0], "parts": [
+                    {q.name: float(st["theta"][i] + d[j])
+                     for j, (i, q) in enumerate(zip(idx, search.cat[n].params))} for d in (t[1], t[2])]})
+    level = alpha / max(1, len(tests))
+    worst = {}
+    for t in tests:
+        if t["p"] < level and (t["effect"] not in worst or t["p"] < worst[t["effect"]]["p"]):
+            worst[t["effect"]] = {**t, "level": level}
+    k = 0
+    for n in kept:  # pinned at a bound: the residual asks for more than the effect can give, not for its value
+        ps = search.cat[n].params
+        at = [q.name for j, q in enumerate(ps) if min(st["theta"][k + j] - q.lo, q.hi - st["theta"][k + j])
+              <= 1e-6 * (q.hi - q.lo)]
+        k += len(ps)
+        if at and n not in worst:
+            worst[n] = {"effect": n, "split": None, "p": float("nan"), "level": level, "at_bound": at,
+                        "parts": [{q.name: float(st["theta"][k - len(ps) + j]) for j, q in enumerate(ps)}]}
+    return list(worst.values())
+
+
+def _drop_stand_ins(search, st, blocks_all, rounds: int = 3) -> None:
+    """When the model leaves well above the null, take out the kept effects that are stand-ins (their fit
+    differs between parts of the run: not the effect, only something it resembles on average) and refit the
+    rest, until none is left or the residual is explained."""
+    st.setdefault("stand_ins", [])
+    for _ in range(rounds):
+        if not st["kept"] or not _residual_ratio(search, st, blocks_all) > UNEXPLAINED:
+            return
+        bad = _stand_ins(search, st, ALPHA)
+        if not bad:
+            return
+        out = {b["effect"] for b in bad}
+        keep = [i for i, _ in enumerate(st["theta"]) if _param_owner(search, st["kept"], i) not in out]
+        names = [n for n in st["kept"] if n not in out]
+        for b in bad:
+            parts = [", ".join(f"{k} {v:.3g}" for k, v in part.items()) for part in b["parts"]]
+            b["reason"] = ("a stand-in, not kept: " + (
+                f"it fits, but not as one constant: on {b['split']} it asks for {parts[0]} and {parts[1]} (stability "
+                f"p = {b['p']:.2g}, level {b['level']:.2g})" if b["split"] else
+                f"its fit ({parts[0]}) is pinned at the bound of {', '.join(b['at_bound'])}: the residual asks for "
+                "more than this effect can give, not for a value of it"))
+            st["dropped"].append({"effect": b["effect"], "F": float("nan"), "p": b["p"], "reason": b["reason"]})
+        st["stand_ins"] += bad
+        st["history"] = [h for h in st["history"] if h["effect"] not in out]
+        st["confounded"] = [c for c in st["confounded"] if c[0] in names and c[1] not in out]
+        if names:
+            th, vals, blk, _c, _n, _J = search.refit(names, st["theta"][keep], None, _union_blocks(names, search.cat))
+        else:
+            th, vals, blk = np.zeros(0), search.base_vals, search.base_blocks
+        st["kept"], st["theta"], st["vals"], st["blocks"] = names, th, vals, blk
+        st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
+
+
+def _param_owner(search, names, i: int) -> str:
+    k = 0
+    for n in names:
+        k += len(search.cat[n].params)
+        if i < k:
+            return n
+    raise IndexError(i)
+
+
+def _residual_ratio(search, st, blocks_all) -> float:
+    """The model's cost on all blocks over the largest of the null copies' (the unexplained test)."""
+    c_null = [0.5 * float(e @ e) for e in search.null_vecs(blocks_all)]
+    return _half_cost(st["blocks"], blocks_all) / max(c_null) if c_null else 0.0
+
+
 def _unexplained(search, st, final_vals, blocks_all) -> dict | None:
     """What the best model leaves above what it leaves on copies of itself, with its signature."""
     c_final = _half_cost(st["blocks"], blocks_all)
@@ -609,11 +695,17 @@ def _unexplained(search, st, final_vals, blocks_all) -> dict | None:
         return out
     worst = max(per_block, key=per_block.get)
     out["signature"] = signature(final_vals[0], "head_err_deg" if worst.endswith("head") else "pos_err")
-    best = max((c["pred"] / c["c0"] for c in st["last_candidates"] if c["c0"] > 0), default=0.0)
+    stand = {b["effect"] for b in st.get("stand_ins", [])}
+    best = max((c["pred"] / c["c0"] for c in st["last_candidates"] if c["c0"] > 0 and c["effect"] not in stand),
+               default=0.0)
     out["best_remaining_share"] = best
+    out["stand_ins"] = [{k: b.get(k) for k in ("effect", "split", "p", "parts", "level", "at_bound")}
+                        for b in st.get("stand_ins", [])]
     out["text"] = (f"the model leaves {ratio:.1f}x the residual it leaves on copies of itself (worst: {worst}, "
                    f"{per_block[worst]:.1f}x); {out['signature']['text']}; no catalog effect removes more than "
-                   f"{100 * best:.0f} % of it")
+                   f"{100 * best:.0f} % of it" + (f" as one constant ({', '.join(sorted(stand))} fit part of it "
+                                                  "only with a parameter that changes over the run or sits at its "
+                                                  "bound)" if stand else ""))
     return out
 
 

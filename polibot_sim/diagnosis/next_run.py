@@ -2,9 +2,9 @@
 
 Both fitted explanations are driven through every candidate manoeuvre of the field generator
 (:data:`CANDIDATE_RUNS`, noise-free): the run is recorded as the robot would be with explanation A, then
-validated with the model plus explanation B.  The residual, in the diagnosis' units (GNSS and heading
-noise scales), says how far apart the two would look on that run; the run where they differ most is
-recommended.
+validated with the model plus explanation B.  The residual on the blocks the diagnosis judges the two
+on (:func:`polibot_sim.diagnosis.stepwise.effect_blocks`), in its units (the noise scales), says how far
+apart the two would look on that run; the run where they differ most is recommended.
 """
 from __future__ import annotations
 
@@ -40,6 +40,8 @@ def recommend(search, st) -> dict:
     a = a[a_name]
     kept_before = st["kept"][:st["kept"].index(a_name)]
     b = _split(search, kept_before + [b_name], cand_b["fit"][0])[b_name]
+    # the blocks the diagnosis judges the two on (a physical effect: every signal of the motion)
+    judged = {blk for n in (a_name, b_name) for blk in S.effect_blocks(search.cat[n])}
     with tempfile.TemporaryDirectory(prefix="polibot_next_run_") as tmp:
         jobs = [(run, str(Path(tmp) / run), [a]) for run in CANDIDATE_RUNS]
         paths = list(search.ex.map(_gen, jobs)) if search.ex is not None else [_gen(j) for j in jobs]
@@ -50,7 +52,7 @@ def recommend(search, st) -> dict:
         for fd, run, tr in zip(fds, CANDIDATE_RUNS, sims):
             v = validate_data(fd, search.cfg, search.base + [b], name=run, terrain=CANDIDATE_RUNS[run], sim=tr)
             blk = S.blocks_of(v, search.sig)
-            r = S.vec([blk], tuple(k for k in blk if k in ("world_pos", "world_head", "seg_pos", "seg_head")))
+            r = S.vec([blk], tuple(k for k in blk if k in judged))
             rows.append({"run": run, "separation_sigma": float(np.sqrt(np.mean(r * r))) if len(r) else 0.0,
                          "duration_s": float(v.metrics["duration_s"])})
     best = max(rows, key=lambda x: (x["separation_sigma"], -x["duration_s"]))

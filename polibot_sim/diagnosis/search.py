@@ -40,9 +40,7 @@ class Search:
         self.names = list(names)
         self.ex = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
         self.n_sim = 0
-        self.traces = self._map([("sim", (c.fd, cfg, self.base, c.terrain, c.name)) for c in cases])
-        self.base_vals = [self._validate(i, self.base, tr) for i, tr in enumerate(self.traces)]
-        self.base_blocks = [S.blocks_of(v, sig) for v in self.base_vals]
+        self._seen = {}  # (names, theta) -> (validations, blocks) of every refit evaluation
         self.layout = [(n, j) for n in self.names for j in range(len(self.cat[n].params))]
         self._columns_and_null(copies, seed)
 
@@ -100,20 +98,25 @@ class Search:
         return self.cat[n](**vals), h
 
     def _columns_and_null(self, copies, seed):
+        """The baseline, the null copies and the sensitivity columns, their simulations in one pool map (the
+        copies at the smaller steps first: the longest jobs)."""
         probes = [self._probe(n, j) for n, j in self.layout]
+        nc = len(self.cases)
         null_jobs = [("null", (c.fd, self.cfg, self.base, c.terrain, c.name, b, seed))
                      for b in range(copies) for c in self.cases]
-        sim_sets = [[e] for e, _ in probes]
-        sim_jobs = [self._sim_jobs(s) for s in sim_sets]
-        flat = self._map(null_jobs + [j for js in sim_jobs for j in js])
-        nc = len(self.cases)
+        base_jobs = [("sim", (c.fd, self.cfg, self.base, c.terrain, c.name)) for c in self.cases]
+        sim_jobs = [self._sim_jobs([e]) for e, _ in probes]
+        flat = self._map(null_jobs + base_jobs + [j for js in sim_jobs for j in js])
+        self.traces = flat[len(null_jobs):len(null_jobs) + nc]
+        self.base_vals = [self._validate(i, self.base, tr) for i, tr in enumerate(self.traces)]
+        self.base_blocks = [S.blocks_of(v, self.sig) for v in self.base_vals]
         self.null_blocks = []
         for b in range(copies):
             bags = flat[b * nc:(b + 1) * nc]
             self.null_blocks.append([S.blocks_of(validate_data(fd, self.cfg, self.base, name=c.name, terrain=c.terrain,
                                                                sim=tr), self.sig)
                                      for fd, c, tr in zip(bags, self.cases, self.traces)])
-        k = len(null_jobs)
+        k = len(null_jobs) + nc
         self.columns = {}
         for (key, (eff, h)), js in zip(zip(self.layout, probes), sim_jobs):
             _, blocks = self._finish([eff], flat[k:k + len(js)])
@@ -129,23 +132,27 @@ class Search:
     def null_vecs(self, blocks) -> list[np.ndarray]:
         return [S.vec(nb, blocks) for nb in self.null_blocks]
 
-    def refit(self, names, theta0, cur_blocks, blocks):
-        """Joint Gauss-Newton refit of the effects *names* on *blocks*, from theta0; returns
-        (theta, validations, blocks per case, cost, n_eval)."""
+    def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None):
+        """Joint Gauss-Newton refit of the effects *names* on *blocks*, from theta0 (at most *max_eval*
+        evaluations); returns (theta, validations, blocks per case, cost, n_eval, J)."""
         cls = [self.cat[n] for n in names]
         lo = np.array([p.lo for c in cls for p in c.params])
         hi = np.array([p.hi for c in cls for p in c.params])
-        seen = {}
 
         def evaluate(th):
             vals, blk = self.evaluate_many([self.effects_at(names, th)])[0]
-            seen[tuple(th)] = (vals, blk)
+            self._seen[self._key(names, th)] = (vals, blk)
             return S.vec(blk, blocks)
 
         th, r, cost, n_eval, J = S.gauss_newton(evaluate, theta0, self.X(names, blocks), lo, hi,
-                                                r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None)
-        vals, blk = seen.get(tuple(th), (None, cur_blocks))
+                                                r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None,
+                                                max_eval=max_eval)
+        vals, blk = self._seen.get(self._key(names, th), (None, cur_blocks))
         return th, vals, blk, cost, n_eval, J
+
+    @staticmethod
+    def _key(names, theta) -> tuple:
+        return tuple(names), tuple(float(x) for x in theta)
 
     def refit_many(self, jobs):
         """Several refits at once, in threads over the shared process pool."""
@@ -165,6 +172,9 @@ class Search:
             th[j] += h
             sets.append(self.effects_at(names, th))
             hs.append(h)
-        res = self.evaluate_many(sets + [self.effects_at(names, theta)])
+        at = self._seen.get(self._key(names, theta))  # the refit's last evaluation, usually
+        res = self.evaluate_many(sets + ([] if at is not None else [self.effects_at(names, theta)]))
+        if at is not None:
+            res.append(at)
         r0 = S.vec(res[-1][1], blocks)
         return np.stack([(S.vec(b, blocks) - r0) / h for (_, b), h in zip(res[:-1], hs)], axis=1), res[-1]

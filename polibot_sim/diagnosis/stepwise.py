@@ -24,7 +24,7 @@ vertical-acceleration RMS, each divided by its scale.  An effect is judged on th
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 ALPHA = 0.05  # family-wise level of each step's test (Bonferroni over the candidates)
 BLOCKS = ("world_pos", "world_head", "seg_pos", "seg_head", "attitude", "torque", "vacc")
@@ -110,20 +110,25 @@ def intervals(J: np.ndarray, theta: np.ndarray, null_vecs: list[np.ndarray], lev
     return theta - t * se, theta + t * se, se
 
 
-def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: float = 2e-3):
+def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: float = 2e-3,
+                 max_eval: int | None = None):
     """Bounded Gauss-Newton on 0.5 |r(theta)|^2 with J0 as the first Jacobian and Broyden's rank-one update.
-    *evaluate* maps theta to r.  Returns (theta, r, cost, n_eval, J)."""
+    *evaluate* maps theta to r.  It stops when the last step gained less than *rtol* of the cost, or when the
+    next step is predicted to (the linear model's gain, clipped to the bounds: each evaluation is a
+    simulation of every bag), or after *max_eval* evaluations.  Returns (theta, r, cost, n_eval, J)."""
     th = np.array(theta0, float)
     J = np.array(J0, float)
     r = evaluate(th) if r0 is None else r0
     n_eval = 0 if r0 is not None else 1
     c = 0.5 * float(r @ r)
     for _ in range(iters):
-        step = -np.linalg.lstsq(J, r, rcond=None)[0]
+        step = optimize.lsq_linear(J, -r, bounds=(lo - th, hi - th)).x  # the linear model's best step in the box
+        if n_eval and _predicted_gain(J, r, step) < rtol * c:
+            break
         for _half in range(3):
             th_new = np.clip(th + step, lo, hi)
             d = th_new - th
-            if not np.any(d):
+            if not np.any(d) or (max_eval is not None and n_eval >= max_eval):
                 return th, r, c, n_eval, J
             r_new = evaluate(th_new)
             n_eval += 1
@@ -139,6 +144,12 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
         if done:
             break
     return th, r, c, n_eval, J
+
+
+def _predicted_gain(J: np.ndarray, r: np.ndarray, d: np.ndarray) -> float:
+    """The cost the linear model r + J d says the step d removes."""
+    r_new = r + J @ d
+    return 0.5 * float(r @ r - r_new @ r_new)
 
 
 def bonferroni(n_candidates: int) -> float:
@@ -173,3 +184,66 @@ def bounded_gain(X_kept: np.ndarray, X_new: np.ndarray, y: np.ndarray, params) -
     dev = np.array([float(np.clip(q.off - b, q.lo, q.hi)) - q.off for q, b in zip(params, beta)])
     r = y_p + X_p @ dev
     return 0.5 * float(y_p @ y_p - r @ r), {q.name: q.off + float(d) for q, d in zip(params, dev)}
+
+
+# ------------------------------------------------------------------ stability: a real effect is one constant
+# A catalog effect that stands in for something outside the catalog fits the residual only on average: its
+# parameter differs between the parts of the run (a left-turn gyro error fitted as a track asymmetry).  Each
+# kept effect's parameters are re-estimated, to first order from the joint fit, on two parts of the data at a
+# time; their difference is tested against the same difference on the null copies (Hotelling's T^2 with the
+# copies' covariance, F(k, B - k + 1)).  Blocks without a per-sample time base (torque, vertical RMS) are in
+# neither part.
+SPLITS = {"the first and the second half of the run": lambda t, yr: (t < 0.5, t >= 0.5),
+          "left and right turns": lambda t, yr: (yr > TURNING, yr < -TURNING)}
+TURNING = 0.05  # rad/s: turning, for the split (3 deg/s; the heading-derived yaw rate's noise is ~0.01 rad/s)
+SPLIT_INFO = 0.05  # a part must carry this share of the parameter's information (|X_part|^2 / |X|^2) to be used
+
+
+def _row_labels(v) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(time as a fraction of the run, yaw rate) of every row of the blocks that have one (see blocks_of)."""
+    r = v.residuals
+    n = len(r["head_err_deg"])
+    t, yr = np.linspace(0.0, 1.0, n), np.asarray(r["yaw_rate"], float)
+    lab = {b: (np.concatenate([t, t]), np.concatenate([yr, yr])) for b in ("world_pos", "seg_pos")}
+    lab.update({b: (t, yr) for b in ("world_head", "seg_head")})
+    a = np.asarray(r.get("att_err_deg", []), float)
+    if a.ndim == 2 and len(a) == n:
+        lab["attitude"] = (np.repeat(t, a.shape[1]), np.repeat(yr, a.shape[1]))
+    return lab
+
+
+def split_masks(vals, blocks_per_case, names, split: str) -> tuple[np.ndarray, np.ndarray]:
+    """The two parts of *split* as masks over ``vec(blocks_per_case, names)``."""
+    m1, m2 = [], []
+    for v, b in zip(vals, blocks_per_case):
+        lab = _row_labels(v)
+        for n in sorted(names):
+            if n not in b:
+                continue
+            if n in lab and len(lab[n][0]) == len(b[n]):
+                a, c = SPLITS[split](*lab[n])
+            else:
+                a = c = np.zeros(len(b[n]), bool)
+            m1.append(a)
+            m2.append(c)
+    return (np.concatenate(m1), np.concatenate(m2)) if m1 else (np.zeros(0, bool), np.zeros(0, bool))
+
+
+def stability(X: np.ndarray, r: np.ndarray, null_vecs: list[np.ndarray], m1, m2):
+    """(p, d1, d2): the test that the parameters of columns X take one value on both parts (*d1*, *d2*: the
+    first-order corrections to the joint fit that each part alone asks for), or None when a part does not
+    determine them."""
+    k, B = X.shape[1], len(null_vecs)
+    info = np.sum(X ** 2, axis=0)
+    if k == 0 or B <= k or not np.all(info > 0) or \
+            min(float(np.min(np.sum(X[m] ** 2, axis=0) / info)) for m in (m1, m2)) < SPLIT_INFO:
+        return None
+
+    def est(y, m):
+        return np.linalg.lstsq(X[m], -y[m], rcond=None)[0]
+
+    d1, d2 = est(r, m1), est(r, m2)
+    D = np.array([est(e, m1) - est(e, m2) for e in null_vecs])
+    delta = d1 - d2
+    T2 = float(delta @ np.linalg.pinv(D.T @ D / B) @ delta)
+    return float(stats.f.sf(T2 * (B - k + 1) / (B * k), k, B - k + 1)), d1, d2

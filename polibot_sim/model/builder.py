@@ -30,10 +30,11 @@ ROBOT_CONTYPE = 2  # the robot's collision geoms: contype 2 (they do not collide
 KEYFRAME = "settled"  # the keyframe of build_model: the static analysis' settled pose at the start
 
 # the world around the robot: fixed options, the terrain's MJCF (assets and world geoms); the robot is added through
-# the MjSpec API.  Sparse Jacobian and no island discovery: the same solution (one island), 14 % less time per step
+# the MjSpec API.  Dense Jacobian (nv 28: 16 % less time per mj_step than sparse, measured on the shear track) and
+# no island discovery: the same solution (one island)
 _WORLD = """<mujoco model="polibot">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" cone="pyramidal" jacobian="sparse" gravity="0 0 -9.81">
+  <option integrator="implicitfast" cone="pyramidal" jacobian="dense" gravity="0 0 -9.81">
     <flag energy="disable" island="disable"/>
   </option>
   <size memory="20M"/>
