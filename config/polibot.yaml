@@ -80,6 +80,7 @@ contact:
   mu_dynamic: {value: 0.7, unit: "-", source: "paper 3.2.1"}
   v_stiction: {value: 0.1, unit: m/s, source: "paper 3.2.1: stiction transition velocity"}
   v_friction: {value: 0.5, unit: m/s, source: "paper 3.2.1: friction transition velocity"}
+  touch_impedance: {value: 0.0001, unit: "-", source: "derived: paper Eqs. (9)-(10) give zero force at zero penetration (K delta^e and the STEP-ramped damping vanish there), so MuJoCo's impedance (solimp d0) at touch takes its smallest value, 1e-4 (mjMINIMP), ramping to 0.95 at delta_max; with 0.9 a contact began with its whole damping force, which paper 3.2.1 says the STEP ramp is there to prevent ('preventing the damping force from being discontinuous at the onset of the contact'), and the scenario RMS values jumped 0.2-0.3 % for a 1e-6 change of the speed (< 0.05 % with 1e-4; model/contact.py)"}
   accel_bandwidth_ratio: {value: 0.5, unit: "-", source: "assumed (one octave below the mode): the scenario metrics low-pass accelerations at this fraction of the normal contact's mode frequency 1/(2 pi d_width timeconst dampratio) = 33.5 Hz -> 16.8 Hz, 48 dB down at the mode (an artefact of the clamped timeconst; the paper's Eq. (9) is ~20x stiffer) and under the 50 Hz Nyquist of the 100 Hz IMU; the paper states no IMU rate or filter (scenarios/runner.py)"}
 
 drive:
@@ -133,3 +134,9 @@ track_ground:
   unload_relaxation: {value: 0.01, unit: s, source: "assumed: time in which an unloaded belt element recovers its shear (lift-off); short beside the patch residence time l/V (2 s at 0.55 m/s)"}
   unload_load: {value: 1.0, unit: N, source: "assumed: load below which a belt point's shear recovers (a point carries about 20 N at rest); continuous in the load"}
   pad_tension_lever: {value: 1.0, unit: "-", source: "assumed: a pad's rocking stiffness is initial_tension x pad length x this (the tensioned belt keeps itself straight between the wheels; a pad turned by theta deflects the belt at its ends by theta L/2, restoring about T L theta / 2 .. T L theta); with it the belt bridges the 100 mm strip gaps (test_belt_bridges_the_strips)"}
+
+scenarios:
+  # The paper's Section 4 scenarios (polibot_sim.scenarios.runner): their physics step, and their geometry where the
+  # text gives no number (its figures are not in the text).
+  timestep: {value: 0.000625, unit: s, source: "derived from a convergence study of the scenario RMS values at 2.5 / 1.25 / 0.625 / 0.3125 ms: at 2.5 ms (2 steps per the 5 ms contact time constant, MuJoCo's stability limit) the locked step's last landing rebounds 8 mm numerically (RMS VA 4.6 against 3.4 at the finer steps) and the ditch's unlocked LA is 0.63 against 0.44; at 0.625 ms (8 steps per time constant) every Table V-VIII RMS is within 5 % of its value at 0.3125 ms (issue 10 closing figures)"}
+  ditch_length: {value: 0.90, unit: m, source: "derived from paper 4.2 (Fig. 19's numbers are not in the text): the ditch is 'shorter than the longitudinal wheelbase' (front to rear road wheel, 1.10 m here) and the robot 'must start climbing out of the ditch', so its front must drop in: longer than the front road wheel's front rim ahead of the CoG (0.58 + 0.06 + 0.056 = 0.70 m; at the former 0.60 m the nose landed on the far edge); the middle of that interval, (0.70 + 1.10) / 2"}

@@ -54,9 +54,12 @@ def test_bump_profile_is_eq_15():
     t = make_terrain("bump")
     x0, H, W = t.facts["x0_m"], 0.035, 0.070
     x = x0 + np.linspace(-W / 2, W / 2, 15)
-    # 0.5 mm: the height field samples Eq. (15) every 4 mm, so near the crest linear interpolation
-    # is off by up to H/2 (1 - cos(2 pi 2 mm / W)) = 0.28 mm
-    np.testing.assert_allclose(t.height(x), H / 2 * (1 + np.cos(2 * np.pi * (x - x0) / W)), atol=5e-4)
+    # 0.1 mm: the height field samples Eq. (15) every 2 mm, so near the crest linear interpolation
+    # is off by up to H/2 (1 - cos(2 pi 1 mm / W)) = 0.07 mm
+    np.testing.assert_allclose(t.height(x), H / 2 * (1 + np.cos(2 * np.pi * (x - x0) / W)), atol=1e-4)
+    # the road around it is the flat terrain's plane at z = 0; the height field's samples off the bump lie below it
+    assert 'name="ground" type="plane"' in t.geoms and 'pos="0 0 0.000000"' in t.geoms
+    assert t.height(x0 - W / 2 - 0.01) == 0.0 and t.height(x0 + W / 2 + 0.01) == 0.0
 
 
 def test_iso_profile_rms_matches_psd_integral_on_average():
@@ -84,7 +87,11 @@ def test_ditch_and_step_dimensions():
     cfg = load_config()
     d = make_terrain("ditch").facts
     assert d["depth_m"] == pytest.approx(cfg["geometry.road_wheel_radius"])
-    assert d["length_m"] < wheelbase(cfg)
+    assert d["length_m"] == pytest.approx(cfg["scenarios.ditch_length"])
+    # paper 4.2: shorter than the wheelbase, and long enough that the front drops in (the robot 'must start climbing
+    # out'): longer than the front road wheel's front rim ahead of the CoG
+    front_rim = cfg["suspension.front.wheels_x"][0] + cfg["geometry.road_wheel_radius"] - cfg["inertia.cog"][0]
+    assert front_rim < d["length_m"] < wheelbase(cfg)
     s = make_terrain("step").facts
     assert s["height_m"] == pytest.approx(2 * cfg["geometry.road_wheel_radius"])
 
@@ -92,24 +99,26 @@ def test_ditch_and_step_dimensions():
 # ------------------------------------------------------------------ the paper's tables (issue 10)
 PAPER_FACTOR = 1.5  # the issue's bound on every absolute RMS of Tables V-VIII
 RATIO_TOL = 0.30  # the issue's bound on the unlocked/locked RMS ratio, relative to the paper's
-# Known misses, measured on this model (python -m polibot_sim scenario --all), each with its cause where found.
-# strict: a fix flips them to XPASS, which fails, so the list cannot go stale.
+# Known misses, measured on this model at the scenario step (python -m polibot_sim scenario --all), each with its
+# measured cause where found.  strict: a fix flips them to XPASS, which fails, so the list cannot go stale.
 _MISSES = {
-    ("bump", "BV", "locked"): "the locked hull climbs the 35 mm bump faster than the paper's (0.091 vs 0.051 m/s)",
-    ("bump", "AA", "unlocked"): "the middle-front pads hit the bump hard (15 mm penetration, 3.9 kN)",
-    ("bump", "ratio", None): "unlocked BA high for the same hit",
-    ("ditch", "VA", "locked"): "the twin's ditch excites less than the paper's segmented belt",
-    ("ditch", "VA", "unlocked"): "as locked",
-    ("ditch", "LA", "locked"): "as VA",
-    ("ditch", "LA", "unlocked"): "as VA",
-    ("ditch", "ratio", None): "the locked ditch's edge hits lie above the bandwidth (0.65 at 30 Hz)",
-    ("iso", "VA", "locked"): "a 0.1-4 cycles/m profile gives 0.06 m/s^2 by itself; the paper's 3.75 needs "
-                             "excitation the twin lacks (belt segments, shorter waves)",
+    ("bump", "BV", "locked"): "the locked hull rises and falls ~20 mm as each wheel rolls over the 35 mm bump, faster "
+                              "than the paper's (p2p 0.8 vs 0.41 m/s; RMS 0.090 vs 0.051); the wheel positions are "
+                              "assumed",
+    ("bump", "AA", "unlocked"): "2.8x the paper's; with the bump's height field fixed the pads no longer sink into it "
+                                "(2 mm, was 8-15 mm) but AA stays high: cause not found (rigid capsule pads on the "
+                                "57 deg flank, where the paper's 56 segments wrap it, is a guess, not measured)",
+    ("ditch", "VA", "locked"): "0.45 vs 0.80, converged in the step; the twin's 0.90 m ditch (Fig. 19's numbers are "
+                               "not in the text) gives two hits, front wheel at the far wall and rear drop, in a 29 s "
+                               "window at 0.1 m/s",
+    ("ditch", "LA", "locked"): "0.29 vs 1.14, as VA",
+    ("ditch", "LA", "unlocked"): "0.46 vs 0.77 (x0.60), converged in the step (0.63 at 2.5 ms was numerics)",
+    ("ditch", "ratio", None): "locked VA low (above): unlocked/locked 1.1 vs 0.70",
+    ("iso", "VA", "locked"): "0.83 vs 3.75: even a rigid point on the class F profile (0.1-4 cycles/m) has "
+                             "(2 pi)^2 v^2 sqrt(G_d(n0) n0^2 (n2^3 - n1^3) / 3) = 0.58 m/s^2 at 0.5 m/s; 3.75 needs "
+                             "waves down to 7 cm (14 cycles/m) or excitation the twin lacks (the paper's 56 belt "
+                             "segments pass at v / 48 mm = 10.5 Hz)",
     ("iso", "VA", "unlocked"): "as locked",
-    ("step", "VA", "locked"): "4.83 m/s^2 against 2.60 since the templates' part fix (issue 11: the front slider and "
-                              "the arm wheels as their real parts; 3.66 before it); the locked step hit is also not "
-                              "continuous in the speed (0.1-0.4 % jumps for a 1e-6 change)",
-    ("step", "ratio", None): "the locked step VA above",
 }
 
 
@@ -139,20 +148,20 @@ def test_rms_beside_the_papers_tables(results, name, q, state, paper):
 
 
 @pytest.mark.slow
-def test_step_scenario_rms_converges_in_the_time_step_and_is_continuous_in_the_speed():
-    """Physics, not numerics, on the unlocked step (the suspension the paper studies).  Halving the step
-    (2.5 -> 1.25 ms) moves its RMS vertical acceleration by far less than the paper's own locked/unlocked
-    difference, and a 1e-6 relative change of the speed moves it continuously: by a small amount (the Coulomb
-    pads' chatter jumped it 2.2 % for 2e-6)."""
+@pytest.mark.parametrize("suspension", ["unlocked", "locked"])
+def test_step_scenario_rms_converges_in_the_time_step_and_is_continuous_in_the_speed(suspension):
+    """Physics, not numerics, on the step, whose locked landing rebounded numerically at 2.5 ms (RMS 4.6-4.8 against
+    3.4 at 1.25 ms and finer).  Halving the scenario step moves its RMS vertical acceleration by far less than the
+    paper's own locked/unlocked difference, and a 1e-6 relative change of the speed moves it continuously: by a small
+    amount (the Coulomb pads' chatter jumped it 2.2 % for 2e-6; a contact with its full damping at touch, 0.1-0.7 %)."""
     from polibot_sim.config import load_config
-    base = run_scenario("step", "unlocked")
     cfg = load_config()
-    cfg.set("simulation.timestep", cfg["simulation.timestep"] / 2, source="test: half step")
-    half = run_scenario("step", "unlocked", cfg=cfg)
+    base = run_scenario("step", suspension)
+    half = run_scenario("step", suspension, timestep=cfg["scenarios.timestep"] / 2)
     assert base.cutoff_hz == pytest.approx(half.cutoff_hz)  # the bandwidth does not follow the step
     # TOL_DT: 5 %, a sixth of the paper's 32 % locked/unlocked difference this scenario is meant to show
     assert half.rms["VA"] == pytest.approx(base.rms["VA"], rel=TOL_DT)
-    nudged = run_scenario("step", "unlocked", speed=0.5 * (1 + 1e-6))
+    nudged = run_scenario("step", suspension, speed=0.5 * (1 + 1e-6))
     # TOL_V: 1e-3 relative, a log-log sensitivity d ln RMS / d ln v of 1000 (a smooth response's is a few to
     # tens: the window and the timing of the fall move with v) and 20x below the chatter's 2.2 % jump
     assert nudged.rms["VA"] == pytest.approx(base.rms["VA"], rel=TOL_V)

@@ -25,7 +25,17 @@ by ``polibot-sim model --info``:
    ratio zeta = c(delta_0) / (2 sqrt(k_lin m_c)).  Below 1 the clamped, softer
    contact would ring at an artificial frequency, so dampratio = max(zeta, 1).
 4. ``solimp`` width = delta_max: the impedance ramps up over the same first
-   millimetre over which Eq. (10) ramps the damping in.
+   millimetre over which Eq. (10) ramps the damping in, from
+   ``contact.touch_impedance`` at delta = 0 (Eqs. (9)-(10) give no force at
+   touch: K delta^e and the STEP-ramped damping both vanish there; MuJoCo's
+   impedance cannot be 0, its floor is 1e-4) to 0.95 at delta_max; the paper
+   ramps the damping 'thus preventing the damping force from being
+   discontinuous at the onset of the contact' (3.2.1).  With the full impedance
+   at touch (0.9, before) a pad met the ground with its whole damping force
+   b v at once, a force that jumped with the step in which the contact began:
+   the scenario RMS values moved 0.2-0.3 % (1.25 ms) to 1 % (2.5 ms, the bump's
+   BV) for a 1e-6 change of the speed; with 1e-4 under 0.05 %.  The belt's rest
+   penetration is 0.56-0.69 mm with the ramp (0.16-0.20 mm with 0.9 at touch).
 5. Friction cone: pyramidal (MuJoCo's default), measured 1.5x faster than the
    elliptic cone on the ISO profile here (bench/rtf.py); its limit is exact
    along the contact frame's tangent axes and up to ~30 % off between them.
@@ -112,7 +122,12 @@ def map_contact(cfg, timestep: float, n_contacts: int = 8) -> ContactMapping:
         floor = max(floor, cfg["track_ground.contact_timeconst"])
     tc = max(tc_paper, floor)
     dr = max(zeta, 1.0)
-    solimp = (0.9, 0.95, d_max, 0.5, 2.0)
+    d_touch = float(cfg["contact.touch_impedance"])
+    if not (1e-4 <= d_touch < 0.95):
+        from ..errors import ConfigError
+        raise ConfigError(f"contact.touch_impedance = {d_touch!r} is out of range; expected 1e-4 <= it < 0.95 "
+                          "(MuJoCo's impedance at zero penetration, below its value 0.95 at delta_max)")
+    solimp = (d_touch, 0.95, d_max, 0.5, 2.0)
     # MuJoCo's reference acceleration a = -b v - k x with k = 1/(dmax^2 tc^2 dr^2);
     # at rest a = g, so x = g / k (impedance d ~ dmax).
     k_ref = 1.0 / (solimp[1] ** 2 * tc ** 2 * dr ** 2)

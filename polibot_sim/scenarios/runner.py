@@ -15,6 +15,12 @@ ISO profile and the strips).  Signals (world frame, at the robot's CoG):
 RMS values are of the signal minus its mean over the window (accelerations
 have zero mean; for BV the mean is the climb rate).
 
+The scenarios run at their own physics step, ``scenarios.timestep`` (0.625 ms,
+8 steps per the 5 ms contact time constant), not the twin's 2.5 ms: at 2 steps
+per time constant the locked step's landing rebounds numerically (RMS VA 4.6
+against 3.4 at 1.25, 0.625 and 0.3125 ms) and the ditch's unlocked LA is 40 %
+high; at 0.625 ms every RMS is within 5 % of its value at half the step.
+
 Accelerations are read through a measurement bandwidth: a zero-phase
 4th-order Butterworth low-pass (scipy ``sosfiltfilt``) at :func:`accel_cutoff`,
 ``contact.accel_bandwidth_ratio`` (0.5) times the twin's normal-contact mode
@@ -70,7 +76,7 @@ class Scenario:
     name: str
     terrain: str
     speed: float  # m/s
-    distance: float  # m travelled after the start
+    distance: float  # m travelled after the start (the ditch: beyond the ditch's length)
     quantities: tuple[str, ...]
     paper_key: str
     terrain_params: dict = field(default_factory=dict)
@@ -79,7 +85,7 @@ class Scenario:
 SCENARIOS: dict[str, Scenario] = {
     "bump": Scenario("bump", "bump", 0.55, 3.0, ("BV", "BA", "AV", "AA"), "bump"),
     "bump_0.25": Scenario("bump_0.25", "bump", 0.25, 3.0, ("BV", "BA", "AV", "AA"), "bump_0.25"),
-    "ditch": Scenario("ditch", "ditch", 0.10, 2.6, ("VA", "LA"), "ditch"),
+    "ditch": Scenario("ditch", "ditch", 0.10, 2.0, ("VA", "LA"), "ditch"),  # length: scenarios.ditch_length
     "step": Scenario("step", "step", 0.50, 2.2, ("VA",), "step"),
     # seed 12: the first seed (of 0-59) whose 10 m class F profile has the paper's RMS, 0.0383 m
     "iso": Scenario("iso", "iso", 0.50, 11.5, ("VA",), "iso", {"seed": 12}),
@@ -187,19 +193,26 @@ def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
 
 def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | None = None,
                  speed: float | None = None, progress=None, terrain_params: dict | None = None,
-                 cutoff: float | None = None) -> ScenarioResult:
+                 cutoff: float | None = None, timestep: float | None = None) -> ScenarioResult:
     """Run one scenario; *progress(fraction)* is called as it goes; *cutoff* (Hz) the acceleration bandwidth
-    (None: :func:`accel_cutoff`, 0: raw)."""
+    (None: :func:`accel_cutoff`, 0: raw); *timestep* (s) the physics step (None: ``scenarios.timestep``, finer
+    than ``simulation.timestep``: at 2 steps per contact time constant the impacts of the locked step and of the
+    ditch are not converged, see config/polibot.yaml)."""
     import time as _time
 
     sc = get_scenario(name)
-    cfg = cfg if cfg is not None else load_config()
+    cfg = (cfg if cfg is not None else load_config()).copy()
+    ts = cfg["scenarios.timestep"] if timestep is None else float(timestep)
+    cfg.set("simulation.timestep", ts, source="derived: scenarios.timestep (or the caller's timestep)")
     v = sc.speed if speed is None else float(speed)
     if not (0.01 <= v <= cfg["drive.max_speed"] * 1.5):
         raise ScenarioError(f"speed {v} m/s is out of range; allowed 0.01 .. {cfg['drive.max_speed'] * 1.5:g} m/s")
     params = dict(sc.terrain_params)
+    if sc.terrain == "ditch":
+        params["length"] = cfg["scenarios.ditch_length"]
     params.update(terrain_params or {})
     terrain = make_terrain(sc.terrain, mu=cfg["contact.mu_static"], **params)
+    distance = sc.distance + (terrain.facts["length_m"] if sc.terrain == "ditch" else 0.0)
     wall0 = _time.perf_counter()
     tw = Twin(cfg, terrain, suspension)
     sens = tw.info.sensors
@@ -217,7 +230,7 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
     tw.set_sprocket_speed(0.0, 0.0)
     tw.advance(SETTLE)
     omega = v / tw.r_s
-    duration = sc.distance / v
+    duration = distance / v
     n_steps = int(math.ceil(duration / tw.control_period))
     ramp = 0.2  # s: speed ramp, as the robot's own speed limits do
     t0 = tw.time

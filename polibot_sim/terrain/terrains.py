@@ -114,21 +114,37 @@ def strips(mu: float = 0.9, n: int = 24, width: float = 0.06, gap: float = 0.10,
                           "length_m": length, "ramp_m": ramp})
 
 
-def bump(mu: float = 0.9, H: float = 0.035, W: float = 0.070, run_up: float = 0.9, dx: float = 0.004, **_) -> Terrain:
-    """Sinusoidal bump, Eq. (15): z = H/2 (1 + cos(2 pi (x - x0)/W)) for |x - x0| <= W/2."""
+def bump(mu: float = 0.9, H: float = 0.035, W: float = 0.070, run_up: float = 0.9, dx: float = 0.002,
+         **_) -> Terrain:
+    """Sinusoidal bump, Eq. (15): z = H/2 (1 + cos(2 pi (x - x0)/W)) for |x - x0| <= W/2, on the flat road.
+
+    The road is the flat terrain's plane at z = 0; the height field covers the bump alone, its samples outside
+    |x - x0| <= W/2 sunk BUMP_SINK below the plane, so a belt on the road touches the plane only (no doubled
+    plane + height-field contacts on the run-up, no height-field edge wall to catch a pad)."""
     if not (0 < H <= 0.3) or not (0 < W <= 2.0):
         raise TerrainError(f"bump: H = {H} m and W = {W} m must lie in (0, 0.3] and (0, 2] m")
+    if not (0 < dx <= W / 8):
+        raise TerrainError(f"bump: sample step dx = {dx} m must lie in (0, W/8 = {W / 8:g}] m")
     x0 = TRACK_START + FRONT_REACH + run_up + W / 2
-    x = np.arange(x0 - W / 2 - 0.2, x0 + W / 2 + 0.2 + dx / 2, dx)
+    n = int(math.ceil(W / 2 / dx))
+    x = x0 + dx * np.arange(-n - 2, n + 3)
     u = (x - x0) / W
-    h = np.where(np.abs(u) <= 0.5, H / 2 * (1 + np.cos(2 * np.pi * u)), 0.0)
-    t = _hfield_terrain("bump", f"sinusoidal bump H {H * 1e3:.0f} mm, W {W * 1e3:.0f} mm, {run_up * 1e3:.0f} mm run-up",
-                        x, h, mu, feature_x=x0, facts={"H_m": H, "W_m": W, "x0_m": x0, "run_up_m": run_up})
-    return t
+    h = np.where(np.abs(u) <= 0.5, H / 2 * (1 + np.cos(2 * np.pi * u)), -BUMP_SINK)
+    hf = _hfield_terrain("bump", "", x, h, mu)
+    geoms = hf.geoms[:hf.geoms.index('<geom name="ground"')] + _plane(mu)
+    px = np.concatenate([[-100.0], x[2:-2], [100.0]])
+    ph = np.concatenate([[0.0], np.maximum(h[2:-2], 0.0), [0.0]])
+    return Terrain("bump", f"sinusoidal bump H {H * 1e3:.0f} mm, W {W * 1e3:.0f} mm, {run_up * 1e3:.0f} mm run-up",
+                   hf.assets, geoms, profile_x=px, profile_h=ph, feature_x=x0,
+                   facts={"H_m": H, "W_m": W, "x0_m": x0, "run_up_m": run_up})
 
 
-def ditch(mu: float = 0.9, depth: float = 0.060, length: float = 0.60, run_up: float = 0.3, **_) -> Terrain:
-    """Ditch (paper 4.2): as deep as the first road wheel's radius, shorter than the wheelbase."""
+BUMP_SINK = 0.003  # m: below the plane by more than a belt's penetration into it (~1 mm), so only the bump shows
+
+
+def ditch(mu: float = 0.9, depth: float = 0.060, length: float = 0.90, run_up: float = 0.3, **_) -> Terrain:
+    """Ditch (paper 4.2): as deep as the first road wheel's radius, shorter than the wheelbase, long enough for the
+    front to drop in (config ``scenarios.ditch_length``, which the scenario runner passes)."""
     if not (0 < depth <= 0.5) or not (0 < length <= 5.0):
         raise TerrainError(f"ditch: depth {depth} m and length {length} m must lie in (0, 0.5] and (0, 5] m")
     xa = TRACK_START + FRONT_REACH + run_up
