@@ -6,15 +6,15 @@ rosbag2_bagfile_information:
     polibot_sim.terrain: bump
     polibot_sim.terrain_params: '{}'
   duration:
-    nanoseconds: 14260000000
+    nanoseconds: 14280000000
   files:
   - duration:
-      nanoseconds: 14260000000
-    message_count: 3564
+      nanoseconds: 14280000000
+    message_count: 3568
     path: bump_0.25.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 3564
+  message_count: 3568
   relative_file_paths:
   - bump_0.25.mcap
   ros_distro: rosbags
@@ -30,7 +30,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 1426
+  - message_count: 1428
     topic_metadata:
       name: /imu/data
       offered_qos_profiles: []
@@ -38,7 +38,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 713
+  - message_count: 714
     topic_metadata:
       name: /joint_states
       offered_qos_profiles: []
@@ -46,7 +46,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 713
+  - message_count: 714
     topic_metadata:
       name: /motors/current
       offered_qos_profiles: []

@@ -6,15 +6,15 @@ rosbag2_bagfile_information:
     polibot_sim.terrain: strips
     polibot_sim.terrain_params: '{}'
   duration:
-    nanoseconds: 34310000000
+    nanoseconds: 34300000000
   files:
   - duration:
-      nanoseconds: 34310000000
-    message_count: 8577
+      nanoseconds: 34300000000
+    message_count: 8575
     path: strips_0.2.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 8577
+  message_count: 8575
   relative_file_paths:
   - strips_0.2.mcap
   ros_distro: rosbags
@@ -22,7 +22,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 687
+  - message_count: 686
     topic_metadata:
       name: /motors/pwm
       offered_qos_profiles: []
@@ -30,7 +30,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float32MultiArray
       type_description_hash: 
         RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0
-  - message_count: 3431
+  - message_count: 3430
     topic_metadata:
       name: /imu/data
       offered_qos_profiles: []
