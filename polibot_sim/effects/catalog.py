@@ -8,9 +8,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..common import G
 from ..errors import UserError
-
-G = 9.81
 
 
 @dataclass(frozen=True)

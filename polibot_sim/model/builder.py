@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from .. import common
 from ..errors import ConfigError
 from ..terrain import Terrain, make_terrain
 from . import templates as T
@@ -33,7 +34,7 @@ KEYFRAME = "settled"  # the keyframe of build_model: the static analysis' settle
 # the MjSpec API.  Sparse Jacobian and no island discovery: the same solution (one island), 14 % less time per step
 _WORLD = """<mujoco model="polibot">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" cone="pyramidal" jacobian="sparse" gravity="0 0 -9.81">
+  <option integrator="implicitfast" cone="pyramidal" jacobian="sparse" gravity="0 0 -{gravity!r}">
     <flag energy="disable" island="disable"/>
   </option>
   <size memory="20M"/>
@@ -161,7 +162,7 @@ def build_spec(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_re
     terrain's start."""
     if suspension not in SUSPENSION_STATES:
         raise ConfigError(f"suspension '{suspension}' is unknown; expected one of {', '.join(SUSPENSION_STATES)}")
-    spec = mujoco.MjSpec.from_string(_WORLD.format(assets=terrain.assets, geoms=terrain.geoms))
+    spec = mujoco.MjSpec.from_string(_WORLD.format(gravity=common.G, assets=terrain.assets, geoms=terrain.geoms))
     spec.option.timestep = cfg["simulation.timestep"]
     spec.option.iterations = int(cfg["simulation.solver_iterations"])
     shear = track_model(cfg) == "janosi"

@@ -42,7 +42,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-G = 9.81
+from ..common import G
 
 
 def step_cubic(x: float | np.ndarray, x0: float, h0: float, x1: float, h1: float):

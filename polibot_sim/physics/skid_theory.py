@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import fsolve
 
+from ..common import G
 from ..model.contact import coulomb_mu
 
 
@@ -105,7 +106,7 @@ def steady_turn(rows: tuple[TrackRow, TrackRow], V: tuple[float, float], mass: f
         u, v, om = z
         f = [track_forces(r, Vs, u, v, om, xg, yg, law) for r, Vs in zip(rows, V)]
         Fx, Fy, Mz = (sum(t[i] for t in f) for i in range(3))
-        scale = mass * 9.81
+        scale = mass * G
         return [(Fx + mass * v * om) / scale, (Fy - mass * u * om) / scale, Mz / scale]
 
     B = float(np.mean(rows[0].y) - np.mean(rows[1].y))

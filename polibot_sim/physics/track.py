@@ -32,6 +32,7 @@ import math
 import mujoco
 import numpy as np
 
+from ..common import G
 from ..errors import ConfigError
 
 MODELS = {0: "coulomb_pads", 1: "janosi"}
@@ -59,7 +60,7 @@ def shear_params(cfg) -> dict:
         if not lo <= p[k] <= hi:
             raise ConfigError(f"track_ground parameter {k} = {p[k]!r} is out of range; allowed {lo:g} .. {hi:g}")
     # Kelvin-Voigt lead: damping ratio zeta of the stick mode omega = sqrt(mu_s g / K) of the robot on its springs
-    p["tau_d"] = 2.0 * p["zeta"] / math.sqrt(p["mu_s"] * 9.81 / p["K"])
+    p["tau_d"] = 2.0 * p["zeta"] / math.sqrt(p["mu_s"] * G / p["K"])
     return p
 
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..common import G
 from ..config import RobotConfig, load_config
 from ..errors import ScenarioError
 from ..model.contact import map_contact
@@ -175,7 +176,7 @@ def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
     # hull lateral axis (y) and forward axis (x) in world
     yax = np.stack([2 * (x_ * y_ - w_ * z_), 1 - 2 * (x_ * x_ + z_ * z_), 2 * (y_ * z_ + w_ * x_)], axis=1)
     xax = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
-    acc = cols["cog_linacc"] - np.array([0.0, 0.0, 9.81])
+    acc = cols["cog_linacc"] - np.array([0.0, 0.0, G])
     return {
         "BV": cols["cog_linvel"][:, 2], "BA": acc[:, 2], "VA": acc[:, 2],
         "AV": np.degrees((cols["base_angvel"] * yax).sum(axis=1)),

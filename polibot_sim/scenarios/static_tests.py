@@ -28,12 +28,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..common import G
 from ..config import RobotConfig, load_config
 from ..model import templates as T
 from ..model.builder import build_model
 from ..terrain.terrains import Terrain, _ground
-
-G = 9.81
 
 
 @dataclass

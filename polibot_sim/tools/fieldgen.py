@@ -26,8 +26,6 @@ from ..effects import make_effect
 from ..physics.core import Twin
 from ..physics.drive import DriveController
 
-G = 9.81
-
 # The field configuration of the bundled runs: what the real robot has and the nominal model lacks.  With the
 # shear track law (track_ground.model 1) skid_resistance raises the belt's lateral mu by mu_t and track_slip
 # raises its K (polibot_sim.effects.catalog); the bags in bags/ were made before it (see the README).
