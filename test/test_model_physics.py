@@ -6,8 +6,9 @@ import pytest
 
 from polibot_sim.config import load_config
 from polibot_sim.model.builder import static_setup
-from polibot_sim.model.contact import coulomb_mu, map_contact, paper_normal_force, step_cubic
+from polibot_sim.model.contact import map_contact, paper_normal_force, step_cubic
 from polibot_sim.physics.core import Twin
+from polibot_sim.physics.friction import coulomb_mu, friction_law
 from polibot_sim.scenarios.static_tests import run_static_tests
 
 
@@ -90,15 +91,21 @@ def test_traction_sensors_equal_contact_list_sum():
     np.testing.assert_allclose(tw.traction_now(), tw.traction_from_contacts(), rtol=1e-9, atol=1e-9)
 
 
-def test_friction_law_modified_coulomb():
-    mu_s, mu_d, vs, vd = 0.9, 0.7, 0.1, 0.5
-    assert coulomb_mu(0.0, mu_s, mu_d, vs, vd) == mu_s
-    assert coulomb_mu(0.1, mu_s, mu_d, vs, vd) == pytest.approx(mu_s)
-    assert coulomb_mu(0.3, mu_s, mu_d, vs, vd) == pytest.approx(0.8)  # STEP midpoint
-    assert coulomb_mu(2.0, mu_s, mu_d, vs, vd) == pytest.approx(mu_d)
-    tw = Twin(terrain="flat")
-    v = np.linspace(0, 1, 41)
-    np.testing.assert_allclose(tw._friction_law(v), coulomb_mu(v, mu_s, mu_d, vs, vd))
+def test_friction_law_is_the_papers_modified_coulomb_law():
+    """Paper 3.2.1: mu_s 0.9 up to v_s 0.1 m/s, mu_d 0.7 from v_d 0.5 m/s, Adams' cubic STEP between (its
+    midpoint 0.3 m/s gives the mean 0.8; a quarter of the way, s = 0.25, STEP's 3 s^2 - 2 s^3 = 0.15625).
+    The config carries the paper's values, and the law depends on the speed only (either sign)."""
+    law = friction_law(load_config())
+    assert law == (0.9, 0.7, 0.1, 0.5)
+    v = np.array([0.0, 0.1, 0.2, 0.3, 0.5, 1.0])
+    paper = np.array([0.9, 0.9, 0.9 - 0.2 * 0.15625, 0.8, 0.7, 0.7])
+    np.testing.assert_allclose(coulomb_mu(v, *law), paper, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(coulomb_mu(-v, *law), coulomb_mu(v, *law))
+    assert isinstance(coulomb_mu(0.3, *law), float) and math.isnan(coulomb_mu(math.nan, *law))
+    # STEP has zero slope at both transitions: the law is continuously differentiable there
+    for vk in (0.1, 0.5):
+        h = 1e-6
+        assert abs(coulomb_mu(vk + h, *law) - coulomb_mu(vk - h, *law)) / (2 * h) < 1e-4
 
 
 def test_paper_contact_law_and_mapping():

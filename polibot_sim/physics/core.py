@@ -6,7 +6,7 @@
 1. sets every belt geom's surface velocity from its sprocket's speed
    (belt speed = omega * pitch radius),
 2. sets each belt geom's friction coefficient from its slip speed with the
-   modified Coulomb law (:func:`polibot_sim.model.contact.coulomb_mu`),
+   modified Coulomb law (:func:`polibot_sim.physics.friction.coulomb_mu`),
 3. feeds the belt's traction back to the sprocket as a load torque
    (-F_traction * r): with a belt of no degrees of freedom the ground's pull
    on the belt must reach the sprocket this way, so torque, current and
@@ -28,6 +28,7 @@ import numpy as np
 from ..config import RobotConfig, load_config
 from ..model.builder import build_model, static_setup
 from ..terrain import Terrain, make_terrain
+from .friction import coulomb_mu, friction_law
 from .motor import Battery, MotorConstants
 from .track import ShearTrack, track_model
 
@@ -105,8 +106,7 @@ class Twin:
         self.r_s = self.cfg["geometry.sprocket_pitch_radius"]
         self.motor = MotorConstants.from_config(self.cfg)
         self.battery = Battery.from_config(self.cfg)
-        self._mu = (self.cfg["contact.mu_static"], self.cfg["contact.mu_dynamic"],
-                    self.cfg["contact.v_stiction"], self.cfg["contact.v_friction"])
+        self._mu = friction_law(self.cfg)
         # belt geoms: ids, side index, sign of surfacevel z for forward belt motion
         ids, side_idx, sign = [], [], []
         for k, s in enumerate(SIDES):
@@ -247,8 +247,8 @@ class Twin:
         # Hot path (every control period, 14 belt geoms): plain Python floats over lists read once from
         # MuJoCo's arrays, two writes back.  A numpy expression per quantity costs more here than the
         # arithmetic; the operations and their order are those of the vectorised form (omega * scale * r
-        # per side, v0 + w x r + z sv, the cubic STEP of _friction_law), so the results are the same to
-        # the bit (checked against it).
+        # per side, v0 + w x r + z sv), so the results are the same to the bit (checked against it); the
+        # friction law is physics.friction.coulomb_mu, called once on the list of slip speeds.
         m, d = self.model, self.data
         c = self.__dict__.get("_belt_cache")
         if c is None or c.model is not m or c.data is not d or c.ids is not self._belt_ids:
@@ -275,21 +275,17 @@ class Twin:
         wl, wr = (qvel[dof] * self.belt_scale * self.r_s).tolist()  # belt speed per side, m/s
         v0x, v0y, _, w0, w1, w2, px, py, pz = sensordata[sensors].tolist()  # hull velocity, rate, position
         zax = xmat[zaxis].tolist()  # belt geom z axes (third column of each 3x3)
-        mu_s, mu_d, v_s, v_d = self._mu
-        dv, dmu = v_d - v_s, mu_d - mu_s
-        mu_hi = mu_s + dmu * 1.0 * 1.0 * (3.0 - 2.0 * 1.0)  # the law at u = 1
-        svs, mus = [], []
+        svs, speeds = [], []
         for (side, sign), (zx, zy, _), (gx, gy, gz) in zip(side_sign, zax, xpos[centre].tolist()):
             sv = sign * (wr if side else wl)  # surfacevel z of the geom
             # slip speed of the geom's surface at its centre, from the hull's motion
             rx, ry, rz = gx - px, gy - py, gz - pz
             vx = v0x + w1 * rz - w2 * ry + zx * sv
             vy = v0y + w2 * rx - w0 * rz + zy * sv
-            u = (math.sqrt(vx * vx + vy * vy) - v_s) / dv  # _friction_law, inlined (NaN stays NaN)
             svs.append(sv)
-            mus.append(mu_s if u <= 0.0 else mu_hi if u >= 1.0 else mu_s + dmu * u * u * (3.0 - 2.0 * u))
+            speeds.append(math.sqrt(vx * vx + vy * vy))
         surfacevel[surfacevel_z] = svs
-        friction[friction_slide] = mus
+        friction[friction_slide] = coulomb_mu(speeds, *self._mu)  # one call for all belt geoms
         # torque mode: the belt's traction loads the sprocket (the motor must supply it).  Speed mode:
         # the speed is prescribed (the paper's kinematic input), so the load only sets the torque the
         # servo supplies; it is computed when asked (sprocket_torque), not every period.
@@ -299,12 +295,6 @@ class Twin:
         else:
             d.qfrc_applied[self._dof] = 0.0
             self._traction_stale = True
-
-    def _friction_law(self, v: np.ndarray) -> np.ndarray:
-        """coulomb_mu, inlined for the hot path (same law; checked against it in the tests)."""
-        mu_s, mu_d, v_s, v_d = self._mu
-        u = np.minimum(np.maximum((v - v_s) / (v_d - v_s), 0.0), 1.0)
-        return mu_s + (mu_d - mu_s) * u * u * (3.0 - 2.0 * u)
 
     def _traction(self, zax) -> np.ndarray:
         """Friction force of the ground along the belt on each side (N, positive pushes the robot forward).

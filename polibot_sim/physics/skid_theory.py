@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import fsolve
 
 from ..common import G
-from ..model.contact import coulomb_mu
+from .friction import coulomb_mu
 
 
 @dataclass

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..common import G
 from ..errors import ConfigError
+from .friction import coulomb_mu
 
 MODELS = {0: "coulomb_pads", 1: "janosi"}
 
@@ -259,8 +260,7 @@ class ShearTrack:
         x -= np.einsum("ij,ij->i", x, nrm)[:, None] * nrm
         xm = np.linalg.norm(x, axis=1)
         sp = np.linalg.norm(vel, axis=1)
-        u = np.clip((sp - p["v_s"]) / (p["v_d"] - p["v_s"]), 0.0, 1.0)
-        mu = p["mu_s"] + (p["mu_d"] - p["mu_s"]) * u * u * (3.0 - 2.0 * u)
+        mu = coulomb_mu(sp, p["mu_s"], p["mu_d"], p["v_s"], p["v_d"])
         # (1 - exp(-|x|/K)) / |x|, finite at x = 0 (its limit 1/K)
         small = xm < 1e-12 * K
         gain = np.where(small, 1.0 / K, -np.expm1(-xm / K) / np.where(small, 1.0, xm))
