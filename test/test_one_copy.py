@@ -1,6 +1,5 @@
 """Issue 11: what was written several times is written once; the shared pieces agree with the references
-they replace (scipy's Euler angles), and the one copy kept for speed (the live speed estimator) is held to
-the offline replay's arithmetic to the bit."""
+they replace (scipy's Euler angles, numpy's unwrap and interp)."""
 import pickle
 
 import numpy as np
@@ -22,21 +21,25 @@ def wrapped_encoder(n=400, seed=3):
     return t, p
 
 
-def test_live_estimator_gives_the_offline_replays_speeds_to_the_bit():
-    """The live SprocketSpeedEstimator keeps np.unwrap's and np.interp's arithmetic step by step (for speed);
-    with the same samples, wrapped angles and an exact pi step included, its period speeds are those of
-    simulate_bag's np.unwrap / np.interp / diff, to the bit."""
+def test_speed_estimator_keeps_numpys_unwrap_and_interp_to_the_bit():
+    """The SprocketSpeedEstimator (the one implementation the live node and the offline replay share) keeps
+    np.unwrap's and np.interp's arithmetic: with wrapped angles and an exact pi step, its period speeds fed
+    sample by sample (live) and over the whole recording (period_speeds, offline) are both those of
+    np.unwrap / np.interp / diff, to the bit; a period past the last sample takes the last angle (np.interp
+    clamps), where the live estimator waits (None)."""
     t, p = wrapped_encoder()
     est = SprocketSpeedEstimator(keep_s=1e9)
     for tk, pk in zip(t, p):
         est.add(tk, pk)
     t0, dt = float(t[3]) + 0.0037, 0.01
     n = int((t[-1] - t0) / dt) - 1
-    track = np.unwrap(p, axis=0)  # simulate_bag's arithmetic
-    ang = np.stack([np.interp(t0 + dt * np.arange(n + 1), t, track[:, i]) for i in range(2)], axis=1)
-    offline = np.diff(ang, axis=0) / dt
+    track = np.unwrap(p, axis=0)
+    ang = np.stack([np.interp(t0 + dt * np.arange(n + 3), t, track[:, i]) for i in range(2)], axis=1)
+    reference = np.diff(ang, axis=0) / dt  # n + 2 periods, the last ends past the last sample
     live = np.array([est.period_speed(t0, dt, k) for k in range(n)])
-    assert np.array_equal(live, offline)
+    assert np.array_equal(live, reference[:n])
+    assert est.period_speed(t0, dt, n + 1) is None
+    assert np.array_equal(SprocketSpeedEstimator.period_speeds(t, p, t0, dt, n + 2), reference)
 
 
 def test_quaternion_angles_are_scipys_zyx_euler_angles():

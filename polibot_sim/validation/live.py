@@ -37,18 +37,16 @@ def valid_orientation(q_wxyz, cov0: float = 0.0) -> bool:
 class SprocketSpeedEstimator:
     """Left/right sprocket angle tracks from encoder samples; speed over [ta, tb] = angle increment / (tb - ta).
 
-    Kept step by step, not through ``np.unwrap``/``np.interp`` on its samples: those cost some 15 times as much
-    per encoder sample and control period here (numpy's per-call overhead on one or two rows), a real share
-    of the simulator node's period.  ``test/test_one_copy.py`` holds it to the offline replay's arithmetic
-    (:func:`polibot_sim.validation.replay_sim.simulate_bag`) bit for bit, wrapped encoders included.
+    The one implementation of the replay's drive: the live node feeds it sample by sample, and the offline
+    :func:`polibot_sim.validation.replay_sim.simulate_bag` through :meth:`period_speeds`, so both drive the
+    twin with the same speeds to the bit.  Incremental, in plain floats (numpy's per-call overhead on one row
+    would cost several times as much per sample in the node's control period).
 
     ``add(t, position, velocity)``: *position* = (left, right) rad or None, *velocity* = (left, right)
-    rad/s or None.  Positions are unwrapped sample to sample as ``np.unwrap`` does, and the angle at a time
-    is interpolated as ``np.interp`` does, so that with the same samples the speeds are those of
-    :func:`polibot_sim.validation.replay_sim.simulate_bag` to the bit (the twin's contact dynamics are
-    sensitive enough that last-bit differences show in the metrics after a minute).  A sample with only
-    velocities advances the track by the trapezoidal integral of the velocity.  Samples must come in
-    stamp order: an older or equal stamp is dropped (counted in ``dropped``).
+    rad/s or None.  Positions are unwrapped sample to sample with ``np.unwrap``'s arithmetic, and the angle
+    at a time is interpolated with ``np.interp``'s (``test/test_one_copy.py`` holds it to both, bit for bit).
+    A sample with only velocities advances the track by the trapezoidal integral of the velocity.  Samples
+    must come in stamp order: an older or equal stamp is dropped (counted in ``dropped``).
 
     ``speed(ta, tb)`` is None until a sample at or after *tb* has arrived (the increment is not known
     yet); before the first sample the track is flat (zero speed), as ``np.interp`` clamps offline.
@@ -121,9 +119,13 @@ class SprocketSpeedEstimator:
 
     def angle(self, t: float) -> tuple[float, float] | None:
         """Track angles at *t* (``np.interp``'s arithmetic; clamped before the first sample); None past the newest."""
-        ts = self.t
-        if not ts or t > ts[-1]:
+        if not self.t or t > self.t[-1]:
             return None
+        return self._angle(t)
+
+    def _angle(self, t: float) -> tuple[float, float]:
+        """Track angles at *t*, clamped at both ends as ``np.interp`` does (at least one sample)."""
+        ts = self.t
         if t >= ts[-1]:
             return self.a[-1]
         if t <= ts[0]:
@@ -151,6 +153,19 @@ class SprocketSpeedEstimator:
             return None
         a = self.angle(t0 + dt * float(k))
         return (b[0] - a[0]) / dt, (b[1] - a[1]) / dt
+
+    @classmethod
+    def period_speeds(cls, t, position, t0: float, dt: float, n: int) -> np.ndarray:
+        """Speeds (n, 2) over control periods 0 .. n-1 from *t0* of a whole recording of positions (N, 2),
+        as the live estimator gives them sample by sample (a period ending past the last sample takes the
+        last angle, as ``np.interp`` clamps)."""
+        est = cls(keep_s=math.inf)
+        for tk, pk in zip(np.asarray(t, dtype=float).tolist(), np.asarray(position, dtype=float).tolist()):
+            est.add(tk, pk)
+        if not est.t:
+            raise ValueError("period_speeds needs at least one finite encoder sample")
+        ang = [est._angle(t0 + dt * float(k)) for k in range(n + 1)]
+        return np.array([((b[0] - a[0]) / dt, (b[1] - a[1]) / dt) for a, b in zip(ang, ang[1:])]).reshape(n, 2)
 
 
 def stamp_seconds(sec: int, nanosec: int) -> float:

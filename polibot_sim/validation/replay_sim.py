@@ -18,6 +18,7 @@ from ..physics.core import Twin
 from ..bags.reader import TERRAIN_KEY, TERRAIN_PARAMS_KEY
 from ..common import G, pitch_roll_from_quat, yaw_from_quat
 from ..errors import UserError
+from .live import SprocketSpeedEstimator
 
 
 @dataclass
@@ -97,7 +98,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     dt = tw.control_period
     # the sprocket speed over each control period comes from the encoder *angles* at its ends, so the
     # simulated sprockets turn exactly as far as the measured ones (velocity samples lag by their window)
-    jt, jp = fd.joints.t, np.unwrap(fd.joints.position, axis=0)  # as the live SprocketSpeedEstimator
+    jt = fd.joints.t
     t_end = float(min(jt[-1], fd.gps.t[-1] if fd.gps is not None else jt[-1]))
     n = max(1, int((t_end - t0) / dt))
     G_ = cfg["drive.gear_ratio"]
@@ -106,8 +107,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     batt = np.full((n + 1, 2), np.nan)
     p_ant0 = tw.sensor("gps_pos")[:2].copy()
     tk_all = t0 + dt * np.arange(n + 1)
-    ang = np.stack([np.interp(tk_all, jt, jp[:, i]) for i in range(2)], axis=1)
-    speeds = np.diff(ang, axis=0) / dt
+    speeds = SprocketSpeedEstimator.period_speeds(jt, fd.joints.position, t0, dt, n)  # the live node's estimator
     torque_every = max(1, int(round(0.1 / dt)))  # torque at 10 Hz (the /battery rate), interpolated between
     # every control period, one row of MuJoCo's sensor data is kept (gps_pos, base_pos, base_quat, imu_acc,
     # sprocket velocities): a single fancy-index per step; positions, heading and acceleration are formed
