@@ -1,30 +1,9 @@
 """Bag profiles: a real robot's bag read as it was recorded (topic and joint names, frames, units).
 
-A field bag from a real driver rarely uses the names of ``shared/reference/interface.md``: an Xsens IMU on
-``/xsens/imu``, a u-blox fix on ``/ublox/fix``, ``ros2_control`` joint states naming ``left_wheel_joint``.
-A :class:`BagProfile` maps the names polibot_sim reads to the bag's names, in the ROS remapping syntax
-``FROM:=TO`` (``--remap /imu/data:=/xsens/imu --remap left_sprocket_joint:=left_wheel_joint``), and can be
-kept in a YAML file (``--profile FILE``) together with the bag's frames and unit conventions::
-
-    remap:                       # FROM:=TO strings, or a mapping FROM: TO
-      - /imu/data:=/xsens/imu
-      - left_sprocket_joint:=left_wheel_joint
-    frames: {base: base_link, imu: xsens_link, gps: gps_link, gps_aux: gps_aux_link, world: map}
-    units: {joint_position: deg, joint_velocity: rpm, gyro: deg/s, imu_orientation: ned}
-
-Only the IMU, the primary GNSS fix and the sprocket joint states are required; the rest (secondary fix,
-battery, motor currents and duties, cmd_vel) is optional and its absence is said.  :func:`resolve` checks
-the bag's topic list before anything is decoded: a required topic of the wrong message type, or absent,
-gives one line naming the topic, what the bag has instead and the ``--remap`` that would fix it.  When a
-default topic is absent (and not remapped) and the bag has exactly one topic of the right type, it is
-used and a note says so (the IMU, fixes, joint states and battery: types that say what the topic is).
-A sprocket joint the joint states lack gives the same kind of line, with the bag's joint names.
-
-``frames`` are the frame ids of the bag (informative: the metrics do not depend on them); ``world`` names
-the ENU frame of the MCAP export (``validate --mcap``).  ``units`` convert the bag's numbers into
-REP-103 units and frames after reading: joint positions in rad, deg or rev; joint speeds in rad/s, deg/s
-or rpm; gyro rates in rad/s or deg/s; IMU orientation ENU/FLU (REP-103) or NED/FRD (e.g. a VectorNav's
-default), converted to ENU/FLU with the angular rate and the specific force.
+A :class:`BagProfile` maps the names polibot_sim reads to the bag's (``--remap FROM:=TO``, ROS syntax), and a
+YAML file (``--profile FILE``) adds the bag's frames and unit conventions, converted to REP-103 after reading.
+:func:`resolve` checks the bag's topics before decoding and names the ``--remap`` that would fix a missing or
+mistyped one.  The file format and the fallbacks: docs/design.md, "bags.profile".
 """
 from __future__ import annotations
 

@@ -1,38 +1,11 @@
 """Reading field bags: rosbag2 recordings (MCAP or SQLite3) of POLIBOT's topics into numpy streams.
 
-Real bags are untidy, so the reader uses what is usable and says what it skipped:
-
-* a topic missing from the bag gives a stream of ``None`` (and a line in the report);
-* a sample with a non-finite value it needs is dropped and counted (``nan``); a field the message
-  marks as *not provided* is kept as NaN and counted as a note instead: IMU orientation with
-  ``orientation_covariance[0] == -1`` (or an all-zero quaternion), a NavSatFix altitude of NaN,
-  a BatteryState current of NaN (the message's "not measured"), an empty JointState velocity or
-  effort array;
-* a GPS fix with ``status.status == -1`` (no fix) is dropped and counted (``no_fix``);
-* a sample no working sensor can produce (a non-unit quaternion, beyond the IMU's range, a sprocket angle
-  or a fix that jumps faster than the motor or any vehicle could move, a value off the globe) is dropped
-  and counted by its reason (:mod:`.checks`);
-* samples are sorted by time (a stable sort; the number of stamps that went backwards is reported as
-  ``out_of_order``) and a sample with the same stamp as the previous one is dropped (``duplicate``);
-* the largest gap between consecutive samples is reported per stream, with the number of gaps longer
-  than five median periods;
-* MCAP storage is read record by record with the ``mcap`` library (:mod:`.mcap_read`): a truncated
-  file (a recording that ended abruptly, or a file cut short) is read up to where it breaks, partial last
-  chunk included; a corrupt chunk (a bad zstd frame, a failed CRC) is skipped and said, the chunks around it
-  used; a bag directory without ``metadata.yaml`` (the recorder was killed) is read from its storage files.
-
-Times: ``t`` is the header stamp, in seconds.  A message without a header (``Float32MultiArray``,
-``Twist``), or whose header stamp is zero, takes its recording timestamp, shifted onto the header time
-base by the bag's clock offset: the median of (recording time - header stamp) over the header-stamped
-messages of the reference stream (the joint states; else the fixes, then the IMU; zero when there are none).
-For a real robot's bag the offset is the small transport latency;
-for the simulator's bags (:mod:`polibot_sim.bags.writer`) it is the writer's fixed epoch offset, so the
-times come out as simulation seconds.  The offset is taken per stream too: a stream whose offset differs
-from the reference's by more than a second is on another clock, named in a note and moved onto the
-reference clock through the recording times (or the bag is refused when those do not follow its stamps).
-
-What makes the bag unusable raises :class:`BagError`, one line naming the file: a path that is not a
-bag, unreadable metadata or storage, no usable ``/joint_states``, no valid fix on ``/gps/fix``.
+Real bags are untidy: a missing topic gives a stream of ``None``, a sample that is not finite, has no fix or
+is implausible for the sensor (:mod:`.checks`) is dropped and counted by reason, samples are sorted and
+de-duplicated, and a truncated or corrupt MCAP is read as far as it goes (:mod:`.mcap_read`); the report says
+each.  ``t`` is the header stamp in seconds (messages without one take their recording time moved onto the
+header clock).  What makes the bag unusable raises :class:`BagError`, one line naming the file.
+Details (what is kept as NaN, gaps, clock offsets): docs/design.md, "bags.reader".
 """
 from __future__ import annotations
 

@@ -1,27 +1,11 @@
 """Subsystem templates of the POLIBOT assembly (paper 2.1), one class per subsystem of one side, in the manner of
-Chrono::Vehicle's tracked-vehicle templates (and of the Adams/ATV toolkit the paper used).
+Chrono::Vehicle's tracked-vehicle templates.
 
-Each template describes its rigid parts once (:class:`Part`: mass, COM and inertia in base_link coordinates at the
-design pose) and groups them into the bodies it emits into a :class:`mujoco.MjSpec` (:class:`Link`).  The bodies'
-inertials and the hull's inertia balance are both computed from those parts, so the model weighs what the
-balance assumed.
-
-* :class:`Hull`: the body, with the inertia that closes the robot's totals (paper Tables II-III).
-* :class:`Sprocket`: drive sprocket on a revolute joint (speed or torque input).
-* :class:`FrontUnit`: a hinged arm and a sliding part joined by the tensioner's translational joint, two road
-  wheels on the sliding part, a shock absorber to the hull.
-* :class:`MiddleUnit`: two swing arms with one road wheel each and one spring-damper between their levers.
-* :class:`RearUnit`: one swing arm, one road wheel, a shock absorber to the hull.
-* :class:`Track`: the belt.  Its ground-side run is a chain of rocking pads, one under each road wheel, hinged at
-  the axle and spanning half-way to the neighbouring wheels: capsules of radius road wheel + belt thickness whose
-  surface moves at the belt speed (``geom/surfacevel``).  A pad pitches to lie on the ground, so the belt bridges
-  gaps shorter than a pad and the ground reaction passes through the wheel's axle.  The inclined runs to the
-  sprocket are capsules on the hull; the belt's tension is a spatial tendon through the wheel tangent points with
-  the belt's longitudinal stiffness (E A x 100 / L, paper 2.1) in series with the front unit's tensioner spring.
-
-The shared attributes (contact, joint damping, visuals) are MJCF default classes the builder declares:
-``visual``, ``wheel``, ``shoe``, ``belt``, ``sprocket``, ``arm``, ``tensioner``, ``pad``, ``shock``, ``mount``,
-``path``.
+Each template describes its rigid parts once (:class:`Part`) and emits its bodies (:class:`Link`) into a
+:class:`mujoco.MjSpec`; the bodies' inertials and the hull's inertia balance both come from those parts.
+Templates: :class:`Hull`, :class:`Sprocket`, :class:`FrontUnit`, :class:`MiddleUnit`, :class:`RearUnit`,
+:class:`Track`; the shared attributes are the builder's MJCF default classes.  What each unit holds and how
+the belt is modelled: docs/design.md, "model.templates".
 """
 from __future__ import annotations
 

@@ -3,35 +3,11 @@
     ros2 run polibot_sim replay --ros-args -p bag:=runs/straight -p rate:=2.0 -p prefix:=/field
     python -m polibot_sim.nodes.replay --ros-args -p bag:=runs/straight -p rate:=0.0
 
-Every message of the bag is published exactly once per pass, as the CDR bytes stored in the bag (no
-decoding, so any type the ROS installation knows replays unchanged), in recording-time order, on
-``prefix + topic``.  Every topic is reliable (/tf_static also transient local), keep-last with a depth
-of :data:`BURST_S` s of wall time at the chosen rate (the whole topic at rate 0; between :data:`MIN_DEPTH`
-and :data:`MAX_DEPTH` messages), so a subscriber that falls behind for a while still gets every message.
-A reliable publisher also serves the best-effort (sensor-data) subscriptions that clients of the robot
-use, so nothing is lost for them by this choice.  A topic whose type this ROS installation does not know
-is skipped with a warning, and its messages are counted as skipped.
-
-Start handshake: ``wait_for`` lists the topics (as published, prefix included, e.g.
-``/field/gps/fix=2,/field/joint_states,/clock``) whose publishers must have matched at least N (default 1)
-subscriptions before the first message goes out; the node waits for that (not for a fixed time), up to
-``wait_timeout`` s, then gives up with one error line and exit status 1 (nothing published).
-``start_delay`` adds a fixed wait on top.
-
-Counts: ``~/counts`` (``/replay/counts``, ``diagnostic_msgs/DiagnosticArray``, reliable, transient local)
-announces before each pass the messages it will publish per topic (the bag's index), and after each pass
-those it published; the ``validator`` compares them with what it received and says what it missed.
-
-Time: ``rate`` 1.0 paces the messages at the bag's recording times (2.0 twice as fast, 0 = as fast as
-possible).  /clock (never prefixed) carries the recording time minus the bag's epoch offset (custom_data
-``polibot_sim.epoch_offset_ns``, written by :class:`polibot_sim.bags.FieldBagWriter`; 0 for other
-bags, as ``ros2 bag play --clock`` does), published before a message whenever the bag time has advanced
-by 1/``clock_rate`` s, so ``use_sim_time`` clients see the header stamps' time base.  With a bag of its
-own /clock and no prefix, the bag's /clock is replayed and none is generated.
-
-At the end of each pass it logs ``pass K: published N messages ...``; when done (not looping) it logs
-``published N messages`` and exits 0 (``exit_when_done`` false: stays up until Ctrl-C).  A bad bag: one
-error line and exit status 2.  A truncated bag: its readable part is published, with a warning.
+Every message is published once per pass, as its stored CDR bytes, in recording-time order, on ``prefix +
+topic``, reliable and deep enough that a slow subscriber misses nothing; ``rate`` paces it (0: as fast as
+possible), ``wait_for`` holds the start until subscribers matched, ``~/counts`` announces what each pass
+publishes.  Exit 0 when done, 1 when the subscribers never came, 2 for a bad bag.  Parameters, QoS and
+clock: docs/design.md, "nodes.replay".
 """
 from __future__ import annotations
 

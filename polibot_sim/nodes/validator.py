@@ -3,49 +3,11 @@
     ros2 run polibot_sim validator --ros-args -p output:=/tmp/metrics.json
     python -m polibot_sim.nodes.validator --ros-args -p end_timeout:=3.0
 
-Beside ``replay`` (a field bag under ``/field``) and ``simulator`` (``drive_source:=joint_states``, driven by
-the replayed encoders), it subscribes to the measured ``/field/gps/fix`` and ``/field/imu/data`` and the
-simulated ``/gps/fix`` and ``/imu/data`` (all four are parameters) and pairs them by header stamp: the
-simulation is sampled at the measured stamps inside the simulated span, by linear interpolation (ENU
-positions; unwrapped heading).  Positions are local ENU around the first valid measured fix (status >= 0),
-for both sides.  E_p leaves out the samples nearer the origin than
-:data:`polibot_sim.validation.result.EP_MIN_RADIUS`, and d_mea is the length of the measured path
-smoothed as the offline validation does (:func:`polibot_sim.validation.result.measured_distance`, 1 s), so the
-numbers are those of ``polibot-sim validate`` when the simulated topics are the twin driven by the bag.
-The computation is :class:`polibot_sim.validation.live.LiveMetrics` (no ROS there).
-
-Output ``/validation/metrics`` (``diagnostic_msgs/msg/DiagnosticArray``, reliable, every
-``publish_period`` s of wall time, default 1 Hz, and once more at the end): one ``DiagnosticStatus``
-
-* ``name`` ``"polibot_sim validator"``, ``hardware_id`` ``"polibot_twin"``;
-* ``level`` OK once there are paired samples, WARN while there are none (``message`` says why);
-* ``message`` e.g. ``"E 5.32 %, E_p 4.82 %, E_psi 4.96 deg (548 samples)"`` (``"final: ..."`` at the end);
-* ``values`` (``KeyValue``, numbers as text, ``nan`` while undefined), in this order:
-  ``E`` (%), ``E_p`` (%), ``E_psi_deg`` (deg), ``samples_used``, ``samples_excluded_near_origin`` (E_p's samples
-  used and left out near the origin), then ``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last`` (bag
-  time span of the paired fixes, s) and ``state`` (``waiting``, ``running`` or ``done``).
-
-The run ends when no measured message arrived for ``end_timeout`` s (wall; default 3), or when the node
-named ``replay_node`` (default ``replay``; empty = not watched) was seen and has left the graph; the node
-then waits for the simulation to reach the last measured fix (as long as simulated data keeps coming, giving
-up after ``settle`` s of wall time without any), handles every message still queued, prints the final
-values, and writes them to the JSON file ``output`` when given (atomically: a temporary file in the same
-folder, then a rename), with keys ``E``, ``E_p``, ``E_psi_deg``, ``samples_used``, ``samples_excluded_near_origin``,
-``d_mea_m``, ``gps_pairs``, ``imu_pairs``, ``t_first``, ``t_last``, ``ep_min_radius_m``, the message counts,
-``lost_messages``, ``complete`` and ``end_reason`` (null for undefined numbers).  With ``exit_when_done``
-(default true) it then exits: 0 when there were paired samples and nothing was missed, 3 when messages were
-lost (the metrics are then not the bag's), 1 when there were no paired samples (nothing was validated).
-``start_timeout`` > 0: give up (exit 1) when no measured message came within that many seconds.
-
-Nothing lost, or said so: the four topics are subscribed reliable (parameter ``reliability``) and deep
-(:data:`DEPTH`).  A measured
-message lost anyway shows as a shortfall against the counts the replay announces on ``replay_counts_topic``
-(``/replay/counts``); a simulated one as a gap in the simulated stamps, which the simulator spaces evenly
-(a step over 1.5 times the usual spacing counts the missing samples).  ``lost_messages`` gives the count
-per topic (and the measured fixes the simulation never reached); when it is not empty the final line, the
-status (WARN) and the JSON (``complete`` false) say that the metrics are not those of the bag.
-(The publishers' sequence numbers would say it directly, but rclpy passes them only to the wait-set
-executor, which is too slow here on a loaded machine: it fell 1743 IMU messages behind a 3x replay.)
+It pairs the measured ``/field/gps/fix`` and ``/field/imu/data`` with the simulated ``/gps/fix`` and
+``/imu/data`` by header stamp (:class:`polibot_sim.validation.live.LiveMetrics`, the numbers of
+``polibot-sim validate``) and publishes ``/validation/metrics`` (``diagnostic_msgs/DiagnosticArray``).  At the
+end it writes ``output`` (JSON, atomically) and exits 0 (complete), 3 (messages lost: not the bag's metrics)
+or 1 (nothing paired).  Outputs, end conditions, loss accounting: docs/design.md, "nodes.validator".
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 mu is mu_s up to the stiction transition speed v_s, mu_d from the friction transition speed v_d on, and
 Adams' cubic STEP between (zero slope at both ends).  MuJoCo's cone holds true stiction, so Adams' ramp from
-zero at v = 0 is left out (docs/design.md, model/contact).  The C shear law (``_shear.c``) carries the same
+zero at v = 0 is left out (docs/design.md, "physics.friction").  The C shear law (``_shear.c``) carries the same
 arithmetic; the tests hold the two together.
 """
 from __future__ import annotations

@@ -1,29 +1,10 @@
 """Track-ground shear: the Janosi-Hanamoto law over MuJoCo's normal contacts (issue 10).
 
-The belt geoms (pads and runs) touch the ground through frictionless MuJoCo contacts (``condim=1``): MuJoCo
-gives the normal pressure, from the suspension's real load distribution.  The tangential force is ours, a
-continuous function of the state, applied at every physics step:
-
-* The belt carries *sample points* at a fixed spacing along each belt geom (config
-  ``track_ground.sample_spacing``), ordered along the belt from the front run to the rear run.
-* Each contact's normal force is shared between the two sample points either side of it (linear hat
-  functions along the geom's axis), so a point's load N is continuous in the contact's position and force.
-* Each loaded point carries a shear displacement j (a vector in the ground plane), Wong and Chiang's
-  integral of the slip velocity along the belt element's path since it entered the patch, as the PDE
-  dj/dt + V_b dj/ds = v_slip along the belt coordinate s (upwind difference; belt speed V_b = omega r).
-  Below ``unload_load`` a point accumulates shear in proportion to its load and recovers it within
-  ``unload_relaxation`` (the belt element lifts off): continuous in the load, and zero in the air.
-* Janosi-Hanamoto: the shear force on a point is F = -N mu(|v_slip|) (1 - exp(-|x|/K)) x/|x| with
-  x = j + tau_d dj/dt: the shear displacement plus a Kelvin-Voigt lead that damps the robot's stick mode
-  (tread hysteresis; it vanishes in any steady state, where dj/dt = 0 at each point).  mu(v) is the paper's
-  modified Coulomb law, so mu_s 0.9 / mu_d 0.7 is the large-slip limit.  |j| is held below
-  ``shear_limit`` K (elasto-plastic: beyond it the stress is within 1 % of mu N and the state stays bounded).
-* The force acts at the ground point of the sample, on the hull (through the belt's tension and the
-  sprocket along the belt, through the wheel guides and the arm hinges across it), so it neither pitches
-  the freely hinged pads nor jacks the suspension arms.
-
-Every quantity is read from MuJoCo after a step (contacts, constraint forces, kinematics of that state) and
-applied during the next: an explicit coupling one physics step late, consistent in the time step.
+MuJoCo gives the belt geoms' normal contacts (``condim=1``); the tangential force is ours: sample points along
+each belt carry a shear displacement (Wong and Chiang's integral of the slip velocity), whose Janosi-Hanamoto
+stress, times the modified Coulomb mu(|v_slip|) (:mod:`.friction`), acts on the hull at the ground point.
+Quantities read after one physics step are applied during the next.  The argument (load sharing, unloading,
+Kelvin-Voigt lead, shear limit): docs/design.md, "physics.track".
 """
 from __future__ import annotations
 
