@@ -334,7 +334,7 @@ def catalog() -> dict[str, type[Effect]]:
     for ep in entry_points(group="polibot_sim.effects"):
         try:
             cls = ep.load()
-        except Exception as exc:  # noqa: BLE001 - a broken plug-in, whatever it raises, must not break the tool
+        except (ImportError, AttributeError, SyntaxError) as exc:  # not installed, moved or unparsable: skip it
             import warnings
             warnings.warn(f"effect plug-in '{ep.name}' failed to load: {exc}")
             continue

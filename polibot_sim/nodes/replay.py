@@ -246,7 +246,7 @@ class Replay(Node):
                 left = max(0.0, deadline - time.monotonic())
                 try:
                     pub.wait_for_all_acked(Duration(seconds=left))
-                except Exception:  # noqa: BLE001 - best effort
+                except RuntimeError:  # rclpy's RCLError (the middleware cannot wait) or InvalidHandle: best effort
                     pass
         self._sleep_until(time.monotonic() + LINGER)
 

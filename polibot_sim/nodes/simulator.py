@@ -115,7 +115,7 @@ class Simulator(Node):
         self.callbacks += 1
         try:
             fn(msg)
-        except Exception as exc:  # noqa: BLE001 - the node never dies on a message
+        except Exception as exc:  # noqa: BLE001 - guards the ROS callbacks: the node never dies on a message
             self.counts["callback_errors"] += 1
             self.get_logger().error(f"error handling a message ({type(exc).__name__}: {exc}); ignored")
 
@@ -133,7 +133,7 @@ class Simulator(Node):
             response.message = self.mode.reset()
             response.success = True
             self.get_logger().info(response.message)
-        except Exception as exc:  # noqa: BLE001 - a failed reset is answered, not fatal
+        except Exception as exc:  # noqa: BLE001 - a ROS service callback: a failed reset is answered, not fatal
             response.success = False
             response.message = f"reset failed: {type(exc).__name__}: {exc}"
             self.get_logger().error(response.message)

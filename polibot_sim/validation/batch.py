@@ -156,7 +156,7 @@ def _ray_init(ray, workers: int) -> None:
             ray.init(address=addr, runtime_env={"py_modules": [code]}, **quiet)
         else:
             ray.init(num_cpus=workers, **quiet)
-    except Exception as exc:  # noqa: BLE001 -- Ray raises ConnectionError, ValueError, RuntimeError, ...
+    except Exception as exc:  # noqa: BLE001 - ray.init raises bare Exception too (node.py: startup timed out)
         why = " ".join(str(exc).split())[:300] or type(exc).__name__
         if addr:
             raise UserError(f"RAY_ADDRESS={addr}: no Ray cluster to join there ({why}); {expected}") from None
