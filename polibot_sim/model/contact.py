@@ -41,7 +41,7 @@ by ``polibot-sim model --info``:
    along the contact frame's tangent axes and up to ~30 % off between them.
 6. Friction: MuJoCo's cone holds true stiction, so below v_s the coefficient
    is mu_s (Adams' regularising ramp to zero at v = 0 is not needed); above,
-   :func:`coulomb_mu` blends to mu_d with the same STEP as Adams.  The core
+   :func:`polibot_sim.physics.friction.coulomb_mu` blends to mu_d with the same STEP as Adams.  The core
    updates each belt geom's coefficient from its slip speed every control
    period.
 """
@@ -52,7 +52,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-G = 9.81
+from ..common import G
 
 
 def step_cubic(x: float | np.ndarray, x0: float, h0: float, x1: float, h1: float):
@@ -70,13 +70,6 @@ def paper_normal_force(delta, delta_dot, K, e, c_max, delta_max):
     c = step_cubic(pen, 0.0, 0.0, delta_max, c_max)
     f = K * pen ** e + c * np.asarray(delta_dot, dtype=float)
     return np.where(delta > 0, np.maximum(f, 0.0), 0.0)
-
-
-def coulomb_mu(v_slip, mu_s, mu_d, v_s, v_d):
-    """Friction coefficient of the modified Coulomb law at slip speed |v_slip| (see module doc)."""
-    v = np.abs(np.asarray(v_slip, dtype=float))
-    out = np.where(v <= v_s, mu_s, step_cubic(v, v_s, mu_s, v_d, mu_d))
-    return out if out.ndim else float(out)
 
 
 @dataclass
