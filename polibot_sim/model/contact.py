@@ -1,49 +1,9 @@
-"""The paper's track-ground contact laws and their mapping onto MuJoCo.
+"""The paper's track-ground contact laws (Section 3.2.1, Eqs. 9-10) and their mapping onto MuJoCo.
 
-Paper, Section 3.2.1:
-
-* normal force, Eq. (9):  F_n = K delta^e - STEP(delta; 0, 0, delta_max, c_max) d(delta)/dt
-* damping ramp, Eq. (10): cubic STEP from 0 at delta = 0 to c_max at delta_max
-* tangential force: modified Coulomb friction with mu_s, mu_d and the
-  stiction / friction transition velocities v_s, v_d.
-
-MuJoCo's contacts are soft constraints described by ``solref = (timeconst,
-dampratio)`` and ``solimp = (d0, dwidth, width, ...)``, plus one friction
-coefficient per geom.  The mapping, computed by :func:`map_contact` and printed
-by ``polibot-sim model --info``:
-
-1. Linearise Eq. (9) at the static penetration delta_0 of one contact point
-   carrying its share N_0 of the weight: delta_0 = (N_0/K)^(1/e),
-   k_lin = e K delta_0^(e-1).  With the mass m_c that the contact carries, the
-   contact's natural period is 2 pi sqrt(m_c/k_lin).
-2. MuJoCo's ``timeconst`` is 1/omega_n of that linear spring.  The paper's K
-   is far stiffer than a millisecond step can resolve (its own text warns of
-   integrator trouble), so timeconst is clamped to 2 * timestep, the stiffest
-   value MuJoCo integrates stably.  The resulting static penetration
-   (about g * timeconst^2 per unit impedance) is reported.
-3. ``dampratio``: Eq. (10) evaluated at delta_0 gives the paper's damping
-   ratio zeta = c(delta_0) / (2 sqrt(k_lin m_c)).  Below 1 the clamped, softer
-   contact would ring at an artificial frequency, so dampratio = max(zeta, 1).
-4. ``solimp`` width = delta_max: the impedance ramps up over the same first
-   millimetre over which Eq. (10) ramps the damping in, from
-   ``contact.touch_impedance`` at delta = 0 (Eqs. (9)-(10) give no force at
-   touch: K delta^e and the STEP-ramped damping both vanish there; MuJoCo's
-   impedance cannot be 0, its floor is 1e-4) to 0.95 at delta_max; the paper
-   ramps the damping 'thus preventing the damping force from being
-   discontinuous at the onset of the contact' (3.2.1).  With the full impedance
-   at touch (0.9, before) a pad met the ground with its whole damping force
-   b v at once, a force that jumped with the step in which the contact began:
-   the scenario RMS values moved 0.2-0.3 % (1.25 ms) to 1 % (2.5 ms, the bump's
-   BV) for a 1e-6 change of the speed; with 1e-4 under 0.05 %.  The belt's rest
-   penetration is 0.56-0.69 mm with the ramp (0.16-0.20 mm with 0.9 at touch).
-5. Friction cone: pyramidal (MuJoCo's default), measured 1.5x faster than the
-   elliptic cone on the ISO profile here (bench/rtf.py); its limit is exact
-   along the contact frame's tangent axes and up to ~30 % off between them.
-6. Friction: MuJoCo's cone holds true stiction, so below v_s the coefficient
-   is mu_s (Adams' regularising ramp to zero at v = 0 is not needed); above,
-   :func:`polibot_sim.physics.friction.coulomb_mu` blends to mu_d with the same STEP as Adams.  The core
-   updates each belt geom's coefficient from its slip speed every control
-   period.
+:func:`map_contact` linearises Eq. (9) at the static load of one contact, clamps MuJoCo's timeconst to
+2 timesteps, takes dampratio from Eq. (10) (at least 1), and ramps solimp from ``contact.touch_impedance`` at
+touch to 0.95 at delta_max; ``polibot-sim model --info`` prints it.  The argument, step by step, is in
+docs/design.md (model.contact).
 """
 from __future__ import annotations
 

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..common import atomic_write
 from .paper import PAPER, QUANTITY_NAMES, UNITS, paper_ratio
 from .runner import ScenarioResult
 
@@ -93,19 +93,10 @@ def plot_scenario(results: dict[str, ScenarioResult], path: Path) -> Path:
 
 
 def write_text_atomic(path: Path, text: str) -> None:
-    """Write a text file atomically: a temporary file beside *path*, renamed into place; on a failure (a
-    full disk) the temporary is removed and nothing is left half-written."""
+    """:func:`polibot_sim.common.atomic_write` of a text file, its folder made first."""
     path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, text)
 
 
 def write_json(obj, path: Path) -> None:

@@ -1,39 +1,9 @@
 """Scenario runner: the paper's Section 3-4 runs on the twin, their metrics beside Tables V-VIII.
 
-A scenario drives both sprockets at the prescribed speed (the paper imposes
-the sprocket's angular velocity, Section 4) over a terrain, records the hull
-response at every physics step and computes peak-to-peak and RMS values over
-the *event window*: from the moment the front of the belt is 0.1 m before the
-obstacle until the rear of the belt is 0.1 m past it (the whole run for the
-ISO profile and the strips).  Signals (world frame, at the robot's CoG):
-
-* bounce velocity / acceleration (BV, BA) and vertical acceleration (VA):
-  vertical velocity and acceleration of the CoG point (gravity removed);
-* pitch velocity / acceleration (AV, AA): about the hull's lateral axis, deg/s and deg/s^2;
-* longitudinal acceleration (LA): along the hull's x axis projected on the ground.
-
-RMS values are of the signal minus its mean over the window (accelerations
-have zero mean; for BV the mean is the climb rate).
-
-The scenarios run at their own physics step, ``scenarios.timestep`` (0.625 ms,
-8 steps per the 5 ms contact time constant), not the twin's 2.5 ms: at 2 steps
-per time constant the locked step's landing rebounds numerically (RMS VA 4.6
-against 3.4 at 1.25, 0.625 and 0.3125 ms) and the ditch's unlocked LA is 40 %
-high; at 0.625 ms every RMS is within 5 % of its value at half the step.
-
-Accelerations are read through a measurement bandwidth: a zero-phase
-4th-order Butterworth low-pass (scipy ``sosfiltfilt``) at :func:`accel_cutoff`,
-``contact.accel_bandwidth_ratio`` (0.5) times the twin's normal-contact mode
-frequency 1 / (2 pi d_width timeconst dampratio) (33.5 Hz at the shear track's
-fixed 5 ms timeconst: 16.8 Hz).  Why: the paper states no IMU rate or filter; the
-twin's IMU publishes at 100 Hz (``simulation.control_period``), so no measured
-acceleration carries more than 50 Hz.  Above the cutoff the twin's signal is not
-the paper's physics: its contact mode is set by the clamped MuJoCo timeconst
-(the paper's Eq. (9) is about 20x stiffer), and about 75 % of the raw 400 Hz
-variance of the locked runs lies at 40-200 Hz, where a 2.5 ms step does not resolve a period in
-10 steps and the RMS moves with the step.  With the filter the attenuation at
-the contact mode is 48 dB and below 10 Hz (the hull's bounce and pitch) under
-0.2 dB.  ``--cutoff 0`` reports the raw 400 Hz signals, ``--cutoff F`` any F.
+Both sprockets are driven at the scenario's speed over its terrain; peak-to-peak and RMS values of bounce,
+pitch, vertical and longitudinal acceleration (BV, BA, AV, AA, VA, LA) are taken over the event window, at
+the scenarios' own step ``scenarios.timestep`` and through the measurement bandwidth :func:`accel_cutoff`.
+The definitions and the reasons for the step and the bandwidth are in docs/design.md (scenarios.runner).
 """
 from __future__ import annotations
 
