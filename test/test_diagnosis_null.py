@@ -167,7 +167,8 @@ def test_an_effect_outside_the_catalog_is_called_unexplained(tmp_path):
     """A post-hoc edit of a nominal bag: the IMU's heading gains 8 % of every left turn (a gyro scale error
     in left turns only, an effect the catalog does not hold).  No catalog effect may be forced onto it:
     the report says the residual stays above what the model leaves on copies of itself, and that the heading
-    error grows in left turns."""
+    error grows in left turns; the effects that fit part of it only with a parameter that changes over the
+    run (or sits at its bound) are named as stand-ins and not kept."""
     import dataclasses
 
     from scipy.spatial.transform import Rotation
@@ -186,3 +187,6 @@ def test_an_effect_outside_the_catalog_is_called_unexplained(tmp_path):
     print(u.get("text"))
     assert u["unexplained"], u
     assert u["signature"]["turning_left_share"] > 0.7
+    # no catalog effect forced onto it: the ones that fit part of it are named as stand-ins, none is kept
+    assert res["selected"] == [], res["selected"]
+    assert u["stand_ins"] and all(s["effect"] in u["text"] for s in u["stand_ins"])

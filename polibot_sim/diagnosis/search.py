@@ -146,7 +146,7 @@ class Search:
 
         th, r, cost, n_eval, J = S.gauss_newton(evaluate, theta0, self.X(names, blocks), lo, hi,
                                                 r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None,
-                                                max_eval=max_eval)
+                                                max_eval=max_eval, min_eval=len(cls[-1].params) if cls else 1)
         vals, blk = self._seen.get(self._key(names, th), (None, cur_blocks))
         return th, vals, blk, cost, n_eval, J
 

@@ -111,11 +111,14 @@ def intervals(J: np.ndarray, theta: np.ndarray, null_vecs: list[np.ndarray], lev
 
 
 def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: float = 2e-3,
-                 max_eval: int | None = None):
+                 max_eval: int | None = None, min_eval: int = 1):
     """Bounded Gauss-Newton on 0.5 |r(theta)|^2 with J0 as the first Jacobian and Broyden's rank-one update.
-    *evaluate* maps theta to r.  It stops when the last step gained less than *rtol* of the cost, or when the
-    next step is predicted to (the linear model's gain, clipped to the bounds: each evaluation is a
-    simulation of every bag), or after *max_eval* evaluations.  Returns (theta, r, cost, n_eval, J)."""
+    *evaluate* maps theta to r.  It stops when the last step gained less than *rtol* of the cost, or, from
+    *min_eval* evaluations on (Broyden corrects one direction per evaluation: give it the number of
+    parameters that moved most), when the next step is predicted to gain less than PREDICTED_RTOL * rtol
+    (the linear model's gain in the bounds; each evaluation is a simulation of every bag), or after
+    *max_eval* evaluations.
+    Returns (theta, r, cost, n_eval, J)."""
     th = np.array(theta0, float)
     J = np.array(J0, float)
     r = evaluate(th) if r0 is None else r0
@@ -123,7 +126,7 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
     c = 0.5 * float(r @ r)
     for _ in range(iters):
         step = optimize.lsq_linear(J, -r, bounds=(lo - th, hi - th)).x  # the linear model's best step in the box
-        if n_eval and _predicted_gain(J, r, step) < rtol * c:
+        if n_eval >= min_eval and n_eval and _predicted_gain(J, r, step) < PREDICTED_RTOL * rtol * c:
             break
         for _half in range(3):
             th_new = np.clip(th + step, lo, hi)
@@ -144,6 +147,10 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
         if done:
             break
     return th, r, c, n_eval, J
+
+
+PREDICTED_RTOL = 0.25  # a prediction is trusted to stop only well below rtol (a weakly determined parameter's
+# last steps gain little cost and still move it: the suspension's damping factor 1.30 -> 1.04 for 0.2 %)
 
 
 def _predicted_gain(J: np.ndarray, r: np.ndarray, d: np.ndarray) -> float:
