@@ -98,8 +98,7 @@ class Search:
         return self.cat[n](**vals), h
 
     def _columns_and_null(self, copies, seed):
-        """The baseline, the null copies and the sensitivity columns, their simulations in one pool map (the
-        copies at the smaller steps first: the longest jobs)."""
+        """The baseline, the null copies and the sensitivity columns, their simulations in one pool map."""
         probes = [self._probe(n, j) for n, j in self.layout]
         nc = len(self.cases)
         null_jobs = [("null", (c.fd, self.cfg, self.base, c.terrain, c.name, b, seed))
