@@ -44,3 +44,7 @@ import os
 os.replace(out + ".tmp", out)
 print(f"lock.sh: wrote {out}: {len(rows)} packages (pip {pip_version})")
 PY
+# the same pins in the standard lock format (PEP 751), for tools that read pylock.toml; test_house_rules checks
+# that the two agree
+"${pip[@]}" lock -r requirements.lock -o pylock.toml.tmp && mv pylock.toml.tmp pylock.toml
+echo "lock.sh: wrote pylock.toml"

@@ -597,37 +597,42 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
             "_base_vals": base_vals, "_final_vals": final_vals}
 
 
+def _param_index(search, names) -> dict[str, list[int]]:
+    """Each effect's positions in the joint parameter vector of *names*."""
+    out, k = {}, 0
+    for n in names:
+        out[n] = list(range(k, k + len(search.cat[n].params)))
+        k += len(out[n])
+    return out
+
+
 def _stand_ins(search, st, alpha) -> list[dict]:
     """The kept effects whose parameters are not one constant over the run (:func:`stepwise.stability`):
     each split of the data in two, each effect, at *alpha* over all of them (Bonferroni)."""
-    kept = st["kept"]
+    kept, idx_of = st["kept"], _param_index(search, st["kept"])
     blocks = _union_blocks(kept, search.cat)
     X, r, nulls = search.X(kept, blocks), vec(st["blocks"], blocks), search.null_vecs(blocks)
-    tests, k = [], 0
+    masks = {split: split_masks(st["vals"], st["blocks"], blocks, split) for split in SPLITS}
+    tests = []
     for n in kept:
-        idx = list(range(k, k + len(search.cat[n].params)))
-        k += len(idx)
-        for split in SPLITS:
-            m1, m2 = split_masks(st["vals"], st["blocks"], blocks, split)
+        idx, ps = idx_of[n], search.cat[n].params
+        for split, (m1, m2) in masks.items():
             t = stability(X[:, idx], r, nulls, m1, m2)
             if t is not None:
                 tests.append({"effect": n, "split": split, "p": t[0], "parts": [
-                    {q.name: float(st["theta"][i] + d[j])
-                     for j, (i, q) in enumerate(zip(idx, search.cat[n].params))} for d in (t[1], t[2])]})
+                    {q.name: float(st["theta"][i] + d[j]) for j, (i, q) in enumerate(zip(idx, ps))}
+                    for d in (t[1], t[2])]})
     level = alpha / max(1, len(tests))
     worst = {}
     for t in tests:
         if t["p"] < level and (t["effect"] not in worst or t["p"] < worst[t["effect"]]["p"]):
             worst[t["effect"]] = {**t, "level": level}
-    k = 0
     for n in kept:  # pinned at a bound: the residual asks for more than the effect can give, not for its value
-        ps = search.cat[n].params
-        at = [q.name for j, q in enumerate(ps) if min(st["theta"][k + j] - q.lo, q.hi - st["theta"][k + j])
-              <= 1e-6 * (q.hi - q.lo)]
-        k += len(ps)
+        vals = [(q, float(st["theta"][i])) for i, q in zip(idx_of[n], search.cat[n].params)]
+        at = [q.name for q, v in vals if min(v - q.lo, q.hi - v) <= 1e-6 * (q.hi - q.lo)]
         if at and n not in worst:
             worst[n] = {"effect": n, "split": None, "p": float("nan"), "level": level, "at_bound": at,
-                        "parts": [{q.name: float(st["theta"][k - len(ps) + j]) for j, q in enumerate(ps)}]}
+                        "parts": [{q.name: v for q, v in vals}]}
     return list(worst.values())
 
 
@@ -643,7 +648,8 @@ def _drop_stand_ins(search, st, blocks_all, rounds: int = 3) -> None:
         if not bad:
             return
         out = {b["effect"] for b in bad}
-        keep = [i for i, _ in enumerate(st["theta"]) if _param_owner(search, st["kept"], i) not in out]
+        idx_of = _param_index(search, st["kept"])
+        keep = [i for n in st["kept"] if n not in out for i in idx_of[n]]
         names = [n for n in st["kept"] if n not in out]
         for b in bad:
             parts = [", ".join(f"{k} {v:.3g}" for k, v in part.items()) for part in b["parts"]]
@@ -664,28 +670,23 @@ def _drop_stand_ins(search, st, blocks_all, rounds: int = 3) -> None:
         st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
 
 
-def _param_owner(search, names, i: int) -> str:
-    k = 0
-    for n in names:
-        k += len(search.cat[n].params)
-        if i < k:
-            return n
-    raise IndexError(i)
+def _null_costs(search, blocks_all) -> list[float]:
+    return [0.5 * float(e @ e) for e in search.null_vecs(blocks_all)]
 
 
 def _residual_ratio(search, st, blocks_all) -> float:
     """The model's cost on all blocks over the largest of the null copies' (the unexplained test)."""
-    c_null = [0.5 * float(e @ e) for e in search.null_vecs(blocks_all)]
+    c_null = _null_costs(search, blocks_all)
     return _half_cost(st["blocks"], blocks_all) / max(c_null) if c_null else 0.0
 
 
 def _unexplained(search, st, final_vals, blocks_all) -> dict | None:
     """What the best model leaves above what it leaves on copies of itself, with its signature."""
     c_final = _half_cost(st["blocks"], blocks_all)
-    c_null = [0.5 * float(e @ e) for e in search.null_vecs(blocks_all)]
+    c_null = _null_costs(search, blocks_all)
     if not c_null:
         return None
-    ratio = c_final / max(c_null)
+    ratio = _residual_ratio(search, st, blocks_all)
     per_block = {b: _half_cost(st["blocks"], (b,)) / max(1e-12, np.mean([0.5 * float(e @ e) for e in
                                                                           search.null_vecs((b,))]))
                  for b in blocks_all}

@@ -126,7 +126,7 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
     c = 0.5 * float(r @ r)
     for _ in range(iters):
         step = optimize.lsq_linear(J, -r, bounds=(lo - th, hi - th)).x  # the linear model's best step in the box
-        if n_eval >= min_eval and n_eval and _predicted_gain(J, r, step) < PREDICTED_RTOL * rtol * c:
+        if n_eval >= max(1, min_eval) and _predicted_gain(J, r, step) < PREDICTED_RTOL * rtol * c:
             break
         for _half in range(3):
             th_new = np.clip(th + step, lo, hi)
