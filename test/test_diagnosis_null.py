@@ -142,6 +142,47 @@ def test_look_alikes_are_named_and_the_run_that_differs_most_is_recommended(tmp_
     assert top["confounded_with"] == [n for n in rec["effects"] if n != top["effect"]]
 
 
+# a steady arc one way at one speed: a GNSS latency lags the fix along the path by v * delay, which an antenna
+# mounted behind the centre also gives on an arc (the look-alike pair of the separating-run test)
+STEADY_ARC = Run("steady_arc", "flat", [Segment("stop", 1.0), Segment("arc", 15.0, 0.5, 4.0), Segment("stop", 1.0)],
+                 "asphalt")
+
+
+@pytest.mark.slow
+def test_the_recommended_run_separates_the_look_alikes(tmp_path):
+    """Issue 12 item 5, proved: a GNSS latency of 0.35 s on the steady arc is kept, but an antenna offset
+    explains it within the null (the two are named alike), so the diagnosis recommends the candidate run where
+    the two fitted explanations differ most.  That run, recorded with the same hidden latency and diagnosed
+    together with the arc, tells them apart: the latency is kept (within 15 %), the offset is neither kept nor
+    named alike, and the latency's interval narrows and still holds the truth."""
+    from polibot_sim.diagnosis.next_run import CANDIDATE_RUNS
+    names = ["gps_latency", "gps_antenna_offset"]
+    hidden = [make_effect("gps_latency", delay=0.35)]
+    arc = BagCase("steady_arc", read_field_bag(generate(STEADY_ARC, tmp_path / "arc", effects=hidden, seed=31)))
+    first = diagnose([arc], load_config(), effects=names, workers=2)
+    _show(first)
+    rec = first["next_run"]
+    assert rec is not None and rec["effects"] == names, first["steps"]
+    print(rec["text"])
+    top = first["ranking"][0]
+    assert top["effect"] == "gps_latency" and top["confounded_with"] == ["gps_antenna_offset"]
+    seps = {c["run"]: c["separation_sigma"] for c in rec["candidates"]}
+    assert rec["run"] == max(seps, key=seps.get)
+    run = rec["run"]
+    p = generate(RUNS[run], tmp_path / run, effects=hidden, seed=32)
+    both = diagnose([arc, BagCase(run, read_field_bag(p), CANDIDATE_RUNS[run])], load_config(), effects=names,
+                    workers=2)
+    _show(both)
+    got = {e["effect"]: e for e in both["ranking"]}
+    lat, ant = got["gps_latency"], got["gps_antenna_offset"]
+    assert lat["significant"] and lat["confounded_with"] == [] and not ant["significant"]
+    assert both["next_run"] is None
+    assert abs(lat["params"]["delay"] / 0.35 - 1.0) <= 0.15, lat["params"]
+    lo, hi = lat["ci"]["delay"]
+    lo1, hi1 = top["ci"]["delay"]
+    assert lo <= 0.35 <= hi and hi - lo < hi1 - lo1, (lat["ci"], top["ci"])
+
+
 @pytest.mark.slow
 def test_diagnose_cli_max_effects_and_json(tmp_path):
     """--max-effects bounds the search; the JSON holds the steps, the null and next_run."""

@@ -72,3 +72,104 @@ def test_gauss_newton_finds_a_bounded_optimum_and_stops_when_the_next_step_gains
     np.testing.assert_allclose(th, best, atol=1e-9)
     assert th[0] == pytest.approx(1.0) and n_eval == 1 == len(calls)
     assert cost == pytest.approx(0.5 * float(np.sum((A @ best - b) ** 2)))
+
+
+def test_gauss_newton_stops_where_before_eval_says_and_only_after_the_first_evaluation():
+    """before_eval sees the cost and the linear model's gain over the box before every evaluation after the
+    first; True ends the fit there, at the last point evaluated."""
+    A = np.array([[1.0, 0.2], [0.1, 2.0], [0.3, 0.4]])
+    b = np.array([1.0, -2.0, 0.5])
+    calls, seen = [], []
+
+    def evaluate(th):
+        calls.append(th.copy())
+        return A @ th - b + 0.05 * np.array([th[0] ** 2, th[1] ** 2, th[0] * th[1]])  # mildly nonlinear
+
+    def before(n, c, g):
+        seen.append((n, c, g))
+        return True
+
+    r0 = A @ np.zeros(2) - b  # the refit's case: the residual at the start is known
+    box = (np.full(2, -5.0), np.full(2, 5.0))
+    th, r, c, n, _J = gauss_newton(evaluate, np.zeros(2), A, *box, r0=r0, before_eval=before)
+    assert n == 1 and len(calls) == 1 and [s[0] for s in seen] == [1]
+    assert c == pytest.approx(0.5 * float(r @ r)) and seen[0][1] == pytest.approx(c) and seen[0][2] >= 0.0
+    free = gauss_newton(evaluate, np.zeros(2), A, *box, r0=r0)
+    assert free[3] > 1 and free[2] < c
+
+
+def _rival(c0, null, k=1):
+    return {"c0": c0, "null": np.asarray(null, float), "k": k}
+
+
+def test_never_significant_is_the_f_tests_own_bound():
+    """The refit's stop rule and the significance test agree: a cost just under the bound is significant,
+    just over it is not (p_value at alpha)."""
+    from polibot_sim.diagnosis.diagnose import _never_significant
+    from polibot_sim.diagnosis.stepwise import p_value
+    c = _rival(1000.0, [20.0, 30.0, 25.0, 15.0, 22.0, 28.0], k=2)
+    stop = _never_significant(c, 0.01)
+    costs = np.linspace(100.0, 999.0, 2000)
+    for x in costs:
+        assert stop(x) == (p_value(c["c0"] - x, c["null"], c["k"])[1] >= 0.01 - 1e-12)
+    assert not stop(costs[0]) and stop(costs[-1])
+
+
+def test_a_moot_runner_up_could_be_neither_chosen_nor_named_alike():
+    """_moot says a rival's refit can stop exactly when no cost at or above its lowest reachable one could
+    make _best keep it or make it a significant look-alike (_alike) of the lead, over a grid of costs."""
+    from polibot_sim.diagnosis.diagnose import _alike, _best, _moot
+    from polibot_sim.diagnosis.stepwise import p_value
+    alpha = 0.01
+    for lead_null, rival_null, c0_r in [([20, 30, 25, 15, 22, 28], [40, 35, 50, 45, 38, 42], 1000.0),
+                                        ([20, 30, 25, 15, 22, 28], [10, 12, 9, 11, 8, 10], 1000.0),
+                                        ([20, 30, 25, 15, 22, 28], [10, 12, 9, 11, 8, 10], 800.0)]:
+        lead, rival = _rival(1000.0, lead_null), _rival(c0_r, rival_null)
+        moot = _moot(lead, rival, alpha)
+        for lead_cost in (300.0, 600.0, 980.0):
+            def matters(cost):
+                lc, rc = dict(lead, obs=lead["c0"] - lead_cost, fit=(0, 1, 0)), dict(rival, obs=rival["c0"] - cost,
+                                                                                      fit=(0, 1, 0))
+                for c in (lc, rc):
+                    c["F_obs"], c["p_obs"] = p_value(c["obs"], c["null"], c["k"])
+                best, ok = _best([lc, rc], alpha)  # not ok: the step keeps nothing, whichever is "best"
+                return (ok and best is rc) or (rc["p_obs"] < alpha and _alike(lc, rc, alpha))
+            grid = np.linspace(0.0, c0_r, 401)
+            last = max([x for x in grid if matters(x)], default=-1.0)  # the highest cost at which it matters
+            for lowest in grid:
+                if moot(lead_cost, lowest):
+                    assert lowest > last, (lead_cost, lowest, last)
+            # and it is not too cautious: just above the last cost that matters, it stops
+            if last + 2.0 * c0_r / 400 < c0_r:
+                assert moot(lead_cost, last + 2.0 * c0_r / 400), (lead_cost, last)
+
+
+@pytest.mark.parametrize("lead_delay,follow_delay", [(0.05, 0.0), (0.0, 0.05)])
+def test_the_runner_up_follows_by_evaluation_counts_not_by_which_thread_is_faster(lead_delay, follow_delay):
+    """The lead makes two evaluations and ends at cost 5; the follower, asking before its evaluations 2, 3 and
+    4 with a lowest reachable cost of 6, goes on while the lead is still at it at that count and then stops,
+    whichever of the two threads runs faster."""
+    import threading
+    import time
+
+    from polibot_sim.diagnosis.search import Race
+    race = Race(lambda lead_cost, lowest: lowest >= lead_cost)
+    answers = []
+
+    def lead():
+        for n in (1, 2):
+            race.started(n)
+            time.sleep(lead_delay)
+        race.finish(5.0)
+
+    def follow():
+        for n in (1, 2, 3):
+            time.sleep(follow_delay)
+            answers.append(race.follow(n, 6.0))
+
+    threads = [threading.Thread(target=lead), threading.Thread(target=follow)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=10)
+    assert answers == [False, True, True]

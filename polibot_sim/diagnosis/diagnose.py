@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 
 from ..effects import catalog
 from ..validation.replay_sim import SimTrace, terrain_of
@@ -377,13 +378,48 @@ def _excess(c, key: str) -> float:
     return (g - (float(np.mean(c["null"])) if len(c["null"]) else 0.0)) / c["c0"]
 
 
-def _refit_top(search, kept, theta, cur_blocks, cands) -> list[dict]:
+def _never_significant(c, alpha):
+    """stop(lowest) for a candidate's refit: whether a cost of *lowest* would still leave its gain short of
+    significant (its F against its null copies at *alpha*), so that refitting further cannot keep it."""
+    B, m = len(c["null"]), float(np.mean(c["null"])) if len(c["null"]) else 0.0
+    bound = c["c0"] - m * stats.f.isf(alpha, c["k"], c["k"] * B) if B and m > 0 else float("-inf")
+    return lambda lowest: lowest >= bound
+
+
+def _moot(lead, rival, alpha):
+    """moot(lead_cost, lowest): whether the rival's refit can stop, the lead's having ended at lead_cost and
+    the rival's cost being unable to fall below *lowest*: it can then be neither significant, nor chosen
+    over the lead (:func:`_best`), nor named alike to it (:func:`_alike`)."""
+    B = len(lead["null"])
+    m_b, m_r = (float(np.mean(lead["null"])), float(np.mean(rival["null"]))) if B else (0.0, 0.0)
+
+    def moot(lead_cost, lowest):
+        if not (B and m_b > 0 and m_r > 0 and rival["c0"] > 0 and lead["c0"] > 0):
+            return False
+        if _never_significant(rival, alpha)(lowest):
+            return True
+        if p_value(lead["c0"] - lead_cost, lead["null"], lead["k"])[1] >= alpha:
+            return False  # the lead is not significant: the rival may be the one that is
+        chosen = rival["c0"] * (1.0 - (lead["c0"] - lead_cost - m_b) / lead["c0"]) - m_r
+        alike = (lead_cost + m_b * stats.f.isf(alpha, lead["k"], lead["k"] * B) if lead["c0"] == rival["c0"]
+                 else float("-inf"))
+        return lowest >= max(chosen, alike)
+    return moot
+
+
+def _refit_top(search, kept, theta, cur_blocks, cands, alpha) -> list[dict]:
     """Joint refits of the kept effects with the best candidate, and with the runner-up where it is predicted
-    to remove at least RUNNER_UP of what the best removes (a look-alike: fitting, not the prediction, decides)."""
+    to remove at least RUNNER_UP of what the best removes (a look-alike: fitting, not the prediction, decides).
+    A refit stops once it can no longer be significant, and the runner-up's once it cannot matter
+    (:func:`_never_significant`, :func:`_moot`)."""
     top = cands[:1] + [c for c in cands[1:] if _excess(c, "pred") >= RUNNER_UP * _excess(cands[0], "pred")][:1]
     jobs = [(kept + [c["effect"]], np.concatenate([theta, [q.off for q in search.cat[c["effect"]].params]]),
              cur_blocks, c["blocks"], None if i == 0 else RUNNER_UP_EVALS) for i, c in enumerate(top)]
-    for c, (th, vals, blk, cost, n_eval, _J) in zip(top, search.refit_many(jobs)):
+    moot = _moot(top[0], top[1], alpha) if len(top) > 1 else None
+    stops = [_never_significant(c, alpha) for c in top]
+    if len(top) == 1 and kept and search.workers > len(search.cases):
+        search.speculate_jacobian(kept, theta)  # one refit of one bag leaves a worker idle
+    for c, (th, vals, blk, cost, n_eval, _J) in zip(top, search.refit_many(jobs, stops=stops, moot=moot)):
         c["obs"] = c["c0"] - cost
         c["F_obs"], c["p_obs"] = p_value(c["obs"], c["null"], c["k"])
         c["fit"] = (th, vals, blk)
@@ -456,13 +492,13 @@ def stepwise(search, max_effects: int) -> dict:
         if not cands:
             break
         alpha = bonferroni(len(cands))
-        top = _refit_top(search, st["kept"], st["theta"], st["blocks"], cands)
+        top = _refit_top(search, st["kept"], st["theta"], st["blocks"], cands, alpha)
         best, ok = _best(top, alpha)
         for c in [c for c in cands if c not in top and c["p"] < alpha][:FALLBACKS]:
             if ok:
                 break
             # the prediction is linear: a strongly nonlinear effect can fit better than predicted, or worse
-            top += _refit_top(search, st["kept"], st["theta"], st["blocks"], [c])
+            top += _refit_top(search, st["kept"], st["theta"], st["blocks"], [c], alpha)
             best, ok = _best(top, alpha)
         fitted = [c for c in top if c["fit"][1] is not None]
         st["steps"].append({"step": len(st["steps"]) + 1, "candidates": [_step_record(c, alpha) for c in cands],
@@ -472,6 +508,7 @@ def stepwise(search, max_effects: int) -> dict:
         rivals = [c["effect"] for c in fitted if c is not best and c["p_obs"] < alpha and _alike(best, c, alpha)]
         if rivals:
             st["confounded"].append((best["effect"], rivals[0], [c for c in fitted if c["effect"] == rivals[0]][0]))
+        search.stop_speculation()  # the model changes: the columns of the one before are not needed
         st["history"].append({"effect": best["effect"], "before": st["vals"], "cand": best, "rivals": rivals,
                               "before_blocks": st["blocks"]})
         before = (list(st["kept"]), st["theta"], st["vals"], st["blocks"])

@@ -2,9 +2,11 @@
 
 Both fitted explanations are driven through every candidate manoeuvre of the field generator
 (:data:`CANDIDATE_RUNS`, noise-free): the run is recorded as the robot would be with explanation A, then
-validated with the model plus explanation B.  The residual on the blocks the diagnosis judges the two
-on (:func:`polibot_sim.diagnosis.stepwise.effect_blocks`), in its units (the noise scales), says how far
-apart the two would look on that run; the run where they differ most is recommended.
+validated twice, with the model plus A and with the model plus B.  The difference of the two residuals is
+what B predicts that A does not, on the same inputs (the model's own replay error against the generator,
+which both share, cancels); on the blocks the diagnosis judges the two on
+(:func:`polibot_sim.diagnosis.stepwise.effect_blocks`), in its units (the noise scales), it says how far
+apart the two would look on that run.  The run where they differ most is recommended.
 """
 from __future__ import annotations
 
@@ -27,6 +29,10 @@ def _gen(args):
     return generate(RUNS[run], Path(out), effects=effects, noise=False, seed=0)
 
 
+def _rms(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(r * r))) if len(r) else 0.0
+
+
 def _split(search, names, theta) -> dict:
     effs = search.effects_at(names, theta)
     return {e.name: e for e in effs}
@@ -46,15 +52,16 @@ def recommend(search, st) -> dict:
         jobs = [(run, str(Path(tmp) / run), [a]) for run in CANDIDATE_RUNS]
         paths = list(search.ex.map(_gen, jobs)) if search.ex is not None else [_gen(j) for j in jobs]
         fds = [read_field_bag(p) for p in paths]
-        sims = search._map([("sim", (fd, search.cfg, search.base + [b], CANDIDATE_RUNS[run], run))
-                            for fd, run in zip(fds, CANDIDATE_RUNS)])
+        sims = search._map([("sim", (fd, search.cfg, search.base + [e], CANDIDATE_RUNS[run], run))
+                            for fd, run in zip(fds, CANDIDATE_RUNS) for e in (a, b)])
         rows = []
-        for fd, run, tr in zip(fds, CANDIDATE_RUNS, sims):
-            v = validate_data(fd, search.cfg, search.base + [b], name=run, terrain=CANDIDATE_RUNS[run], sim=tr)
-            blk = S.blocks_of(v, search.sig)
-            r = S.vec([blk], tuple(k for k in blk if k in judged))
-            rows.append({"run": run, "separation_sigma": float(np.sqrt(np.mean(r * r))) if len(r) else 0.0,
-                         "duration_s": float(v.metrics["duration_s"])})
+        for i, (fd, run) in enumerate(zip(fds, CANDIDATE_RUNS)):
+            blk = [S.blocks_of(validate_data(fd, search.cfg, search.base + [e], name=run, terrain=CANDIDATE_RUNS[run],
+                                             sim=tr), search.sig) for e, tr in zip((a, b), sims[2 * i:2 * i + 2])]
+            keys = tuple(k for k in blk[0] if k in judged and k in blk[1] and len(blk[0][k]) == len(blk[1][k]))
+            ra, rb = S.vec([blk[0]], keys), S.vec([blk[1]], keys)
+            rows.append({"run": run, "separation_sigma": _rms(rb - ra), "floor_sigma": _rms(ra),
+                         "duration_s": float(fd.joints.t[-1] - fd.joints.t[0])})
     best = max(rows, key=lambda x: (x["separation_sigma"], -x["duration_s"]))
     base = [x for x in rows if x["run"] in (c.name for c in search.cases)]
     return {"effects": [a_name, b_name], "explanations": [a.as_dict(), b.as_dict()], "run": best["run"],

@@ -3,6 +3,7 @@ the joint refits (the statistics are in :mod:`polibot_sim.diagnosis.stepwise`)."
 from __future__ import annotations
 
 import copy
+import threading
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
@@ -30,6 +31,47 @@ def with_measurement(trace: SimTrace, effs) -> SimTrace:
     return t
 
 
+class _Done:
+    """A finished evaluation where there is no pool (the Future interface :meth:`Search._collect` reads)."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+class Race:
+    """Two refits side by side, the runner-up's stopped early when it can no longer matter.  The runner-up
+    follows in lock step: before its evaluation j it waits until the leader has started its evaluation j
+    (it goes on) or has finished with fewer; then it asks *moot(leader_cost, lowest)*, *lowest* being the
+    lowest cost it could still reach.  What it decides depends on the two refits' evaluation counts
+    only, never on which thread ran first."""
+
+    def __init__(self, moot):
+        self.moot = moot
+        self.cv = threading.Condition()
+        self.n_started, self.done, self.cost = 0, False, None
+
+    def started(self, n: int) -> None:
+        with self.cv:
+            self.n_started = n
+            self.cv.notify_all()
+
+    def finish(self, cost) -> None:
+        with self.cv:
+            self.done, self.cost = True, cost
+            self.cv.notify_all()
+
+    def follow(self, n_eval: int, lowest: float) -> bool:
+        with self.cv:
+            self.cv.wait_for(lambda: self.done or self.n_started > n_eval)
+            if self.n_started > n_eval or self.cost is None:
+                return False
+            lead = self.cost
+        return bool(self.moot(lead, lowest))
+
+
 class Search:
     """Evaluations of effect sets on the cases, shared by the steps: the baseline, the null copies' blocks
     and every parameter's sensitivity column."""
@@ -39,12 +81,17 @@ class Search:
         self.cat = catalog()
         self.names = list(names)
         self.ex = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+        self.workers = workers
         self.n_sim = 0
         self._seen = {}  # (names, theta) -> (validations, blocks) of every refit evaluation
+        self._inflight = {}  # (names, theta) -> (effects, futures) of evaluations under way
+        self._lock = threading.Lock()
+        self._spec_stop = None
         self.layout = [(n, j) for n in self.names for j in range(len(self.cat[n].params))]
         self._columns_and_null(copies, seed)
 
     def close(self):
+        self.stop_speculation()
         if self.ex is not None:
             self.ex.shutdown()
 
@@ -131,21 +178,37 @@ class Search:
     def null_vecs(self, blocks) -> list[np.ndarray]:
         return [S.vec(nb, blocks) for nb in self.null_blocks]
 
-    def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None):
+    def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None, stop=None, race=None,
+              leads: bool = True):
         """Joint Gauss-Newton refit of the effects *names* on *blocks*, from theta0 (at most *max_eval*
-        evaluations); returns (theta, validations, blocks per case, cost, n_eval, J)."""
+        evaluations); returns (theta, validations, blocks per case, cost, n_eval, J).  *stop(lowest)* ends it
+        once the lowest cost it could still reach (its cost less twice the linear model's gain over the box:
+        a margin for the nonlinearity) no longer matters.  With a :class:`Race`, the refit *leads* it (the best
+        candidate's) or follows it (the runner-up's)."""
         cls = [self.cat[n] for n in names]
         lo = np.array([p.lo for c in cls for p in c.params])
         hi = np.array([p.hi for c in cls for p in c.params])
+        n_calls = [0]
 
         def evaluate(th):
+            n_calls[0] += 1
+            if race is not None and leads:
+                race.started(n_calls[0])
             vals, blk = self.evaluate_many([self.effects_at(names, th)])[0]
             self._seen[self._key(names, th)] = (vals, blk)
             return S.vec(blk, blocks)
 
-        th, r, cost, n_eval, J = S.gauss_newton(evaluate, theta0, self.X(names, blocks), lo, hi,
-                                                r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None,
-                                                max_eval=max_eval, min_eval=len(cls[-1].params) if cls else 1)
+        cost = None
+        try:
+            th, r, cost, n_eval, J = S.gauss_newton(
+                evaluate, theta0, self.X(names, blocks), lo, hi,
+                r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None, max_eval=max_eval,
+                min_eval=len(cls[-1].params) if cls else 1,
+                before_eval=lambda n, c, g: bool(stop is not None and stop(c - 2.0 * g)) or bool(
+                    race is not None and not leads and race.follow(n, c - 2.0 * g)))
+        finally:
+            if race is not None and leads:
+                race.finish(cost)
         vals, blk = self._seen.get(self._key(names, th), (None, cur_blocks))
         return th, vals, blk, cost, n_eval, J
 
@@ -153,27 +216,85 @@ class Search:
     def _key(names, theta) -> tuple:
         return tuple(names), tuple(float(x) for x in theta)
 
-    def refit_many(self, jobs):
-        """Several refits at once, in threads over the shared process pool."""
+    def refit_many(self, jobs, stops=None, moot=None):
+        """Several refits at once, in threads over the shared process pool; *stops*: each one's *stop* rule
+        (:meth:`refit`).  With *moot(lead_cost, lowest)*, the first job's refit leads a :class:`Race` that
+        the others follow: each stops once the first has finished and *moot* says that the lowest cost it could
+        still reach no longer matters."""
+        race = Race(moot) if moot is not None and len(jobs) > 1 else None
+        stops = list(stops) if stops is not None else [None] * len(jobs)
         with ThreadPoolExecutor(max_workers=max(1, len(jobs))) as tp:
-            return list(tp.map(lambda a: self.refit(*a), jobs))
+            return list(tp.map(lambda i: self.refit(*jobs[i], stop=stops[i], race=race, leads=i == 0),
+                               range(len(jobs))))
 
-    def jacobian_at(self, names, theta, blocks):
-        """Finite-difference columns at theta (for the intervals): one evaluation per parameter."""
+    def speculate_jacobian(self, names, theta) -> None:
+        """Start :meth:`jacobian_at`'s evaluations for the model *names* at *theta* on the pool's spare worker,
+        one at a time (so they never delay the lone refit on the other), until :meth:`stop_speculation`:
+        the intervals' columns of the model as it is, which the report needs if the step keeps nothing."""
+        self.stop_speculation()
+        enough = self._spec_stop = threading.Event()
+
+        def run():
+            for th in self._fd_points(names, theta)[0]:
+                with self._lock:
+                    if enough.is_set():
+                        return
+                    pending = self._claim(names, th)
+                if pending is not None:
+                    self._collect(self._key(names, th), pending)
+
+        threading.Thread(target=run, daemon=True).start()
+
+    def stop_speculation(self) -> None:
+        if self._spec_stop is not None:
+            self._spec_stop.set()
+
+    def _claim(self, names, th):
+        """(effects, futures) of the evaluation at th: the one in flight, or a new one; None if done (lock held)."""
+        key = self._key(names, th)
+        if key in self._seen:
+            return None
+        if key not in self._inflight:
+            effs = self.effects_at(names, th)
+            jobs = self._sim_jobs(effs)
+            self.n_sim += len(jobs)
+            futs = [self.ex.submit(_job, j) for j in jobs] if self.ex is not None else [_Done(_job(j)) for j in jobs]
+            self._inflight[key] = (effs, futs)
+        return self._inflight[key]
+
+    def _collect(self, key, pending) -> None:
+        effs, futs = pending
+        out = self._finish(effs, [f.result() for f in futs])
+        with self._lock:
+            self._seen[key] = out
+            self._inflight.pop(key, None)
+
+    def _fd_points(self, names, theta):
+        """The points of the finite-difference columns at theta, and their steps."""
         cls = [self.cat[n] for n in names]
         ps = [p for c in cls for p in c.params]
-        sets, hs = [], []
+        points, hs = [], []
         for j, p in enumerate(ps):
             h = SENS_STEP * (p.hi - p.lo)
             th = np.array(theta, float)
             if th[j] + h > p.hi:
                 h = -h
             th[j] += h
-            sets.append(self.effects_at(names, th))
+            points.append(th)
             hs.append(h)
-        at = self._seen.get(self._key(names, theta))  # the refit's last evaluation, usually
-        res = self.evaluate_many(sets + ([] if at is not None else [self.effects_at(names, theta)]))
-        if at is not None:
-            res.append(at)
-        r0 = S.vec(res[-1][1], blocks)
-        return np.stack([(S.vec(b, blocks) - r0) / h for (_, b), h in zip(res[:-1], hs)], axis=1), res[-1]
+        return points, hs
+
+    def jacobian_at(self, names, theta, blocks):
+        """Finite-difference columns at theta (for the intervals): one evaluation per parameter, those
+        :meth:`speculate_jacobian` made or has in flight reused, the rest in parallel."""
+        self.stop_speculation()
+        points, hs = self._fd_points(names, theta)
+        with self._lock:
+            pending = {self._key(names, th): self._claim(names, th) for th in [*points, np.asarray(theta, float)]}
+        for key, pend in pending.items():
+            if pend is not None:
+                self._collect(key, pend)
+        at = self._seen[self._key(names, theta)]  # the refit's last evaluation, usually
+        r0 = S.vec(at[1], blocks)
+        cols = [(S.vec(self._seen[self._key(names, th)][1], blocks) - r0) / h for th, h in zip(points, hs)]
+        return np.stack(cols, axis=1), at

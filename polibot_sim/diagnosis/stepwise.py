@@ -111,13 +111,14 @@ def intervals(J: np.ndarray, theta: np.ndarray, null_vecs: list[np.ndarray], lev
 
 
 def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: float = 2e-3,
-                 max_eval: int | None = None, min_eval: int = 1):
+                 max_eval: int | None = None, min_eval: int = 1, before_eval=None):
     """Bounded Gauss-Newton on 0.5 |r(theta)|^2 with J0 as the first Jacobian and Broyden's rank-one update.
     *evaluate* maps theta to r.  It stops when the last step gained less than *rtol* of the cost, or, from
     *min_eval* evaluations on (Broyden corrects one direction per evaluation: give it the number of
     parameters that moved most), when the next step is predicted to gain less than PREDICTED_RTOL * rtol
     (the linear model's gain in the bounds; each evaluation is a simulation of every bag), or after
-    *max_eval* evaluations.
+    *max_eval* evaluations.  *before_eval(n_eval, cost, gain)*, when given, is called before each evaluation
+    after the first with the linear model's gain over the whole box from the current point; True stops there.
     Returns (theta, r, cost, n_eval, J)."""
     th = np.array(theta0, float)
     J = np.array(J0, float)
@@ -126,12 +127,15 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
     c = 0.5 * float(r @ r)
     for _ in range(iters):
         step = optimize.lsq_linear(J, -r, bounds=(lo - th, hi - th)).x  # the linear model's best step in the box
-        if n_eval >= max(1, min_eval) and _predicted_gain(J, r, step) < PREDICTED_RTOL * rtol * c:
+        pred = _predicted_gain(J, r, step)
+        if n_eval >= max(1, min_eval) and pred < PREDICTED_RTOL * rtol * c:
             break
         for _half in range(3):
             th_new = np.clip(th + step, lo, hi)
             d = th_new - th
             if not np.any(d) or (max_eval is not None and n_eval >= max_eval):
+                return th, r, c, n_eval, J
+            if before_eval is not None and n_eval >= 1 and before_eval(n_eval, c, pred):
                 return th, r, c, n_eval, J
             r_new = evaluate(th_new)
             n_eval += 1
