@@ -20,7 +20,7 @@ import pytest
 
 from polibot_sim.bags import read_field_bag
 from polibot_sim.config import load_config
-from polibot_sim.diagnosis.diagnose import METRIC_KEYS, BagCase, diagnose, fit_effects
+from polibot_sim.diagnosis.diagnose import METRIC_KEYS, BagCase, diagnose, fit_effects, fit_model
 from polibot_sim.effects import catalog, make_effect
 from polibot_sim.errors import UserError
 from polibot_sim.tools.fieldgen import RUNS, generate
@@ -187,13 +187,13 @@ def test_fit_cli_writes_a_model_that_validate_shows_better(tmp_path):
 def test_a_fit_on_the_asphalt_bag_lowers_the_error_on_the_circle_bag():
     """Fitted on one bag, checked on another: the effects the asphalt bag's diagnosis finds significant
     and physical (skid and rolling resistance; radius asymmetry, resolved though not significant alone)
-    are fitted together on asphalt_turns only; the circle_r30 bag, not fitted, must then validate better
-    (an effect that only fitted noise would not carry over)."""
+    are fitted together on asphalt_turns only (the joint Gauss-Newton fit of `fit`); the circle_r30 bag, not
+    fitted, must then validate better (an effect that only fitted noise would not carry over)."""
     cfg = load_config()
     asphalt = BagCase("asphalt_turns", read_field_bag(ROOT / "bags" / "asphalt_turns"))
     circle = BagCase("circle_r30", read_field_bag(ROOT / "bags" / "circle_r30"))
-    effs, params, *_ = fit_effects([asphalt], cfg, ["rolling_resistance", "skid_resistance",
-                                                    "track_radius_asymmetry"], [], max_eval=10, passes=1)
+    effs, params, *_ = fit_model([asphalt], cfg, ["rolling_resistance", "skid_resistance",
+                                                  "track_radius_asymmetry"], [])  # what `fit` runs
     before = validate_data(circle.fd, cfg, [], name=circle.name).metrics
     after = validate_data(circle.fd, cfg, effs, name=circle.name).metrics
     print(params, {k: (round(before[k], 2), round(after[k], 2)) for k in ("E", "E_p", "E_psi_deg")})
