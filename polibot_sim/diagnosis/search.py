@@ -12,7 +12,7 @@ from ..effects import catalog
 from ..validation.replay_sim import SimTrace, model_readings, simulate_bag
 from ..validation.validate import validate_data
 from . import stepwise as S
-from .null import null_copy
+from .null import STEP_FACTORS, null_copy
 
 SENS_STEP = 0.02  # the sensitivity's finite-difference step, as a fraction of the parameter's range
 
@@ -148,8 +148,10 @@ class Search:
         """The baseline, the null copies and the sensitivity columns, their simulations in one pool map."""
         probes = [self._probe(n, j) for n, j in self.layout]
         nc = len(self.cases)
+        # the copies at the finest step cost the most: they go first, so the pool's two workers end together
+        order = sorted(range(copies), key=lambda b: STEP_FACTORS[b % len(STEP_FACTORS)])
         null_jobs = [("null", (c.fd, self.cfg, self.base, c.terrain, c.name, b, seed))
-                     for b in range(copies) for c in self.cases]
+                     for b in order for c in self.cases]
         base_jobs = [("sim", (c.fd, self.cfg, self.base, c.terrain, c.name)) for c in self.cases]
         sim_jobs = [self._sim_jobs([e]) for e, _ in probes]
         flat = self._map(null_jobs + base_jobs + [j for js in sim_jobs for j in js])
@@ -157,8 +159,9 @@ class Search:
         self.base_vals = [self._validate(i, self.base, tr) for i, tr in enumerate(self.traces)]
         self.base_blocks = [S.blocks_of(v, self.sig) for v in self.base_vals]
         self.null_blocks = []
+        at = {b: i for i, b in enumerate(order)}
         for b in range(copies):
-            bags = flat[b * nc:(b + 1) * nc]
+            bags = flat[at[b] * nc:(at[b] + 1) * nc]
             self.null_blocks.append([S.blocks_of(validate_data(fd, self.cfg, self.base, name=c.name, terrain=c.terrain,
                                                                sim=tr), self.sig)
                                      for fd, c, tr in zip(bags, self.cases, self.traces)])
