@@ -392,11 +392,12 @@ def _moot(lead, rival, alpha):
     over the lead (:func:`_best`), nor named alike to it (:func:`_alike`)."""
     B = len(lead["null"])
     m_b, m_r = (float(np.mean(lead["null"])), float(np.mean(rival["null"]))) if B else (0.0, 0.0)
+    never = _never_significant(rival, alpha)
 
     def moot(lead_cost, lowest):
         if not (B and m_b > 0 and m_r > 0 and rival["c0"] > 0 and lead["c0"] > 0):
             return False
-        if _never_significant(rival, alpha)(lowest):
+        if never(lowest):
             return True
         if p_value(lead["c0"] - lead_cost, lead["null"], lead["k"])[1] >= alpha:
             return False  # the lead is not significant: the rival may be the one that is

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 import threading
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 
@@ -31,14 +31,11 @@ def with_measurement(trace: SimTrace, effs) -> SimTrace:
     return t
 
 
-class _Done:
-    """A finished evaluation where there is no pool (the Future interface :meth:`Search._collect` reads)."""
-
-    def __init__(self, value):
-        self.value = value
-
-    def result(self):
-        return self.value
+def _done(value) -> Future:
+    """A finished future (an evaluation where there is no pool)."""
+    f = Future()
+    f.set_result(value)
+    return f
 
 
 class Race:
@@ -201,14 +198,17 @@ class Search:
             self._seen[self._key(names, th)] = (vals, blk)
             return S.vec(blk, blocks)
 
+        def _should_stop(n, lowest):
+            return bool(stop is not None and stop(lowest)) or bool(race is not None and not leads
+                                                                  and race.follow(n, lowest))
+
         cost = None
         try:
             th, r, cost, n_eval, J = S.gauss_newton(
                 evaluate, theta0, self.X(names, blocks), lo, hi,
                 r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None, max_eval=max_eval,
                 min_eval=len(cls[-1].params) if cls else 1,
-                before_eval=lambda n, c, g: bool(stop is not None and stop(c - 2.0 * g)) or bool(
-                    race is not None and not leads and race.follow(n, c - 2.0 * g)))
+                before_eval=lambda n, c, g: _should_stop(n, c - 2.0 * g))
         finally:
             if race is not None and leads:
                 race.finish(cost)
@@ -261,7 +261,7 @@ class Search:
             effs = self.effects_at(names, th)
             jobs = self._sim_jobs(effs)
             self.n_sim += len(jobs)
-            futs = [self.ex.submit(_job, j) for j in jobs] if self.ex is not None else [_Done(_job(j)) for j in jobs]
+            futs = [self.ex.submit(_job, j) if self.ex is not None else _done(_job(j)) for j in jobs]
             self._inflight[key] = (effs, futs)
         return self._inflight[key]
 
