@@ -184,6 +184,26 @@ def test_the_recommended_run_separates_the_look_alikes(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("hidden,k,value,other", [("skid_resistance", "mu_t", 0.1, "track_slip"),
+                                                  ("track_slip", "k", 0.2, "skid_resistance")])
+def test_skid_and_slip_are_told_apart_on_a_turning_run(tmp_path, hidden, k, value, other):
+    """The issue's look-alike pair on turning runs.  With the shear track the two are one law's lateral mu and
+    shear modulus K, and a steady arc tells them apart: whichever is hidden is kept, the other is neither kept
+    nor named alike (so there is no run to recommend), and the kept one's 95 % interval holds the truth.  On
+    this arc the slip's interval missed the truth (k 0.070 [-0.007, 0.146] for 0.2) until the final fit was
+    checked against fresh finite-difference columns (Search.converged_fit): Broyden's secant had stopped the
+    refit short."""
+    p = generate(STEADY_ARC, tmp_path, effects=[make_effect(hidden, **{k: value})], seed=51)
+    res = diagnose([BagCase("steady_arc", read_field_bag(p))], load_config(), effects=[hidden, other], workers=2)
+    _show(res)
+    got = {e["effect"]: e for e in res["ranking"]}
+    assert res["selected"] == [hidden] and not got[other]["significant"]
+    assert got[hidden]["confounded_with"] == [] and res["next_run"] is None
+    lo, hi = got[hidden]["ci"][k]
+    assert lo <= value <= hi, (got[hidden]["params"], got[hidden]["ci"])
+
+
+@pytest.mark.slow
 def test_diagnose_cli_max_effects_and_json(tmp_path):
     """--max-effects bounds the search; the JSON holds the steps, the null and next_run."""
     out = tmp_path / "d.json"

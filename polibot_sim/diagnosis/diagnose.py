@@ -538,7 +538,11 @@ def _kept_entries(search, st, base_cost_all, blocks_all) -> tuple[list, dict]:
     if not kept:
         return [], {}
     blocks = _union_blocks(kept, cat)
-    J, (vals, _blk) = search.jacobian_at(kept, st["theta"], blocks)
+    theta = st["theta"]
+    st["theta"], J, (vals, st["blocks"]) = search.converged_fit(kept, theta, blocks)
+    st["vals"] = vals
+    if not np.array_equal(theta, st["theta"]):  # the others' predictions on what the converged fit leaves
+        st["last_candidates"] = _candidates(search, kept, st["blocks"], kept=kept)
     lo, hi, se = intervals(J, st["theta"], search.null_vecs(blocks))
     entries, k = [], 0
     for h in st["history"]:
@@ -784,7 +788,10 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
         blocks = _union_blocks(names, cat)
         th0 = np.array([p.off for n in names for p in cat[n].params], float)
         th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, search.base_blocks, blocks)
-        J, (vals, _) = search.jacobian_at(names, th, blocks)
+        n_sim = search.n_sim
+        th, J, (vals, blk) = search.converged_fit(names, th, blocks)
+        cost = 0.5 * float(np.sum(vec(blk, blocks) ** 2))
+        n_eval += (search.n_sim - n_sim) // max(1, len(cases))
         lo, hi, se = intervals(J, th, search.null_vecs(blocks))
     finally:
         search.close()
@@ -795,4 +802,4 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
             params[key], ci[key] = float(th[k]), [float(lo[k]), float(hi[k])]
             sig[key] = float(abs(th[k] - p.off) / se[k]) if se[k] > 0 else float("inf")
             k += 1
-    return search.effects_at(names, th), params, ci, sig, vals, cost, n_eval + len(th) + 1
+    return search.effects_at(names, th), params, ci, sig, vals, cost, n_eval

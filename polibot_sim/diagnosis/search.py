@@ -7,6 +7,7 @@ import threading
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
+from scipy import optimize
 
 from ..effects import catalog
 from ..validation.replay_sim import SimTrace, model_readings, simulate_bag
@@ -15,6 +16,7 @@ from . import stepwise as S
 from .null import STEP_FACTORS, null_copy
 
 SENS_STEP = 0.02  # the sensitivity's finite-difference step, as a fraction of the parameter's range
+CONVERGED_RTOL = 2e-3  # a final fit is converged when fresh columns predict less gain than this share of its cost
 
 
 def _job(job):
@@ -186,17 +188,15 @@ class Search:
         a margin for the nonlinearity) no longer matters.  With a :class:`Race`, the refit *leads* it (the best
         candidate's) or follows it (the runner-up's)."""
         cls = [self.cat[n] for n in names]
-        lo = np.array([p.lo for c in cls for p in c.params])
-        hi = np.array([p.hi for c in cls for p in c.params])
+        lo, hi = self._bounds(names)
         n_calls = [0]
 
-        def evaluate(th):
+        def started():
             n_calls[0] += 1
             if race is not None and leads:
                 race.started(n_calls[0])
-            vals, blk = self.evaluate_many([self.effects_at(names, th)])[0]
-            self._seen[self._key(names, th)] = (vals, blk)
-            return S.vec(blk, blocks)
+
+        evaluate = self._evaluator(names, blocks, started)
 
         def _should_stop(n, lowest):
             return bool(stop is not None and stop(lowest)) or bool(race is not None and not leads
@@ -214,6 +214,42 @@ class Search:
                 race.finish(cost)
         vals, blk = self._seen.get(self._key(names, th), (None, cur_blocks))
         return th, vals, blk, cost, n_eval, J
+
+    def _bounds(self, names) -> tuple[np.ndarray, np.ndarray]:
+        ps = [p for n in names for p in self.cat[n].params]
+        return np.array([p.lo for p in ps]), np.array([p.hi for p in ps])
+
+    def _evaluator(self, names, blocks, started=None):
+        """theta -> the residual vector on *blocks* of the model *names* at theta (each evaluation kept)."""
+        def evaluate(th):
+            if started is not None:
+                started()
+            vals, blk = self.evaluate_many([self.effects_at(names, th)])[0]
+            self._seen[self._key(names, th)] = (vals, blk)
+            return S.vec(blk, blocks)
+        return evaluate
+
+    def converged_fit(self, names, theta, blocks, rounds: int = 2):
+        """The fit at *theta* checked against fresh finite-difference columns, and Gauss-Newton resumed from
+        there while they predict that the next step gains more than ``CONVERGED_RTOL`` of the cost (at most
+        *rounds* times).  A refit's Broyden secant can stop short where the residual's path through the
+        parameter space bends: a track slip of 0.2 hidden in a steady arc was fitted at k 0.07, its torque
+        residual 85x the truth's, with an interval that missed the truth.  Returns (theta, J, (validations,
+        blocks)) at the final theta, J being the fresh columns there (for the intervals)."""
+        lo, hi = self._bounds(names)
+        th = np.asarray(theta, float)
+        for k in range(rounds + 1):
+            J, at = self.jacobian_at(names, th, blocks)
+            r = S.vec(at[1], blocks)
+            c = 0.5 * float(r @ r)
+            step = optimize.lsq_linear(J, -r, bounds=(lo - th, hi - th)).x
+            if k == rounds or not S.predicted_gain(J, r, step) > CONVERGED_RTOL * c:
+                return th, J, at
+            th_new = S.gauss_newton(self._evaluator(names, blocks), th, J, lo, hi, r0=r)[0]
+            if np.array_equal(th_new, th):
+                return th, J, at
+            th = th_new
+        return th, J, at
 
     @staticmethod
     def _key(names, theta) -> tuple:

@@ -127,7 +127,7 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
     c = 0.5 * float(r @ r)
     for _ in range(iters):
         step = optimize.lsq_linear(J, -r, bounds=(lo - th, hi - th)).x  # the linear model's best step in the box
-        pred = _predicted_gain(J, r, step)
+        pred = predicted_gain(J, r, step)
         if n_eval >= max(1, min_eval) and pred < PREDICTED_RTOL * rtol * c:
             break
         for _half in range(3):
@@ -157,7 +157,7 @@ PREDICTED_RTOL = 0.25  # a prediction is trusted to stop only well below rtol (a
 # last steps gain little cost and still move it: the suspension's damping factor 1.30 -> 1.04 for 0.2 %)
 
 
-def _predicted_gain(J: np.ndarray, r: np.ndarray, d: np.ndarray) -> float:
+def predicted_gain(J: np.ndarray, r: np.ndarray, d: np.ndarray) -> float:
     """The cost the linear model r + J d says the step d removes."""
     r_new = r + J @ d
     return 0.5 * float(r @ r - r_new @ r_new)
