@@ -16,6 +16,7 @@ from . import stepwise as S
 from .null import STEP_FACTORS, null_copy
 
 SENS_STEP = 0.02  # the sensitivity's finite-difference step, as a fraction of the parameter's range
+SCAN = (0.125, 0.375, 0.625, 0.875)  # fractions of each parameter's range a final fit is also tried from
 CONVERGED_RTOL = 2e-3  # a final fit is converged when fresh columns predict less gain than this share of its cost
 
 
@@ -237,7 +238,7 @@ class Search:
         residual 85x the truth's, with an interval that missed the truth.  Returns (theta, J, (validations,
         blocks)) at the final theta, J being the fresh columns there (for the intervals)."""
         lo, hi = self._bounds(names)
-        th = np.asarray(theta, float)
+        th = self._best_start(names, np.asarray(theta, float), blocks)
         for k in range(rounds + 1):
             J, at = self.jacobian_at(names, th, blocks)
             r = S.vec(at[1], blocks)
@@ -250,6 +251,26 @@ class Search:
                 return th, J, at
             th = th_new
         return th, J, at
+
+    def _best_start(self, names, theta, blocks) -> np.ndarray:
+        """*theta*, or the point of a scan that costs less: each parameter in turn set to the fractions SCAN of
+        its range, the others held (one pool map).  A refit from "off" can stop in a local minimum: on a steady
+        arc the position residual is not monotonic in the track slip's k (clean bag, true k 0.255: the segment
+        position cost 216 at k 0.02, 84 at 0.048, 207 at 0.08, 0 at the truth), and with noise the joint cost
+        has a local minimum there, where a fit stopped at k 0.048 [-0.009, 0.106]."""
+        lo, hi = self._bounds(names)
+        pts = []
+        for j in range(len(theta)):
+            for f in SCAN:
+                th = theta.copy()
+                th[j] = lo[j] + f * (hi[j] - lo[j])
+                pts.append(th)
+        if self._key(names, theta) not in self._seen:
+            pts.insert(0, theta)
+        for th, out in zip(pts, self.evaluate_many([self.effects_at(names, th) for th in pts])):
+            self._seen[self._key(names, th)] = out
+        costs = [0.5 * float(np.sum(S.vec(self._seen[self._key(names, th)][1], blocks) ** 2)) for th in [theta, *pts]]
+        return [theta, *pts][int(np.argmin(costs))]  # the first of equals: theta
 
     @staticmethod
     def _key(names, theta) -> tuple:
