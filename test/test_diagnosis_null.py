@@ -191,8 +191,8 @@ def test_skid_and_slip_are_told_apart_on_a_turning_run(tmp_path, hidden, k, valu
     shear modulus K, and a steady arc tells them apart: whichever is hidden is kept, the other is neither kept
     nor named alike (so there is no run to recommend), and the kept one's 95 % interval holds the truth.  On
     this arc the slip's interval missed the truth (k 0.070 [-0.007, 0.146] for 0.2) until the final fit was
-    checked against fresh finite-difference columns (Search.converged_fit): Broyden's secant had stopped the
-    refit short."""
+    checked against fresh finite-difference columns and a scan of k's range (Search.converged_fit): Broyden's
+    secant had stopped the refit short (now k 0.337 [0.092, 0.582]; the arc determines k poorly)."""
     p = generate(STEADY_ARC, tmp_path, effects=[make_effect(hidden, **{k: value})], seed=51)
     res = diagnose([BagCase("steady_arc", read_field_bag(p))], load_config(), effects=[hidden, other], workers=2)
     _show(res)

@@ -257,7 +257,13 @@ class Search:
         its range, the others held (one pool map).  A refit from "off" can stop in a local minimum: on a steady
         arc the position residual is not monotonic in the track slip's k (clean bag, true k 0.255: the segment
         position cost 216 at k 0.02, 84 at 0.048, 207 at 0.08, 0 at the truth), and with noise the joint cost
-        has a local minimum there, where a fit stopped at k 0.048 [-0.009, 0.106]."""
+        has a local minimum there, where a fit stopped at k 0.048 [-0.009, 0.106] (its cost above every null
+        copy's).  A fit that leaves no more than the median null copy (the nominal model against bags of
+        itself) is where a right model's fit ends up, and is not scanned."""
+        at = self._seen.get(self._key(names, theta))
+        nulls = [0.5 * float(e @ e) for e in self.null_vecs(blocks)]
+        if at is not None and nulls and 0.5 * float(np.sum(S.vec(at[1], blocks) ** 2)) <= np.median(nulls):
+            return theta
         lo, hi = self._bounds(names)
         pts = []
         for j in range(len(theta)):
@@ -265,7 +271,7 @@ class Search:
                 th = theta.copy()
                 th[j] = lo[j] + f * (hi[j] - lo[j])
                 pts.append(th)
-        if self._key(names, theta) not in self._seen:
+        if at is None:
             pts.insert(0, theta)
         for th, out in zip(pts, self.evaluate_many([self.effects_at(names, th) for th in pts])):
             self._seen[self._key(names, th)] = out
