@@ -488,6 +488,19 @@ def stepwise(search, max_effects: int) -> dict:
     st = {"kept": [], "theta": np.zeros(0), "vals": search.base_vals, "blocks": search.base_blocks, "steps": [],
           "history": [], "confounded": [], "dropped": []}
     excluded: set[str] = set()
+    _forward(search, st, excluded, max_effects)
+    if _converge(search, st) and len(st["kept"]) < max_effects:
+        # the converged fit leaves another residual: a candidate may now be significant
+        cands = _candidates(search, st["kept"] + sorted(excluded), st["blocks"], kept=st["kept"])
+        if any(c["p"] < bonferroni(len(cands)) for c in cands):
+            _forward(search, st, excluded, max_effects)
+            _converge(search, st)
+    st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
+    return st
+
+
+def _forward(search, st, excluded: set, max_effects: int) -> None:
+    """Forward steps from the model in *st* until no candidate's refit beats the null (or *max_effects*)."""
     while len(st["kept"]) < max_effects and len(st["steps"]) < 2 * max_effects + 2:
         cands = _candidates(search, st["kept"] + sorted(excluded), st["blocks"], kept=st["kept"])
         if not cands:
@@ -528,8 +541,16 @@ def stepwise(search, max_effects: int) -> dict:
                     f"from off (Wald F = {weak[2]:.3g} against the null copies, p = {weak[1]:.2g})")})
             else:
                 _drop(search, st, weak, blocks)
-    st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
-    return st
+
+
+def _converge(search, st) -> bool:
+    """The kept effects' fit made a converged one (:meth:`Search.converged_fit`); whether it moved."""
+    if not st["kept"]:
+        return False
+    theta = st["theta"]
+    st["theta"], _J, (st["vals"], st["blocks"]) = search.converged_fit(
+        st["kept"], theta, _union_blocks(st["kept"], search.cat))
+    return not np.array_equal(theta, st["theta"])
 
 
 def _kept_entries(search, st, base_cost_all, blocks_all) -> tuple[list, dict]:
@@ -777,9 +798,11 @@ def _strip(m):
 
 def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2, null_copies: int = NULL_COPIES,
               seed: int = 0):
-    """Joint fit of the named effects (Gauss-Newton from "off" on the blocks they drive) with intervals
-    from the nominal model's own copies, as the stepwise diagnosis gives them.  Returns
-    (effects, params, ci, sigmas, validations, cost, n_eval)."""
+    """Joint fit of the named effects (Gauss-Newton from "off" on the blocks they drive, then converged as the
+    diagnosis' final fit: :meth:`Search.converged_fit`) with intervals from the nominal model's own copies, as
+    the stepwise diagnosis gives them.  Returns (effects, params, ci, sigmas, validations, cost, n_eval): cost
+    is 0.5 |r|^2 on those blocks, n_eval the evaluations of the effects (each a simulation of every bag for a
+    physical effect)."""
     from .search import Search
     base_effects = model_effects(cfg) if base_effects is None else base_effects
     search = Search(cases, cfg, base_effects, names, SIG, workers=workers, copies=null_copies, seed=seed)
@@ -788,10 +811,10 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
         blocks = _union_blocks(names, cat)
         th0 = np.array([p.off for n in names for p in cat[n].params], float)
         th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, search.base_blocks, blocks)
-        n_sim = search.n_sim
+        n_seen = len(search._seen)
         th, J, (vals, blk) = search.converged_fit(names, th, blocks)
         cost = 0.5 * float(np.sum(vec(blk, blocks) ** 2))
-        n_eval += (search.n_sim - n_sim) // max(1, len(cases))
+        n_eval += len(search._seen) - n_seen  # the converged fit's evaluations (its columns included)
         lo, hi, se = intervals(J, th, search.null_vecs(blocks))
     finally:
         search.close()

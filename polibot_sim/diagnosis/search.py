@@ -231,12 +231,14 @@ class Search:
         return evaluate
 
     def converged_fit(self, names, theta, blocks, rounds: int = 2):
-        """The fit at *theta* checked against fresh finite-difference columns, and Gauss-Newton resumed from
-        there while they predict that the next step gains more than ``CONVERGED_RTOL`` of the cost (at most
-        *rounds* times).  A refit's Broyden secant can stop short where the residual's path through the
-        parameter space bends: a track slip of 0.2 hidden in a steady arc was fitted at k 0.07, its torque
-        residual 85x the truth's, with an interval that missed the truth.  Returns (theta, J, (validations,
-        blocks)) at the final theta, J being the fresh columns there (for the intervals)."""
+        """The fit at *theta*, or at the point of :meth:`_best_start`'s scan that costs less, checked against
+        fresh finite-difference columns, and Gauss-Newton resumed from there while they predict that the next
+        step gains more than ``CONVERGED_RTOL`` of the cost (at most *rounds* times).  A refit's Broyden
+        secant can stop short where the residual's path through the parameter space bends: a track slip of 0.2
+        hidden in a steady arc was fitted at k 0.07, its torque residual 85x the truth's, with an interval that
+        missed the truth.  Returns (theta, J, (validations, blocks)) at the final theta, J being the fresh
+        columns there (for the intervals)."""
+        self.stop_speculation()  # its columns are of the model as it was; theirs in flight are still reused
         lo, hi = self._bounds(names)
         th = self._best_start(names, np.asarray(theta, float), blocks)
         for k in range(rounds + 1):
@@ -273,7 +275,8 @@ class Search:
                 pts.append(th)
         if at is None:
             pts.insert(0, theta)
-        for th, out in zip(pts, self.evaluate_many([self.effects_at(names, th) for th in pts])):
+        new = [th for th in pts if self._key(names, th) not in self._seen]
+        for th, out in zip(new, self.evaluate_many([self.effects_at(names, th) for th in new])):
             self._seen[self._key(names, th)] = out
         costs = [0.5 * float(np.sum(S.vec(self._seen[self._key(names, th)][1], blocks) ** 2)) for th in [theta, *pts]]
         return [theta, *pts][int(np.argmin(costs))]  # the first of equals: theta
