@@ -134,6 +134,8 @@ class Client:
         self.held = None
         time.sleep(0.05)
         wall = self.last_sent_wall
+        if wall is None:  # nothing was ever sent (a test run on its own)
+            return self.clock
         end = time.monotonic() + 30.0
         while not self.clock_walls or self.clock_walls[-1][0] <= wall:  # a /clock published after it
             assert time.monotonic() < end, "no /clock published after the last command"
@@ -169,6 +171,15 @@ class Client:
     def wait(self, dt: float):
         self.wait_until(self.now() + dt)
 
+    def wait_for(self, topic: str, after: float = -1e18, wall_timeout: float = 30.0):
+        """Until a message on *topic* stamped after *after* has arrived.  Each topic's endpoints are discovered
+        on their own (1-3 s of wall time: at real_time_factor 0, tens of seconds of simulation after /clock
+        matched), and this process's callbacks can lag the clock it has handled."""
+        end = time.monotonic() + wall_timeout
+        while not self.window(topic, after, 1e18):
+            assert time.monotonic() < end, f"no {topic} after t = {after:.3g} s within {wall_timeout} s of wall time"
+            time.sleep(0.01)
+
     def window(self, topic, t0, t1):
         with self.lock:
             return [(t, m) for t, m in self.msgs[topic] if t0 <= t <= t1]
@@ -194,7 +205,9 @@ def simulator(log: Path, domain_id: int, **params):
     client = Client(domain_id, stamped=params.get("cmd_vel_stamped", False))
     client.proc, client.log = proc, log
     try:
-        client.wait_until(1.0, wall_timeout=30.0)  # discovery, then 1 s to settle on the suspension
+        # discovery, then 1 s to settle on the suspension; the node's start (rclpy, mujoco, the model) takes over
+        # 30 s of wall time with every core busy (bench/flaky.py), hence 120 s, as for the replay node
+        client.wait_until(1.0, wall_timeout=120.0)
         yield client
     finally:
         client.close()
@@ -469,9 +482,11 @@ def test_twist_stamped_at_full_speed(tmp_path, sim):
         msg = Twist()
         msg.linear.x = 0.5
         fast.hold(msg)
+        fast.wait_for("/ground_truth/odom")  # matched (the window below was once empty in CI)
         fast.wait(1.0)
         t0 = fast.now()
         fast.wait(1.0)
+        fast.wait_for("/ground_truth/odom", after=t0 + 1.0)  # the whole window handled
         gt = fast.window("/ground_truth/odom", t0, t0 + 1.0)
         assert np.mean([m.twist.twist.linear.x for _, m in gt]) == pytest.approx(0.5, rel=0.10)
         assert not fast.window("/imu/data", 0.0, 1e9)  # rate 0: off
