@@ -22,11 +22,7 @@ V = 0.5  # m/s
 def _odom_until(node, t_end: float, wall_timeout: float = 30.0) -> list:
     """The ground-truth speeds up to simulation time *t_end*, once the client has them all (at
     real_time_factor 0 its callbacks can lag the clock)."""
-    end = time.monotonic() + wall_timeout
-    while not node.window("/ground_truth/odom", t_end, 1e9):
-        if time.monotonic() > end:
-            raise TimeoutError(f"no /ground_truth/odom past t = {t_end:.2f} s")
-        time.sleep(0.02)
+    node.wait_for("/ground_truth/odom", after=t_end, wall_timeout=wall_timeout)
     return node.window("/ground_truth/odom", 0.0, t_end)
 
 

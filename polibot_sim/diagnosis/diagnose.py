@@ -489,7 +489,7 @@ def stepwise(search, max_effects: int) -> dict:
           "history": [], "confounded": [], "dropped": []}
     excluded: set[str] = set()
     _forward(search, st, excluded, max_effects)
-    if _converge(search, st) and len(st["kept"]) < max_effects:
+    if _converge(search, st)[0] and len(st["kept"]) < max_effects:
         # the converged fit leaves another residual: a candidate may now be significant
         cands = _candidates(search, st["kept"] + sorted(excluded), st["blocks"], kept=st["kept"])
         if any(c["p"] < bonferroni(len(cands)) for c in cands):
@@ -543,14 +543,15 @@ def _forward(search, st, excluded: set, max_effects: int) -> None:
                 _drop(search, st, weak, blocks)
 
 
-def _converge(search, st) -> bool:
-    """The kept effects' fit made a converged one (:meth:`Search.converged_fit`); whether it moved."""
+def _converge(search, st) -> tuple[bool, np.ndarray | None]:
+    """The kept effects' fit made a converged one (:meth:`Search.converged_fit`): whether it moved, and the
+    fresh columns at it (None with nothing kept)."""
     if not st["kept"]:
-        return False
+        return False, None
     theta = st["theta"]
-    st["theta"], _J, (st["vals"], st["blocks"]) = search.converged_fit(
+    st["theta"], J, (st["vals"], st["blocks"]) = search.converged_fit(
         st["kept"], theta, _union_blocks(st["kept"], search.cat))
-    return not np.array_equal(theta, st["theta"])
+    return not np.array_equal(theta, st["theta"]), J
 
 
 def _kept_entries(search, st, base_cost_all, blocks_all) -> tuple[list, dict]:
@@ -559,10 +560,9 @@ def _kept_entries(search, st, base_cost_all, blocks_all) -> tuple[list, dict]:
     if not kept:
         return [], {}
     blocks = _union_blocks(kept, cat)
-    theta = st["theta"]
-    st["theta"], J, (vals, st["blocks"]) = search.converged_fit(kept, theta, blocks)
-    st["vals"] = vals
-    if not np.array_equal(theta, st["theta"]):  # the others' predictions on what the converged fit leaves
+    moved, J = _converge(search, st)  # a stand-in taken out since: the rest's refit
+    vals = st["vals"]
+    if moved:  # the others' predictions on what the converged fit leaves
         st["last_candidates"] = _candidates(search, kept, st["blocks"], kept=kept)
     lo, hi, se = intervals(J, st["theta"], search.null_vecs(blocks))
     entries, k = [], 0
@@ -811,10 +811,10 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
         blocks = _union_blocks(names, cat)
         th0 = np.array([p.off for n in names for p in cat[n].params], float)
         th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, search.base_blocks, blocks)
-        n_seen = len(search._seen)
-        th, J, (vals, blk) = search.converged_fit(names, th, blocks)
-        cost = 0.5 * float(np.sum(vec(blk, blocks) ** 2))
-        n_eval += len(search._seen) - n_seen  # the converged fit's evaluations (its columns included)
+        n_seen = search.n_evaluations
+        th, J, _at = search.converged_fit(names, th, blocks)
+        vals, cost = _at[0], search.cost_at(names, th, blocks)
+        n_eval += search.n_evaluations - n_seen  # the converged fit's evaluations (its columns included)
         lo, hi, se = intervals(J, th, search.null_vecs(blocks))
     finally:
         search.close()

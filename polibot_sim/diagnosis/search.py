@@ -252,7 +252,6 @@ class Search:
             if np.array_equal(th_new, th):
                 return th, J, at
             th = th_new
-        return th, J, at
 
     def _best_start(self, names, theta, blocks) -> np.ndarray:
         """*theta*, or the point of a scan that costs less: each parameter in turn set to the fractions SCAN of
@@ -262,9 +261,9 @@ class Search:
         has a local minimum there, where a fit stopped at k 0.048 [-0.009, 0.106] (its cost above every null
         copy's).  A fit that leaves no more than the median null copy (the nominal model against bags of
         itself) is where a right model's fit ends up, and is not scanned."""
-        at = self._seen.get(self._key(names, theta))
+        seen = self._key(names, theta) in self._seen
         nulls = [0.5 * float(e @ e) for e in self.null_vecs(blocks)]
-        if at is not None and nulls and 0.5 * float(np.sum(S.vec(at[1], blocks) ** 2)) <= np.median(nulls):
+        if seen and nulls and self.cost_at(names, theta, blocks) <= np.median(nulls):
             return theta
         lo, hi = self._bounds(names)
         pts = []
@@ -273,13 +272,20 @@ class Search:
                 th = theta.copy()
                 th[j] = lo[j] + f * (hi[j] - lo[j])
                 pts.append(th)
-        if at is None:
-            pts.insert(0, theta)
-        new = [th for th in pts if self._key(names, th) not in self._seen]
+        new = [th for th in ([] if seen else [theta]) + pts if self._key(names, th) not in self._seen]
         for th, out in zip(new, self.evaluate_many([self.effects_at(names, th) for th in new])):
             self._seen[self._key(names, th)] = out
-        costs = [0.5 * float(np.sum(S.vec(self._seen[self._key(names, th)][1], blocks) ** 2)) for th in [theta, *pts]]
+        costs = [self.cost_at(names, th, blocks) for th in [theta, *pts]]
         return [theta, *pts][int(np.argmin(costs))]  # the first of equals: theta
+
+    def cost_at(self, names, theta, blocks) -> float:
+        """0.5 |r|^2 on *blocks* of the evaluation of *names* at *theta* (one already made)."""
+        return 0.5 * float(np.sum(S.vec(self._seen[self._key(names, theta)][1], blocks) ** 2))
+
+    @property
+    def n_evaluations(self) -> int:
+        """Evaluations kept so far (each effect set at each theta once)."""
+        return len(self._seen)
 
     @staticmethod
     def _key(names, theta) -> tuple:
