@@ -140,3 +140,13 @@ scenarios:
   # text gives no number (its figures are not in the text).
   timestep: {value: 0.000625, unit: s, source: "derived from a convergence study of the scenario RMS values at 2.5 / 1.25 / 0.625 / 0.3125 ms: at 2.5 ms (2 steps per the 5 ms contact time constant, MuJoCo's stability limit) the locked step's last landing rebounds 8 mm numerically (RMS VA 4.6 against 3.4 at the finer steps) and the ditch's unlocked LA is 0.63 against 0.44; at 0.625 ms (8 steps per time constant) every Table V-VIII RMS is within 5 % of its value at 0.3125 ms (issue 10 closing figures)"}
   ditch_length: {value: 0.90, unit: m, source: "derived from paper 4.2 (Fig. 19's numbers are not in the text): the ditch is 'shorter than the longitudinal wheelbase' (front to rear road wheel, 1.10 m here) and the robot 'must start climbing out of the ditch', so its front must drop in: longer than the front road wheel's front rim ahead of the CoG (0.58 + 0.06 + 0.056 = 0.70 m; at the former 0.60 m the nose landed on the far edge); the middle of that interval, (0.70 + 1.10) / 2"}
+  unknowns:
+    # What Tables V-VIII depend on and the paper's text does not give: the range each input could take.
+    # `polibot-sim scenario --sensitivity` moves each over its range, one at a time, and prints how far each table
+    # entry moves beside the paper's (polibot_sim.scenarios.sensitivity).  The RMS window (event or whole run) is the
+    # other unknown; it is not a number.
+    accel_bandwidth_ratio: {value: [0.25, 1.0], unit: "-", source: "assumed: from two octaves below the normal contact's mode to the mode itself (the nominal, 0.5, is one octave below); the paper states no output step or filter for its accelerations"}
+    contact_timeconst: {value: [0.0025, 0.01], unit: s, source: "assumed: half to twice the nominal 5 ms (4 to 16 scenario steps a time constant; the paper's Eq. (9) is stiffer still, but below 2.5 ms the scenario step would have to shrink); the bandwidth is held at its nominal Hz"}
+    joint_damping: {value: [0.05, 5.0], unit: N m s/rad, source: "assumed: a decade either side of the nominal pivot damping 0.5 (the paper names no pivot friction; its arms see only the shocks and the belt)"}
+    pad_tension_lever: {value: [0.5, 1.0], unit: "-", source: "derived from its own source: a pad turned by theta restores T L theta / 2 .. T L theta"}
+    ditch_length: {value: [0.70, 1.10], unit: m, source: "derived from paper 4.2: the interval the ditch_length source gives (the nose must drop in; shorter than the wheelbase)"}

@@ -2,6 +2,7 @@
 
     polibot-sim scenario NAME [--suspension locked|unlocked|both] [--speed V] [--out DIR] [--json FILE]
     polibot-sim scenario --all [--out DIR] [--json FILE]
+    polibot-sim scenario [NAME] --sensitivity [--unknowns U,U] [--workers N] [--out DIR] [--json FILE]
     polibot-sim static [--json FILE]
     polibot-sim model [--terrain T] [--suspension S] [--xml FILE] [--urdf FILE]
     polibot-sim terrain NAME [--iso-class F] [--seed N] [--length L]
@@ -147,11 +148,54 @@ def _skid_section(cfg, out, no_plots: bool) -> list[str]:
     return parts
 
 
+def cmd_sensitivity(args, cfg) -> int:
+    """``scenario --sensitivity``: the paper-table entries under each unknown the paper's text leaves out."""
+    from .scenarios.report import write_json, write_text_atomic
+    from .scenarios.runner import CHALLENGING
+    from .scenarios.sensitivity import plot_sensitivity, run_sensitivity, sensitivity_table
+
+    if args.all or args.speed is not None or args.cutoff is not None or args.suspension != "both":
+        raise UserError("--sensitivity runs both suspension states at the scenario's speed and bandwidth; "
+                        "give at most a NAME, --unknowns, --workers, --out and --json")
+    names = [args.name] if args.name else list(CHALLENGING)
+    unknowns = [u.strip() for u in args.unknowns.split(",") if u.strip()] if args.unknowns else None
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(desc="sensitivity runs", leave=False, file=sys.stderr)
+
+    def cb(done, total):
+        if bar is not None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+    try:
+        s = run_sensitivity(cfg, names, unknowns, workers=args.workers, progress=cb)
+    finally:
+        if bar is not None:
+            bar.close()
+    table = sensitivity_table(s)
+    print(table)
+    if args.out:
+        out = Path(args.out)
+        png = plot_sensitivity(s, out / "sensitivity.png")
+        write_text_atomic(out / "sensitivity.md", "# Tables V-VIII under the unknowns the paper's text leaves out\n\n"
+                          + table + f"\n\n![sensitivity]({png.name})\n")
+        print(f"\nwrote {out / 'sensitivity.md'}", file=sys.stderr)
+    if args.json:
+        write_json(s.as_json(), Path(args.json))
+    return 0
+
+
 def cmd_scenario(args) -> int:
     from .scenarios.report import plot_scenario, scenario_table, write_json, write_text_atomic
     from .scenarios.runner import CHALLENGING, SCENARIOS, get_scenario, run_scenario
 
     cfg = _load_cfg(args.config)
+    if args.sensitivity:
+        return cmd_sensitivity(args, cfg)
+    if args.unknowns is not None:
+        raise UserError("--unknowns applies to --sensitivity")
     if args.all:
         names = list(SCENARIOS)
         states = ("locked", "unlocked")
@@ -408,12 +452,8 @@ def cmd_effects(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .cli_bags import add_bag_options
-    p = _Parser(prog="polibot-sim", description="POLIBOT digital twin")
-    p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
-    p.add_argument("--version", action="version", version="polibot-sim 0.1.0")
-    sub = p.add_subparsers(dest="cmd", required=True)
+def _add_scenario_parser(sub) -> None:
+    """The ``scenario`` subcommand's arguments."""
     s = sub.add_parser("scenario", help="run a paper scenario and print its table beside the paper's")
     s.add_argument("name", nargs="?", help="bump, bump_0.25, ditch, step, iso, strips_0.1, strips_0.2, flat")
     s.add_argument("--all", action="store_true", help="every scenario, both suspension states, one summary")
@@ -425,7 +465,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", default=None, help="write the numbers as JSON")
     s.add_argument("--no-plots", action="store_true")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.add_argument("--sensitivity", action="store_true",
+                   help="the paper-table RMS values with each unknown the paper's text leaves out moved over its "
+                        "range (config scenarios.unknowns); NAME limits it to one scenario")
+    s.add_argument("--unknowns", default=None, help="comma-separated unknowns for --sensitivity (default: all)")
+    s.add_argument("--workers", type=_workers, default=2, help="processes for --sensitivity (default 2)")
     s.set_defaults(func=cmd_scenario)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .cli_bags import add_bag_options
+    p = _Parser(prog="polibot-sim", description="POLIBOT digital twin")
+    p.add_argument("--config", default=None, help="robot config YAML (default: the bundled config/polibot.yaml)")
+    p.add_argument("--version", action="version", version="polibot-sim 0.1.0")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    _add_scenario_parser(sub)
     s = sub.add_parser("static", help="virtual static tests of paper 3.1 (Tables II-III)")
     s.add_argument("--alpha", type=_finite, default=15.0, help="tilt angle of the z_G test, deg")
     s.add_argument("--json", default=None)

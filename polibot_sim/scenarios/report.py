@@ -89,7 +89,7 @@ def plot_scenario(results: dict[str, ScenarioResult], path: Path) -> Path:
     axes[0].set_title(f"{sc.name}: {sc.speed:g} m/s (grey: event window)")
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    return _save_png(fig, path)
+    return save_png(fig, path)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -161,10 +161,10 @@ def plot_skid(rows: list[dict], path: Path) -> Path:
         ax.legend(fontsize=8)
     fig.suptitle("Steady skid steering on flat ground: twin vs firm-ground theory (Wong-Chiang, same K and mu)")
     fig.tight_layout()
-    return _save_png(fig, path)
+    return save_png(fig, path)
 
 
-def _save_png(fig, path) -> Path:
+def save_png(fig, path) -> Path:
     """Write *fig* to *path* through a temporary file (no half-written PNG), and close it."""
     import matplotlib.pyplot as plt
     path = Path(path)

@@ -23,6 +23,7 @@ from .paper import PAPER, QUANTITY_NAMES
 
 REAR_REACH = 0.60  # base_link to the rear of the belt (m), for the event window
 SETTLE = 0.3  # s at zero speed before driving
+WINDOWS = ("event", "run")  # the spans the metrics can be taken over (run_scenario)
 
 
 def accel_cutoff(cfg: RobotConfig) -> float:
@@ -92,6 +93,7 @@ class ScenarioResult:
     terrain_facts: dict
     cutoff_hz: float = 0.0
     wall_time: float = 0.0
+    rms_window: str = "event"
 
     def as_json(self) -> dict:
         paper = PAPER.get(self.scenario.paper_key, {})
@@ -99,6 +101,7 @@ class ScenarioResult:
         out = {"scenario": self.scenario.name, "suspension": self.suspension, "speed_m_s": self.scenario.speed,
                "achieved_speed_m_s": self.achieved_speed, "window_s": list(self.window),
                "max_penetration_m": self.max_penetration, "stable": self.finite, "accel_cutoff_hz": self.cutoff_hz,
+               "rms_window": self.rms_window,
                "p2p": {QUANTITY_NAMES[q]: v for q, v in self.p2p.items()},
                "rms": {QUANTITY_NAMES[q]: v for q, v in self.rms.items()},
                "terrain": self.terrain_facts}
@@ -136,6 +139,22 @@ def _event_window(terrain, x_base: np.ndarray, t: np.ndarray) -> tuple[float, fl
     return float(t[idx[0]]), float(t[idx[-1]])
 
 
+def _metrics(signals: dict, t: np.ndarray, drive: np.ndarray, terrain, quantities, window: str):
+    """(start, end, peak-to-peak, RMS) over the *window* (``event`` or ``run``, see :func:`run_scenario`); the RMS
+    is about the window's mean."""
+    if window == "run":
+        sel = drive
+    else:
+        win = _event_window(terrain, signals["x"], t)
+        sel = (t >= max(win[0], t[drive][0])) & (t <= win[1])
+        if sel.sum() < 10:
+            sel = drive
+    lo, hi = float(t[sel][0]), float(t[sel][-1])
+    p2p = {q: float(np.ptp(signals[q][sel])) for q in quantities}
+    rms = {q: float(np.sqrt(np.mean((signals[q][sel] - signals[q][sel].mean()) ** 2))) for q in quantities}
+    return lo, hi, p2p, rms
+
+
 def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
     """The scenario's signals from the recorded sensor rows (columns in the order of *names*): body vertical
     velocity and acceleration, pitch rate and acceleration, longitudinal acceleration, height, pitch, x."""
@@ -164,17 +183,21 @@ def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
 
 def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | None = None,
                  speed: float | None = None, progress=None, terrain_params: dict | None = None,
-                 cutoff: float | None = None, timestep: float | None = None) -> ScenarioResult:
+                 cutoff: float | None = None, timestep: float | None = None, window: str = "event") -> ScenarioResult:
     """Run one scenario; *progress(fraction)* is called as it goes; *cutoff* (Hz) the acceleration bandwidth
     (None: :func:`accel_cutoff`, 0: raw); *timestep* (s) the physics step (None: ``scenarios.timestep``, finer
     than ``simulation.timestep``: at 2 steps per contact time constant the impacts of the locked step and of the
-    ditch are not converged, see config/polibot.yaml)."""
+    ditch are not converged, see config/polibot.yaml); *window* the span the metrics are taken over: ``event``
+    (the belt over the feature, :func:`_event_window`) or ``run`` (the whole run after the speed ramp, as a
+    simulation's plot from its start)."""
     import time as _time
 
     sc = get_scenario(name)
     cfg = (cfg if cfg is not None else load_config()).copy()
     ts = cfg["scenarios.timestep"] if timestep is None else float(timestep)
     cfg.set("simulation.timestep", ts, source="derived: scenarios.timestep (or the caller's timestep)")
+    if window not in WINDOWS:
+        raise ScenarioError(f"window {window!r} is not known; expected one of {', '.join(WINDOWS)}")
     v = sc.speed if speed is None else float(speed)
     if not (0.01 <= v <= cfg["drive.max_speed"] * 1.5):
         raise ScenarioError(f"speed {v} m/s is out of range; allowed 0.01 .. {cfg['drive.max_speed'] * 1.5:g} m/s")
@@ -226,18 +249,12 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
     for q in ("BA", "VA", "AA", "LA"):
         signals[q] = lowpass(signals[q], fs, cutoff)
     drive = t >= t0 + ramp
-    win = _event_window(terrain, signals["x"], t)
-    lo, hi = max(win[0], t0 + ramp), win[1]
-    sel = (t >= lo) & (t <= hi)
-    if sel.sum() < 10:
-        sel = drive
-    p2p = {q: float(np.ptp(signals[q][sel])) for q in sc.quantities}
-    rms = {q: float(np.sqrt(np.mean((signals[q][sel] - signals[q][sel].mean()) ** 2))) for q in sc.quantities}
+    lo, hi, p2p, rms = _metrics(signals, t, drive, terrain, sc.quantities, window)
     xs = signals["x"][drive]
     ts = t[drive]
     ach = float((xs[-1] - xs[0]) / (ts[-1] - ts[0])) if len(ts) > 2 else 0.0
     res = ScenarioResult(sc, suspension, t - t0, {k: np.asarray(v_) for k, v_ in signals.items()},
                          (lo - t0, hi - t0), p2p, rms, pen, finite and bool(np.isfinite(data).all()), ach,
-                         dict(terrain.facts), cutoff_hz=cutoff)
+                         dict(terrain.facts), cutoff_hz=cutoff, rms_window=window)
     res.wall_time = _time.perf_counter() - wall0
     return res

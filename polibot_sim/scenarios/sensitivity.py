@@ -1,0 +1,266 @@
+"""Which unknown moves which table entry: the paper-table RMS values under each input the paper's text does not give.
+
+Tables V-VIII depend on inputs the text leaves out (the output bandwidth of its accelerations, Fig. 19's ditch,
+its RMS window, the units' damping).  The twin fixes each at an argued value; :func:`run_sensitivity` moves each
+over the range ``scenarios.unknowns.*`` declares, one at a time with the others at their nominal values, and
+records every RMS of Tables V-VIII and each unlocked/locked ratio.  An entry that no unknown brings into the
+paper's band is a miss of the model, not of an unknown; one that an unknown brings in names that unknown, and an
+unknown that brings some entries in while it pushes others out shows that one value cannot serve both.
+"""
+from __future__ import annotations
+
+import math
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import RobotConfig
+from ..errors import ScenarioError
+from .paper import PAPER, paper_ratio
+from .runner import CHALLENGING, accel_cutoff, run_scenario
+
+PAPER_FACTOR = 1.5  # issue 10: every absolute RMS within a factor 1.5 of the paper's
+RATIO_TOL = 0.30  # issue 10: each unlocked/locked ratio within 30 % of the paper's
+STATES = ("locked", "unlocked")
+STALL_FRACTION = 0.8  # a run below this fraction of its speed stalled (the ditch's far wall): no RMS of a crossing
+
+
+@dataclass(frozen=True)
+class Unknown:
+    name: str
+    key: str | None  # the config key it moves (None: the RMS window)
+    scenarios: tuple[str, ...] | None = None  # the scenarios it can change (None: every one)
+    doc: str = ""
+
+
+UNKNOWNS: dict[str, Unknown] = {u.name: u for u in (
+    Unknown("accel_bandwidth_ratio", "contact.accel_bandwidth_ratio", doc="output bandwidth of the accelerations"),
+    Unknown("contact_timeconst", "track_ground.contact_timeconst", doc="normal contact stiffness (its time constant)"),
+    Unknown("joint_damping", "suspension.joint_damping", doc="damping of the arms' pivots"),
+    Unknown("pad_tension_lever", "track_ground.pad_tension_lever", doc="belt's rocking stiffness under a wheel"),
+    Unknown("ditch_length", "scenarios.ditch_length", ("ditch",), doc="Fig. 19's ditch length"),
+    Unknown("rms_window", None, doc="RMS over the event (nominal) or the whole run after the speed ramp"),
+)}
+
+
+def unknown_values(cfg: RobotConfig, name: str) -> tuple:
+    """The (low, high) ends of one unknown: its config range, or the RMS window's alternative, twice."""
+    u = UNKNOWNS[name]
+    if u.key is None:
+        return ("run", "run")
+    lo, hi = cfg[f"scenarios.unknowns.{name}"]
+    nominal = cfg[u.key]
+    if not (lo < hi and lo <= nominal <= hi):
+        from ..errors import ConfigError
+        raise ConfigError(f"scenarios.unknowns.{name} = [{lo:g}, {hi:g}] must be an increasing range that holds "
+                          f"{u.key}'s value {nominal:g}")
+    return (lo, hi)
+
+
+def _job(cfg: RobotConfig, scenario: str, state: str, unknown: str | None, value) -> dict:
+    """One scenario run with one unknown moved to *value* (none: nominal); its RMS values, NaN where it stalled."""
+    c = cfg.copy()
+    kw: dict = {}
+    if unknown is not None:
+        u = UNKNOWNS[unknown]
+        if u.key is None:
+            kw["window"] = value
+        else:
+            if unknown == "contact_timeconst":
+                kw["cutoff"] = accel_cutoff(c)  # the stiffness alone: the bandwidth stays at its nominal Hz
+            c.set(u.key, value, source=f"assumed: scenario sensitivity, {unknown} moved to {value}")
+    r = run_scenario(scenario, state, c, **kw)
+    if r.achieved_speed < STALL_FRACTION * r.scenario.speed:  # stuck (in the ditch): its RMS is of no crossing
+        return {q: math.nan for q in r.rms}
+    return r.rms
+
+
+@dataclass
+class Entry:
+    """One table entry (an RMS, or the unlocked/locked ratio: quantity 'ratio', state None)."""
+    scenario: str
+    quantity: str
+    state: str | None
+    paper: float
+    nominal: float
+    moved: dict[str, tuple[float, float]] = field(default_factory=dict)  # unknown -> (at low, at high)
+
+    @property
+    def band(self) -> tuple[float, float]:
+        if self.state is None:
+            return (self.paper * (1 - RATIO_TOL), self.paper * (1 + RATIO_TOL))
+        return (self.paper / PAPER_FACTOR, self.paper * PAPER_FACTOR)
+
+    def in_band(self, v: float) -> bool:
+        lo, hi = self.band
+        return lo <= v <= hi
+
+    @property
+    def label(self) -> str:
+        return f"{self.scenario} {self.quantity}" + (f" {self.state}" if self.state else "")
+
+    def brought_in(self) -> list[str]:
+        """The unknowns one end of whose range brings this entry into the paper's band."""
+        return [u for u, ends in self.moved.items() if any(self.in_band(v) for v in ends)]
+
+    def as_json(self) -> dict:
+        """The entry for JSON; a stalled run's RMS is null."""
+        return {"scenario": self.scenario, "quantity": self.quantity, "suspension": self.state, "paper": self.paper,
+                "band": list(self.band), "nominal": _num(self.nominal), "in_band": self.in_band(self.nominal),
+                "moved": {u: [_num(x) for x in v] for u, v in self.moved.items()}, "brought_in_by": self.brought_in()}
+
+
+def _num(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+@dataclass
+class Sensitivity:
+    entries: list[Entry]
+    ranges: dict[str, tuple]
+
+    def pushed_out(self, unknown: str) -> list[str]:
+        """Entries in the band at the nominal values that an end of *unknown*'s range pushes out."""
+        return [e.label for e in self.entries if unknown in e.moved and e.in_band(e.nominal)
+                and not all(e.in_band(v) for v in e.moved[unknown])]
+
+    def as_json(self) -> dict:
+        return {"ranges": {k: list(v) for k, v in self.ranges.items()},
+                "entries": [e.as_json() for e in self.entries],
+                "pushed_out": {u: self.pushed_out(u) for u in self.ranges}}
+
+
+def _ratio_q(scenario: str) -> str:
+    return "BA" if scenario == "bump" else "VA"
+
+
+def _entries(names, ranges: dict, rms: dict) -> list[Entry]:
+    """Table entries from the runs' RMS values, *rms[(scenario, state, unknown, end)]* (unknown None: nominal)."""
+    out: list[Entry] = []
+    for name in names:
+        for q in PAPER[name]["rms"]:
+            for col, st in enumerate(STATES):
+                e = Entry(name, q, st, PAPER[name]["rms"][q][col], rms[(name, st, None, 0)][q])
+                for u in ranges:
+                    if (name, st, u, 0) in rms:
+                        e.moved[u] = (rms[(name, st, u, 0)][q], rms[(name, st, u, 1)][q])
+                out.append(e)
+        q = _ratio_q(name)
+
+        def ratio(u, end):
+            return rms[(name, "unlocked", u, end)][q] / rms[(name, "locked", u, end)][q]
+        e = Entry(name, "ratio", None, paper_ratio(name, q), ratio(None, 0))
+        for u in ranges:
+            if (name, "locked", u, 0) in rms:
+                e.moved[u] = (ratio(u, 0), ratio(u, 1))
+        out.append(e)
+    return out
+
+
+def run_sensitivity(cfg: RobotConfig, names=CHALLENGING, unknowns=None, workers: int = 2,
+                    progress=None) -> Sensitivity:
+    """Every RMS of Tables V-VIII for *names*, nominal and with each of *unknowns* (default: all) at either end of
+    its range; runs in *workers* processes; *progress(done, total)* is called as runs end."""
+    names = list(names)
+    for n in names:
+        if n not in CHALLENGING:
+            raise ScenarioError(f"scenario {n!r} has no paper table; expected one of {', '.join(CHALLENGING)}")
+    unknowns = list(UNKNOWNS) if unknowns is None else list(unknowns)
+    for u in unknowns:
+        if u not in UNKNOWNS:
+            raise ScenarioError(f"{u!r} is not an unknown the sensitivity knows; expected one of {', '.join(UNKNOWNS)}")
+    ranges = {u: unknown_values(cfg, u) for u in unknowns}
+    jobs = [(n, st, None, 0, None) for n in names for st in STATES]
+    for u in unknowns:
+        ends = ranges[u][:1] if UNKNOWNS[u].key is None else ranges[u]
+        jobs += [(n, st, u, i, v) for n in names if UNKNOWNS[u].scenarios is None or n in UNKNOWNS[u].scenarios
+                 for st in STATES for i, v in enumerate(ends)]
+    rms: dict = {}
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as ex:
+        futs = [(j, ex.submit(_job, cfg, j[0], j[1], j[2], j[4])) for j in jobs]
+        for done, (j, f) in enumerate(futs, 1):
+            rms[j[:4]] = f.result()
+            if progress is not None:
+                progress(done, len(futs))
+    for (n, st, u, i) in list(rms):
+        if u is not None and UNKNOWNS[u].key is None:
+            rms[(n, st, u, 1)] = rms[(n, st, u, 0)]
+    return Sensitivity(_entries(names, ranges, rms), ranges)
+
+
+def _cell(e: Entry, v: float) -> str:
+    if not math.isfinite(v):
+        return "stalls"
+    s = f"x{v / e.paper:.2f}"
+    return f"**{s}**" if e.in_band(v) else s
+
+
+def sensitivity_table(s: Sensitivity) -> str:
+    """Markdown: each entry as ours / paper, nominal and at either end of each unknown (bold: inside the band)."""
+    us = list(s.ranges)
+    head = ["| entry | paper | band (x paper) | nominal | " + " | ".join(us) + " | brought in by |",
+            "|---|---|---|---|" + "---|" * len(us) + "---|"]
+    rows = []
+    for e in s.entries:
+        lo, hi = e.band
+        cells = [f"{_cell(e, e.moved[u][0])} .. {_cell(e, e.moved[u][1])}" if u in e.moved else "-" for u in us]
+        if "rms_window" in e.moved:
+            cells[us.index("rms_window")] = _cell(e, e.moved["rms_window"][0])
+        by = "(in band)" if e.in_band(e.nominal) else ", ".join(e.brought_in()) or "none"
+        rows.append(f"| {e.label} | {e.paper:.4g} | {lo / e.paper:.2f}-{hi / e.paper:.2f} | {_cell(e, e.nominal)} | "
+                    + " | ".join(cells) + f" | {by} |")
+    ranges = ", ".join(f"{u} {v[0]:g} .. {v[1]:g}" if UNKNOWNS[u].key else f"{u} event .. run"
+                       for u, v in s.ranges.items())
+    foot = ["", f"Ranges (low .. high): {ranges}.",
+            f"In the band at the nominal values: {sum(e.in_band(e.nominal) for e in s.entries)} of {len(s.entries)}; "
+            f"brought in by no unknown: {', '.join(e.label for e in s.entries if not e.brought_in()) or 'none'}."]
+    for u in us:
+        ins = [e.label for e in s.entries if u in e.brought_in() and not e.in_band(e.nominal)]
+        outs = s.pushed_out(u)
+        if ins or outs:
+            foot.append(f"- {u}: brings in {', '.join(ins) or 'nothing'}; pushes out {', '.join(outs) or 'nothing'}.")
+    return "\n".join(head + rows + foot)
+
+
+def plot_sensitivity(s: Sensitivity, path: Path) -> Path:
+    """Tornado chart: each entry's ours/paper (log scale) at the nominal values and over each unknown's range,
+    over the paper's band."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .report import save_png
+    us = list(s.ranges)
+    colors = plt.get_cmap("tab10")
+    n = len(s.entries)
+    fig, ax = plt.subplots(figsize=(9, 0.42 * n + 1.6))
+    labelled: set[str] = set()
+    for i, e in enumerate(s.entries):
+        y = n - 1 - i
+        lo, hi = e.band
+        ax.fill_betweenx([y - 0.45, y + 0.45], lo / e.paper, hi / e.paper, color="0.88", lw=0)
+        for k, u in enumerate(us):
+            if u not in e.moved:
+                continue
+            yy = y + 0.35 - 0.7 * (k + 0.5) / len(us)
+            a, b = (v / e.paper for v in e.moved[u])
+            ax.plot([a, b], [yy, yy], color=colors(k), lw=2, label=None if u in labelled else u)
+            labelled.add(u)
+            for x, mk, ms in ((a, "o", 3), (b, ">", 4)):
+                ax.plot([x if math.isfinite(x) else e.nominal / e.paper], [yy], mk if math.isfinite(x) else "x",
+                        color=colors(k), ms=ms if math.isfinite(x) else 7)
+        ax.plot([e.nominal / e.paper], [y], "kD", ms=5, label="nominal" if i == 0 else None)
+    ax.set_xscale("log")
+    ax.axvline(1.0, color="k", lw=0.6)
+    ax.set_yticks(range(n), [e.label for e in reversed(s.entries)], fontsize=8)
+    ax.set_xlabel("twin / paper (grey: the issue's band; o low end, > high end of each unknown; x at the nominal: "
+                  "that end stalls)")
+    ax.set_title("Tables V-VIII: which unknown moves which entry")
+    vals = [v / e.paper for e in s.entries for v in (e.nominal, *[x for p in e.moved.values() for x in p])]
+    vals = [v for v in vals if math.isfinite(v) and v > 0]
+    ax.set_xlim(min(0.5, float(np.min(vals)) / 1.2), max(2.0, float(np.max(vals)) * 1.2))
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return save_png(fig, path)

@@ -1,0 +1,96 @@
+"""``scenario --sensitivity``: the paper-table entries under each unknown the paper's text leaves out
+(polibot_sim.scenarios.sensitivity), on the step, the shortest scenario."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from polibot_sim.config import load_config
+from polibot_sim.errors import ConfigError, ScenarioError
+from polibot_sim.scenarios.runner import run_scenario
+from polibot_sim.scenarios.sensitivity import Entry, Sensitivity, run_sensitivity, sensitivity_table, unknown_values
+
+
+@pytest.mark.slow
+def test_nominal_is_the_scenario_commands_and_a_wider_bandwidth_passes_more_of_the_signal():
+    cfg = load_config()
+    s = run_sensitivity(cfg, ["step"], ["accel_bandwidth_ratio", "ditch_length"], workers=2)
+    by = {(e.quantity, e.state): e for e in s.entries}
+    assert set(by) == {("VA", "locked"), ("VA", "unlocked"), ("ratio", None)}
+    for st in ("locked", "unlocked"):
+        e = by[("VA", st)]
+        # the same run as `scenario step`, in another process: bitwise the same within one release and CPU
+        assert e.nominal == run_scenario("step", st, cfg).rms["VA"]
+        assert "ditch_length" not in e.moved  # the ditch's length does not enter the step's run
+        lo, hi = e.moved["accel_bandwidth_ratio"]
+        # a Butterworth low-pass's power gain rises with its cutoff at every frequency, so the RMS must too
+        assert lo < e.nominal < hi
+    r = by[("ratio", None)]
+    assert r.nominal == pytest.approx(by[("VA", "unlocked")].nominal / by[("VA", "locked")].nominal, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_the_whole_run_window_holds_the_event_windows_energy():
+    """The event window is a part of the run window, so the run's squared deviations about its own mean are at least
+    the event's about the event's mean: N_run RMS_run^2 >= N_event RMS_event^2."""
+    ev = run_scenario("step", "locked")
+    run = run_scenario("step", "locked", window="run")
+    assert run.window[0] <= ev.window[0] and ev.window[1] <= run.window[1]
+    assert run.rms_window == "run" and ev.rms_window == "event"
+    dt = float(np.median(np.diff(ev.t)))
+    n_ev = (ev.window[1] - ev.window[0]) / dt + 1
+    n_run = (run.window[1] - run.window[0]) / dt + 1
+    assert n_run * run.rms["VA"] ** 2 >= n_ev * ev.rms["VA"] ** 2 * (1 - 1e-6)
+    assert run.p2p["VA"] >= ev.p2p["VA"]
+    with pytest.raises(ScenarioError, match="'whole'"):
+        run_scenario("step", "locked", window="whole")
+
+
+def test_an_unknowns_range_must_hold_its_nominal_value():
+    cfg = load_config().copy()
+    assert unknown_values(cfg, "joint_damping") == tuple(cfg["scenarios.unknowns.joint_damping"])
+    cfg.set("scenarios.unknowns.joint_damping", [1.0, 2.0])
+    with pytest.raises(ConfigError, match=r"scenarios.unknowns.joint_damping.*suspension.joint_damping's value 0.5"):
+        unknown_values(cfg, "joint_damping")
+    with pytest.raises(ScenarioError, match="'friction'"):
+        run_sensitivity(load_config(), ["step"], ["friction"])
+    with pytest.raises(ScenarioError, match="'flat' has no paper table"):
+        run_sensitivity(load_config(), ["flat"], [])
+
+
+def test_a_stalled_run_is_out_of_the_band_and_printed_as_such():
+    e = Entry("ditch", "VA", "locked", 0.8, 0.5, {"ditch_length": (0.4, math.nan)})
+    assert not e.in_band(math.nan) and e.brought_in() == []
+    s = Sensitivity([e, Entry("ditch", "LA", "locked", 1.0, 1.1, {"ditch_length": (1.2, math.nan)})],
+                    {"ditch_length": (0.7, 1.1)})
+    assert s.pushed_out("ditch_length") == ["ditch LA locked"]  # in the band at the nominal, stalls at one end
+    table = sensitivity_table(s)
+    assert "x0.50 .. stalls" in table and "pushes out ditch LA locked" in table
+    assert json.loads(json.dumps(s.as_json()))["entries"][0]["moved"]["ditch_length"] == [0.4, None]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "polibot_sim", *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.mark.slow
+def test_cli_writes_the_table_the_png_and_the_json_and_refuses_bad_input(tmp_path):
+    out = tmp_path / "sens"
+    p = _cli("scenario", "step", "--sensitivity", "--unknowns", "rms_window", "--quiet", "--out", out,
+             "--json", out / "s.json")
+    assert p.returncode == 0, p.stderr
+    assert "| step VA locked | 2.6 |" in p.stdout
+    assert (out / "sensitivity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    doc = json.loads((out / "s.json").read_text())
+    assert [e["quantity"] for e in doc["entries"]] == ["VA", "VA", "ratio"]
+    assert doc["ranges"] == {"rms_window": ["run", "run"]}
+    assert "sensitivity.png" in (out / "sensitivity.md").read_text()
+    bad = tmp_path / "bad"
+    for args, needle in ((["--unknowns", "bogus"], "'bogus'"), (["--all"], "--sensitivity runs both")):
+        p = _cli("scenario", "step", "--sensitivity", *args, "--out", bad)
+        assert p.returncode == 2 and needle in p.stderr and p.stderr.count("\n") == 1, p.stderr
+        assert not bad.exists()
