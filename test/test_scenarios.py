@@ -132,12 +132,14 @@ RATIO_TOL = 0.30  # the issue's bound on the unlocked/locked RMS ratio, relative
 # Known misses, measured on this model at the scenario step (python -m polibot_sim scenario --all), each with its
 # measured cause where found.  strict: a fix flips them to XPASS, which fails, so the list cannot go stale.
 _MISSES = {
-    ("bump", "BV", "locked"): "the locked hull rises and falls ~20 mm as each wheel rolls over the 35 mm bump, faster "
-                              "than the paper's (p2p 0.8 vs 0.41 m/s; RMS 0.090 vs 0.051); the wheel positions are "
-                              "assumed",
-    ("bump", "AA", "unlocked"): "2.8x the paper's; with the bump's height field fixed the pads no longer sink into it "
-                                "(2 mm, was 8-15 mm) but AA stays high: cause not found (rigid capsule pads on the "
-                                "57 deg flank, where the paper's 56 segments wrap it, is a guess, not measured)",
+    ("bump", "BV", "locked"): "the locked hull rises 30.7 mm as its wheels roll over the 35 mm bump, the rise its "
+                              "wheel layout imposes (the rigid hull on its wheel circles: 29.7 mm; test above), so "
+                              "its BV (p2p 0.8 vs 0.41 m/s; RMS 0.090 vs 0.051) is the assumed layout's; no unknown "
+                              "of scenario --sensitivity but the whole-run window brings it in",
+    ("bump", "AA", "unlocked"): "2.8x the paper's, and above the locked AA (the paper's is 0.55 of it): lightly damped "
+                                "arm modes; the arms' pivot damping (assumed 0.5 N m s/rad) at 10 gives x1.43, on the "
+                                "middle arms alone x1.64; scenario --sensitivity's range (0.05-5) gives x1.9-2.9; the "
+                                "paper names no pivot friction",
     ("ditch", "VA", "locked"): "0.45 vs 0.80, converged in the step; the twin's 0.90 m ditch (Fig. 19's numbers are "
                                "not in the text) gives two hits, front wheel at the far wall and rear drop, in a 29 s "
                                "window at 0.1 m/s",
@@ -150,6 +152,21 @@ _MISSES = {
                              "segments pass at v / 48 mm = 10.5 Hz)",
     ("iso", "VA", "unlocked"): "as locked",
 }
+
+
+@pytest.mark.slow
+def test_the_locked_hull_over_the_bump_rests_on_its_wheel_layout(results):
+    """With the suspension locked, the twin's hull over the bump follows the rigid body resting on its road-wheel
+    circles (scenarios/kinematics.py): its largest CoG rise and its pitch each way within 10 % of that quasi-static
+    pose (10 %: the belt's 2 mm contact penetration and its rocking pads against a 30 mm rise; at 0.55 m/s the
+    bounce is below 1 Hz of the contact's 33 Hz mode).  The locked bounce is the wheel layout's, an assumed one:
+    the paper's locked BV (0.41 m/s p2p, against the twin's 0.80) would need a layout that lifts the CoG about
+    half as much."""
+    ref = results[("bump", "locked")].reference
+    assert ref, "the locked bump carries its quasi-static reference"
+    for k in ("rise_mm", "nose_up_deg", "nose_down_deg"):
+        assert ref["twin"][k] == pytest.approx(ref["quasi_static"][k], rel=0.10), k
+    assert ref["quasi_static"]["rise_mm"] > 20.0  # the 35 mm bump under the middle wheels lifts the CoG
 
 
 def _table_cases():

@@ -50,6 +50,13 @@ def scenario_table(results: dict[str, ScenarioResult]) -> str:
               + ", ".join(f"{k} {v.achieved_speed:.3f} m/s" for k, v in results.items())
               + "; max ground penetration "
               + ", ".join(f"{k} {v.max_penetration * 1e3:.1f} mm" for k, v in results.items())]
+    for st, r in results.items():
+        if r.reference:
+            q, tw = r.reference["quasi_static"], r.reference["twin"]
+            lines.append(f"{st}: CoG rise {tw['rise_mm']:.1f} mm, pitch {tw['nose_up_deg']:.2f} deg nose up / "
+                         f"{tw['nose_down_deg']:.2f} deg down; the rigid hull resting on its wheel circles "
+                         f"(quasi-static, scenarios/kinematics.py) {q['rise_mm']:.1f} mm, {q['nose_up_deg']:.2f} / "
+                         f"{q['nose_down_deg']:.2f} deg")
     if sc.terrain == "iso":
         f = r0.terrain_facts
         lines.append(f"ISO 8608 class {f['class']}, {f['length_m']:g} m, band {f['band_cycles_per_m'][0]:.3g}-"

@@ -94,6 +94,7 @@ class ScenarioResult:
     cutoff_hz: float = 0.0
     wall_time: float = 0.0
     rms_window: str = "event"
+    reference: dict = field(default_factory=dict)  # the locked bump: twin beside its quasi-static rest poses
 
     def as_json(self) -> dict:
         paper = PAPER.get(self.scenario.paper_key, {})
@@ -102,6 +103,7 @@ class ScenarioResult:
                "achieved_speed_m_s": self.achieved_speed, "window_s": list(self.window),
                "max_penetration_m": self.max_penetration, "stable": self.finite, "accel_cutoff_hz": self.cutoff_hz,
                "rms_window": self.rms_window,
+               **({"quasi_static_reference": self.reference} if self.reference else {}),
                "p2p": {QUANTITY_NAMES[q]: v for q, v in self.p2p.items()},
                "rms": {QUANTITY_NAMES[q]: v for q, v in self.rms.items()},
                "terrain": self.terrain_facts}
@@ -153,6 +155,20 @@ def _metrics(signals: dict, t: np.ndarray, drive: np.ndarray, terrain, quantitie
     p2p = {q: float(np.ptp(signals[q][sel])) for q in quantities}
     rms = {q: float(np.sqrt(np.mean((signals[q][sel] - signals[q][sel].mean()) ** 2))) for q in quantities}
     return lo, hi, p2p, rms
+
+
+def _locked_reference(cfg, terrain, signals: dict, t: np.ndarray, t_event: float) -> dict:
+    """The locked hull's extremes over the bump beside its quasi-static rest poses on its wheel circles
+    (:mod:`polibot_sim.scenarios.kinematics`): what the wheel layout alone imposes."""
+    from .kinematics import locked_rest_poses
+    x = signals["x"]
+    poses = locked_rest_poses(cfg, terrain.profile_x, terrain.profile_h, np.arange(x.min(), x.max(), 0.002))
+    before = t < t_event
+    z0, p0 = float(np.median(signals["z"][before])), float(np.median(signals["pitch"][before]))
+    up = -(signals["pitch"] - p0)  # the signal's pitch is about +y (left): nose down
+    twin = {"rise_mm": 1e3 * float(signals["z"].max() - z0), "nose_up_deg": float(up.max()),
+            "nose_down_deg": float(-up.min())}
+    return {"quasi_static": poses.extremes(), "twin": twin}
 
 
 def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
@@ -255,6 +271,8 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
     ach = float((xs[-1] - xs[0]) / (ts[-1] - ts[0])) if len(ts) > 2 else 0.0
     res = ScenarioResult(sc, suspension, t - t0, {k: np.asarray(v_) for k, v_ in signals.items()},
                          (lo - t0, hi - t0), p2p, rms, pen, finite and bool(np.isfinite(data).all()), ach,
-                         dict(terrain.facts), cutoff_hz=cutoff, rms_window=window)
+                         dict(terrain.facts), cutoff_hz=cutoff, rms_window=window,
+                         reference=_locked_reference(cfg, terrain, signals, t, lo) if (
+                             sc.terrain == "bump" and suspension == "locked") else {})
     res.wall_time = _time.perf_counter() - wall0
     return res
