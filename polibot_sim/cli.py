@@ -2,7 +2,7 @@
 
     polibot-sim scenario NAME [--suspension locked|unlocked|both] [--speed V] [--out DIR] [--json FILE]
     polibot-sim scenario --all [--out DIR] [--json FILE]
-    polibot-sim scenario [NAME] --sensitivity [--unknowns U,U] [--workers N] [--out DIR] [--json FILE]
+    polibot-sim scenario [NAME] --sensitivity [--unknowns U,U] [--pairs] [--workers N] [--out DIR] [--json FILE]
     polibot-sim static [--json FILE]
     polibot-sim model [--terrain T] [--suspension S] [--xml FILE] [--urdf FILE]
     polibot-sim terrain NAME [--iso-class F] [--seed N] [--length L]
@@ -170,7 +170,7 @@ def cmd_sensitivity(args, cfg) -> int:
             bar.n = done
             bar.refresh()
     try:
-        s = run_sensitivity(cfg, names, unknowns, workers=args.workers, progress=cb)
+        s = run_sensitivity(cfg, names, unknowns, workers=args.workers, progress=cb, pairs=args.pairs)
     finally:
         if bar is not None:
             bar.close()
@@ -469,6 +469,8 @@ def _add_scenario_parser(sub) -> None:
                    help="the paper-table RMS values with each unknown the paper's text leaves out moved over its "
                         "range (config scenarios.unknowns); NAME limits it to one scenario")
     s.add_argument("--unknowns", default=None, help="comma-separated unknowns for --sensitivity (default: all)")
+    s.add_argument("--pairs", action="store_true",
+                   help="--sensitivity also moves each two unknowns together, to the four corners of their ranges")
     s.add_argument("--workers", type=_workers, default=2, help="processes for --sensitivity (default 2)")
     s.set_defaults(func=cmd_scenario)
 

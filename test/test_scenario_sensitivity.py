@@ -10,7 +10,7 @@ import pytest
 
 from polibot_sim.config import load_config
 from polibot_sim.errors import ConfigError, ScenarioError
-from polibot_sim.scenarios.runner import run_scenario
+from polibot_sim.scenarios.runner import accel_cutoff, run_scenario
 from polibot_sim.scenarios.sensitivity import Entry, Sensitivity, run_sensitivity, sensitivity_table, unknown_values
 
 
@@ -30,6 +30,28 @@ def test_nominal_is_the_scenario_commands_and_a_wider_bandwidth_passes_more_of_t
         assert lo < e.nominal < hi
     r = by[("ratio", None)]
     assert r.nominal == pytest.approx(by[("VA", "unlocked")].nominal / by[("VA", "locked")].nominal, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_a_pair_moves_both_unknowns_at_once_with_the_stiffness_alone_at_the_moved_bandwidth():
+    """A pair's corner is one run with both unknowns moved: (bandwidth ratio 1.0, contact time constant 2.5 ms) is
+    the run at that time constant read at 1.0 x the nominal contact mode (the stiffness moves alone, the bandwidth
+    follows its own ratio only); a corner with the nominal window is the single move's."""
+    cfg = load_config()
+    s = run_sensitivity(cfg, ["step"], ["accel_bandwidth_ratio", "contact_timeconst", "rms_window"], pairs=True)
+    e = next(x for x in s.entries if x.state == "locked")
+    assert set(e.paired) == {"accel_bandwidth_ratio+contact_timeconst", "accel_bandwidth_ratio+rms_window",
+                             "contact_timeconst+rms_window"}
+    c = cfg.copy()
+    c.set("track_ground.contact_timeconst", 0.0025)
+    cutoff = accel_cutoff(cfg) / cfg["contact.accel_bandwidth_ratio"] * 1.0
+    assert e.paired["accel_bandwidth_ratio+contact_timeconst"][2] == run_scenario("step", "locked", c,
+                                                                                  cutoff=cutoff).rms["VA"]
+    c2 = cfg.copy()
+    c2.set("contact.accel_bandwidth_ratio", 0.25)
+    assert e.paired["accel_bandwidth_ratio+rms_window"][0] == run_scenario("step", "locked", c2,
+                                                                           window="run").rms["VA"]
+    assert "Pairs of unknowns" in sensitivity_table(s)
 
 
 @pytest.mark.slow

@@ -59,22 +59,30 @@ def unknown_values(cfg: RobotConfig, name: str) -> tuple:
     return (lo, hi)
 
 
-def _job(cfg: RobotConfig, scenario: str, state: str, unknown: str | None, value) -> dict:
-    """One scenario run with one unknown moved to *value* (none: nominal); its RMS values, NaN where it stalled."""
+def _job(cfg: RobotConfig, scenario: str, state: str, moves: tuple) -> dict:
+    """One scenario run with the unknowns of *moves*, ((unknown, value), ...), moved (none: nominal); its RMS values,
+    NaN where it stalled."""
     c = cfg.copy()
     kw: dict = {}
-    if unknown is not None:
+    for unknown, value in moves:
         u = UNKNOWNS[unknown]
         if u.key is None:
             kw["window"] = value
+        elif unknown == "contact_timeconst":
+            # the stiffness alone: the bandwidth stays at its Hz (moved with the ratio, if that is moved too)
+            kw["cutoff"] = accel_cutoff(cfg) * _ratio_of(moves, cfg) / cfg["contact.accel_bandwidth_ratio"]
+            c.set(u.key, value, source=f"assumed: scenario sensitivity, {unknown} moved to {value}")
         else:
-            if unknown == "contact_timeconst":
-                kw["cutoff"] = accel_cutoff(c)  # the stiffness alone: the bandwidth stays at its nominal Hz
             c.set(u.key, value, source=f"assumed: scenario sensitivity, {unknown} moved to {value}")
     r = run_scenario(scenario, state, c, **kw)
     if r.achieved_speed < STALL_FRACTION * r.scenario.speed:  # stuck (in the ditch): its RMS is of no crossing
         return {q: math.nan for q in r.rms}
     return r.rms
+
+
+def _ratio_of(moves: tuple, cfg: RobotConfig) -> float:
+    """The bandwidth ratio *moves* set, else the config's."""
+    return next((v for u, v in moves if u == "accel_bandwidth_ratio"), cfg["contact.accel_bandwidth_ratio"])
 
 
 @dataclass
@@ -86,6 +94,7 @@ class Entry:
     paper: float
     nominal: float
     moved: dict[str, tuple[float, float]] = field(default_factory=dict)  # unknown -> (at low, at high)
+    paired: dict[str, list[float]] = field(default_factory=dict)  # "u+v" -> at (lo, lo), (lo, hi), (hi, lo), (hi, hi)
 
     @property
     def band(self) -> tuple[float, float]:
@@ -105,11 +114,17 @@ class Entry:
         """The unknowns one end of whose range brings this entry into the paper's band."""
         return [u for u, ends in self.moved.items() if any(self.in_band(v) for v in ends)]
 
+    def brought_in_by_pair(self) -> list[str]:
+        """The pairs of unknowns one corner of whose ranges brings this entry into the paper's band."""
+        return [k for k, vals in self.paired.items() if any(self.in_band(v) for v in vals)]
+
     def as_json(self) -> dict:
         """The entry for JSON; a stalled run's RMS is null."""
         return {"scenario": self.scenario, "quantity": self.quantity, "suspension": self.state, "paper": self.paper,
                 "band": list(self.band), "nominal": _num(self.nominal), "in_band": self.in_band(self.nominal),
-                "moved": {u: [_num(x) for x in v] for u, v in self.moved.items()}, "brought_in_by": self.brought_in()}
+                "moved": {u: [_num(x) for x in v] for u, v in self.moved.items()}, "brought_in_by": self.brought_in(),
+                **({"paired": {k: [_num(x) for x in v] for k, v in self.paired.items()},
+                    "brought_in_by_pair": self.brought_in_by_pair()} if self.paired else {})}
 
 
 def _num(v: float) -> float | None:
@@ -126,43 +141,100 @@ class Sensitivity:
         return [e.label for e in self.entries if unknown in e.moved and e.in_band(e.nominal)
                 and not all(e.in_band(v) for v in e.moved[unknown])]
 
+    def corners(self) -> list[tuple[tuple, int]]:
+        """Every setting that was run for all entries, ((unknown, end), ...) (() the nominal), with the number of
+        entries it puts in the band, most first: whether one setting serves every table at once."""
+        sets = [()] + _settings(list(self.ranges), any(e.paired for e in self.entries))
+        counts = [(c, sum(e.in_band(_value_at(e, c)) for e in self.entries)) for c in sets]
+        return sorted(counts, key=lambda x: -x[1])
+
     def as_json(self) -> dict:
         return {"ranges": {k: list(v) for k, v in self.ranges.items()},
                 "entries": [e.as_json() for e in self.entries],
-                "pushed_out": {u: self.pushed_out(u) for u in self.ranges}}
+                "pushed_out": {u: self.pushed_out(u) for u in self.ranges},
+                "corners": [{"moves": {u: self.ranges[u][i] for u, i in c}, "in_band": n}
+                            for c, n in self.corners()]}
+
+
+def _value_at(e: Entry, moves: tuple) -> float:
+    """An entry's value with the unknowns of *moves*, ((unknown, end), ...), moved; those that do not enter its
+    scenario leave it as it is."""
+    app = [(u, i) for u, i in moves if _applies(u, e.scenario)]
+    if not app:
+        return e.nominal
+    if len(app) == 1:
+        u, i = app[0]
+        return e.moved[u][i]
+    (u, i), (v, j) = app
+    return e.paired[f"{u}+{v}"][2 * i + j]
+
+
+def describe(ranges: dict, moves: tuple) -> str:
+    """A setting in words: 'nominal', or 'u = value, v = value'."""
+    return ", ".join(f"{u} {ranges[u][i]}" for u, i in moves) or "nominal"
 
 
 def _ratio_q(scenario: str) -> str:
     return "BA" if scenario == "bump" else "VA"
 
 
+def _ends(u: str) -> tuple[int, ...]:
+    """The ends of an unknown's range that are runs of their own (the RMS window has one alternative)."""
+    return (0,) if UNKNOWNS[u].key is None else (0, 1)
+
+
+def _applies(u: str, name: str) -> bool:
+    return UNKNOWNS[u].scenarios is None or name in UNKNOWNS[u].scenarios
+
+
+def _settings(us: list[str], pairs: bool) -> list[tuple]:
+    """The moved settings, ((unknown, end), ...): each unknown's ends, then (with *pairs*) each two at their corners."""
+    out = [((u, i),) for u in us for i in _ends(u)]
+    if pairs:
+        out += [((u, i), (v, j)) for k, u in enumerate(us) for v in us[k + 1:] for i in _ends(u) for j in _ends(v)]
+    return out
+
+
+def _plan(names, unknowns, pairs: bool) -> list[tuple]:
+    """The runs: (scenario, state, ((unknown, end), ...)), nominal first, then one unknown at a time, then pairs."""
+    jobs = [(n, st, ()) for n in names for st in STATES]
+    for n in names:
+        jobs += [(n, st, m) for m in _settings([u for u in unknowns if _applies(u, n)], pairs) for st in STATES]
+    return jobs
+
+
 def _entries(names, ranges: dict, rms: dict) -> list[Entry]:
-    """Table entries from the runs' RMS values, *rms[(scenario, state, unknown, end)]* (unknown None: nominal)."""
+    """Table entries from the runs' RMS values, *rms[(scenario, state, ((unknown, end), ...))]* (() nominal)."""
+    def get(name, st, moves, q):
+        key = tuple((u, min(i, len(_ends(u)) - 1)) for u, i in moves)  # the window's second end is its first
+        if q != "ratio":
+            return rms[(name, st, key)][q]
+        qq = _ratio_q(name)
+        return rms[(name, "unlocked", key)][qq] / rms[(name, "locked", key)][qq]
+
     out: list[Entry] = []
     for name in names:
-        for q in PAPER[name]["rms"]:
-            for col, st in enumerate(STATES):
-                e = Entry(name, q, st, PAPER[name]["rms"][q][col], rms[(name, st, None, 0)][q])
-                for u in ranges:
-                    if (name, st, u, 0) in rms:
-                        e.moved[u] = (rms[(name, st, u, 0)][q], rms[(name, st, u, 1)][q])
-                out.append(e)
-        q = _ratio_q(name)
-
-        def ratio(u, end):
-            return rms[(name, "unlocked", u, end)][q] / rms[(name, "locked", u, end)][q]
-        e = Entry(name, "ratio", None, paper_ratio(name, q), ratio(None, 0))
-        for u in ranges:
-            if (name, "locked", u, 0) in rms:
-                e.moved[u] = (ratio(u, 0), ratio(u, 1))
-        out.append(e)
+        cases = [(q, st, PAPER[name]["rms"][q][col]) for q in PAPER[name]["rms"] for col, st in enumerate(STATES)]
+        cases.append(("ratio", None, paper_ratio(name, _ratio_q(name))))
+        us = [u for u in ranges if _applies(u, name)]
+        for q, st, paper in cases:
+            st_ = st or "locked"
+            e = Entry(name, q, st, paper, get(name, st_, (), q))
+            for u in us:
+                e.moved[u] = (get(name, st_, ((u, 0),), q), get(name, st_, ((u, 1),), q))
+            for k, u in enumerate(us):
+                for v in us[k + 1:]:
+                    if (name, st_, ((u, 0), (v, 0))) in rms:
+                        e.paired[f"{u}+{v}"] = [get(name, st_, ((u, i), (v, j)), q) for i in (0, 1) for j in (0, 1)]
+            out.append(e)
     return out
 
 
 def run_sensitivity(cfg: RobotConfig, names=CHALLENGING, unknowns=None, workers: int = 2,
-                    progress=None) -> Sensitivity:
+                    progress=None, pairs: bool = False) -> Sensitivity:
     """Every RMS of Tables V-VIII for *names*, nominal and with each of *unknowns* (default: all) at either end of
-    its range; runs in *workers* processes; *progress(done, total)* is called as runs end."""
+    its range, and with *pairs* each two of them at the four corners of their ranges; runs in *workers* processes;
+    *progress(done, total)* is called as runs end."""
     names = list(names)
     for n in names:
         if n not in CHALLENGING:
@@ -172,21 +244,14 @@ def run_sensitivity(cfg: RobotConfig, names=CHALLENGING, unknowns=None, workers:
         if u not in UNKNOWNS:
             raise ScenarioError(f"{u!r} is not an unknown the sensitivity knows; expected one of {', '.join(UNKNOWNS)}")
     ranges = {u: unknown_values(cfg, u) for u in unknowns}
-    jobs = [(n, st, None, 0, None) for n in names for st in STATES]
-    for u in unknowns:
-        ends = ranges[u][:1] if UNKNOWNS[u].key is None else ranges[u]
-        jobs += [(n, st, u, i, v) for n in names if UNKNOWNS[u].scenarios is None or n in UNKNOWNS[u].scenarios
-                 for st in STATES for i, v in enumerate(ends)]
+    jobs = _plan(names, unknowns, pairs)
     rms: dict = {}
     with ProcessPoolExecutor(max_workers=max(1, workers)) as ex:
-        futs = [(j, ex.submit(_job, cfg, j[0], j[1], j[2], j[4])) for j in jobs]
+        futs = [(j, ex.submit(_job, cfg, j[0], j[1], tuple((u, ranges[u][i]) for u, i in j[2]))) for j in jobs]
         for done, (j, f) in enumerate(futs, 1):
-            rms[j[:4]] = f.result()
+            rms[j] = f.result()
             if progress is not None:
                 progress(done, len(futs))
-    for (n, st, u, i) in list(rms):
-        if u is not None and UNKNOWNS[u].key is None:
-            rms[(n, st, u, 1)] = rms[(n, st, u, 0)]
     return Sensitivity(_entries(names, ranges, rms), ranges)
 
 
@@ -221,7 +286,37 @@ def sensitivity_table(s: Sensitivity) -> str:
         outs = s.pushed_out(u)
         if ins or outs:
             foot.append(f"- {u}: brings in {', '.join(ins) or 'nothing'}; pushes out {', '.join(outs) or 'nothing'}.")
-    return "\n".join(head + rows + foot)
+    corners = s.corners()
+    best = [c for c in corners if c[0]]
+    other = f"; the best other setting run, {describe(s.ranges, best[0][0])}, {best[0][1]}." if best else "."
+    foot.append(f"One setting for every entry: the nominal values put {dict(corners)[()]} of {len(s.entries)} in the "
+                "band" + other)
+    return "\n".join(head + rows + foot + _pairs_foot(s))
+
+
+def _pairs_foot(s: Sensitivity) -> list[str]:
+    """For each entry that no single unknown brings in: the pairs of unknowns that do, else the nearest corner."""
+    if not any(e.paired for e in s.entries):
+        return []
+    out = ["", "Pairs of unknowns, at the four corners of their two ranges, for the entries no single one brings in:"]
+    if all(e.in_band(e.nominal) or e.brought_in() for e in s.entries):
+        return out + ["- none: every entry is in the band or brought in by one unknown."]
+    for e in s.entries:
+        if e.in_band(e.nominal) or e.brought_in():
+            continue
+        by = e.brought_in_by_pair()
+        if by:
+            out.append(f"- {e.label}: brought in by {', '.join(by)}.")
+            continue
+        lo, hi = e.band
+        near = [(abs(math.log(min(max(v, lo), hi) / v)), k, v) for k, vals in e.paired.items() for v in vals
+                if math.isfinite(v) and v > 0]
+        if near:
+            _, k, v = min(near)
+            out.append(f"- {e.label}: no pair; nearest {_cell(e, v)} ({k}).")
+        else:
+            out.append(f"- {e.label}: no pair (every corner stalls).")
+    return out
 
 
 def plot_sensitivity(s: Sensitivity, path: Path) -> Path:
