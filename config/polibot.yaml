@@ -146,7 +146,7 @@ scenarios:
     # entry moves beside the paper's (polibot_sim.scenarios.sensitivity).  The RMS window (event or whole run) is the
     # other unknown; it is not a number.
     accel_bandwidth_ratio: {value: [0.25, 1.0], unit: "-", source: "assumed: from two octaves below the normal contact's mode to the mode itself (the nominal, 0.5, is one octave below); the paper states no output step or filter for its accelerations"}
-    contact_timeconst: {value: [0.0025, 0.01], unit: s, source: "assumed: half to twice the nominal 5 ms (4 to 16 scenario steps a time constant; the paper's Eq. (9) is stiffer still, but below 2.5 ms the scenario step would have to shrink); the bandwidth is held at its nominal Hz"}
+    contact_timeconst: {value: [0.0025, 0.01], unit: s, source: "assumed: half to twice the nominal 5 ms (4 to 16 scenario steps a time constant; the paper's Eq. (9) is stiffer still, but below 2.5 ms the scenario step would have to shrink); the bandwidth is held at its nominal Hz, so the stiffness moves alone, though at 10 ms the contact mode itself (16.8 Hz) sits at that cutoff and passes at -3 dB"}
     joint_damping: {value: [0.05, 5.0], unit: N m s/rad, source: "assumed: a decade either side of the nominal pivot damping 0.5 (the paper names no pivot friction; its arms see only the shocks and the belt)"}
     pad_tension_lever: {value: [0.5, 1.0], unit: "-", source: "derived from its own source: a pad turned by theta restores T L theta / 2 .. T L theta"}
     ditch_length: {value: [0.70, 1.10], unit: m, source: "derived from paper 4.2: the interval the ditch_length source gives (the nose must drop in; shorter than the wheelbase)"}

@@ -154,11 +154,17 @@ def cmd_sensitivity(args, cfg) -> int:
     from .scenarios.runner import CHALLENGING
     from .scenarios.sensitivity import plot_sensitivity, run_sensitivity, sensitivity_table
 
-    if args.all or args.speed is not None or args.cutoff is not None or args.suspension != "both":
-        raise UserError("--sensitivity runs both suspension states at the scenario's speed and bandwidth; "
-                        "give at most a NAME, --unknowns, --workers, --out and --json")
+    clash = [opt for opt, given in (("--all", args.all), ("--speed", args.speed is not None),
+                                    ("--cutoff", args.cutoff is not None), ("--suspension", args.suspension != "both"))
+             if given]
+    if clash:
+        raise UserError(f"--sensitivity runs both suspension states at each scenario's own speed and bandwidth; "
+                        f"drop {', '.join(clash)} (it takes a NAME, --unknowns, --pairs, --workers, --out, --json, "
+                        "--no-plots and --quiet)")
     names = [args.name] if args.name else list(CHALLENGING)
-    unknowns = [u.strip() for u in args.unknowns.split(",") if u.strip()] if args.unknowns else None
+    unknowns = [u.strip() for u in args.unknowns.split(",")] if args.unknowns is not None else None
+    if unknowns is not None and not all(unknowns):
+        raise UserError(f"--unknowns {args.unknowns!r} has an empty name; expected comma-separated unknowns")
     bar = None
     if not args.quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -170,7 +176,7 @@ def cmd_sensitivity(args, cfg) -> int:
             bar.n = done
             bar.refresh()
     try:
-        s = run_sensitivity(cfg, names, unknowns, workers=args.workers, progress=cb, pairs=args.pairs)
+        s = run_sensitivity(cfg, names, unknowns, workers=args.workers or 2, progress=cb, pairs=args.pairs)
     finally:
         if bar is not None:
             bar.close()
@@ -178,9 +184,9 @@ def cmd_sensitivity(args, cfg) -> int:
     print(table)
     if args.out:
         out = Path(args.out)
-        png = plot_sensitivity(s, out / "sensitivity.png")
+        png = None if args.no_plots else plot_sensitivity(s, out / "sensitivity.png")
         write_text_atomic(out / "sensitivity.md", "# Tables V-VIII under the unknowns the paper's text leaves out\n\n"
-                          + table + f"\n\n![sensitivity]({png.name})\n")
+                          + table + (f"\n\n![sensitivity]({png.name})\n" if png else "\n"))
         print(f"\nwrote {out / 'sensitivity.md'}", file=sys.stderr)
     if args.json:
         write_json(s.as_json(), Path(args.json))
@@ -194,8 +200,8 @@ def cmd_scenario(args) -> int:
     cfg = _load_cfg(args.config)
     if args.sensitivity:
         return cmd_sensitivity(args, cfg)
-    if args.unknowns is not None:
-        raise UserError("--unknowns applies to --sensitivity")
+    if args.unknowns is not None or args.pairs or args.workers is not None:
+        raise UserError("--unknowns, --pairs and --workers apply to --sensitivity")
     if args.all:
         names = list(SCENARIOS)
         states = ("locked", "unlocked")
@@ -227,14 +233,15 @@ def cmd_scenario(args) -> int:
             png = plot_scenario(res, out / f"{name}.png")
             sections.append(f"\n![{name}]({png.name})\n")
     if args.all:
-        from .scenarios.paper import paper_ratio
+        from .scenarios.paper import QUANTITY_NAMES, paper_ratio, ratio_quantity
         ratio = ["### Suspension benefit in the challenging scenarios", "",
                  "| scenario | RMS unlocked/locked (twin) | paper |", "|---|---|---|"]
         by = {(j["scenario"], j["suspension"]): j for j in all_json}
         for n in CHALLENGING:
-            q = "bounce_acceleration" if n == "bump" else "vertical_acceleration"
+            rq = ratio_quantity(n)
+            q = QUANTITY_NAMES[rq]
             r = by[(n, "unlocked")]["rms"][q] / by[(n, "locked")]["rms"][q]
-            pr = paper_ratio(n, "BA" if n == "bump" else "VA")
+            pr = paper_ratio(n, rq)
             ratio.append(f"| {n} | {r:.2f} | {pr:.2f} |")
         print("\n".join(ratio))
         sections.append("\n".join(ratio))
@@ -471,7 +478,7 @@ def _add_scenario_parser(sub) -> None:
     s.add_argument("--unknowns", default=None, help="comma-separated unknowns for --sensitivity (default: all)")
     s.add_argument("--pairs", action="store_true",
                    help="--sensitivity also moves each two unknowns together, to the four corners of their ranges")
-    s.add_argument("--workers", type=_workers, default=2, help="processes for --sensitivity (default 2)")
+    s.add_argument("--workers", type=_workers, default=None, help="processes for --sensitivity (default 2)")
     s.set_defaults(func=cmd_scenario)
 
 

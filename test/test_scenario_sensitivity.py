@@ -17,14 +17,13 @@ from polibot_sim.scenarios.sensitivity import Entry, Sensitivity, run_sensitivit
 @pytest.mark.slow
 def test_nominal_is_the_scenario_commands_and_a_wider_bandwidth_passes_more_of_the_signal():
     cfg = load_config()
-    s = run_sensitivity(cfg, ["step"], ["accel_bandwidth_ratio", "ditch_length"], workers=2)
+    s = run_sensitivity(cfg, ["step"], ["accel_bandwidth_ratio"], workers=2)
     by = {(e.quantity, e.state): e for e in s.entries}
     assert set(by) == {("VA", "locked"), ("VA", "unlocked"), ("ratio", None)}
     for st in ("locked", "unlocked"):
         e = by[("VA", st)]
         # the same run as `scenario step`, in another process: bitwise the same within one release and CPU
         assert e.nominal == run_scenario("step", st, cfg).rms["VA"]
-        assert "ditch_length" not in e.moved  # the ditch's length does not enter the step's run
         lo, hi = e.moved["accel_bandwidth_ratio"]
         # a Butterworth low-pass's power gain rises with its cutoff at every frequency, so the RMS must too
         assert lo < e.nominal < hi
@@ -35,8 +34,9 @@ def test_nominal_is_the_scenario_commands_and_a_wider_bandwidth_passes_more_of_t
 @pytest.mark.slow
 def test_a_pair_moves_both_unknowns_at_once_with_the_stiffness_alone_at_the_moved_bandwidth():
     """A pair's corner is one run with both unknowns moved: (bandwidth ratio 1.0, contact time constant 2.5 ms) is
-    the run at that time constant read at 1.0 x the nominal contact mode (the stiffness moves alone, the bandwidth
-    follows its own ratio only); a corner with the nominal window is the single move's."""
+    the run at that time constant read at 1.0 x the nominal run's contact mode (the stiffness moves alone, the
+    bandwidth follows its own ratio only); a corner with the window at its nominal end, the event, is the single
+    move's."""
     cfg = load_config()
     s = run_sensitivity(cfg, ["step"], ["accel_bandwidth_ratio", "contact_timeconst", "rms_window"], pairs=True)
     e = next(x for x in s.entries if x.state == "locked")
@@ -44,12 +44,15 @@ def test_a_pair_moves_both_unknowns_at_once_with_the_stiffness_alone_at_the_move
                              "contact_timeconst+rms_window"}
     c = cfg.copy()
     c.set("track_ground.contact_timeconst", 0.0025)
-    cutoff = accel_cutoff(cfg) / cfg["contact.accel_bandwidth_ratio"] * 1.0
+    nominal = run_scenario("step", "locked", cfg)
+    cutoff = nominal.cutoff_hz / cfg["contact.accel_bandwidth_ratio"] * 1.0
+    assert cutoff == pytest.approx(2 * accel_cutoff(cfg))  # the mode, twice the nominal half of it
     assert e.paired["accel_bandwidth_ratio+contact_timeconst"][2] == run_scenario("step", "locked", c,
                                                                                   cutoff=cutoff).rms["VA"]
+    assert e.paired["accel_bandwidth_ratio+rms_window"][2] == e.moved["accel_bandwidth_ratio"][1]
     c2 = cfg.copy()
     c2.set("contact.accel_bandwidth_ratio", 0.25)
-    assert e.paired["accel_bandwidth_ratio+rms_window"][0] == run_scenario("step", "locked", c2,
+    assert e.paired["accel_bandwidth_ratio+rms_window"][1] == run_scenario("step", "locked", c2,
                                                                            window="run").rms["VA"]
     assert "Pairs of unknowns" in sensitivity_table(s)
 
@@ -80,17 +83,26 @@ def test_an_unknowns_range_must_hold_its_nominal_value():
     with pytest.raises(ScenarioError, match="'friction'"):
         run_sensitivity(load_config(), ["step"], ["friction"])
     with pytest.raises(ScenarioError, match="'flat' has no paper table"):
-        run_sensitivity(load_config(), ["flat"], [])
+        run_sensitivity(load_config(), ["flat"], ["joint_damping"])
+    with pytest.raises(ScenarioError, match="no unknown given"):
+        run_sensitivity(load_config(), ["step"], [])
+    with pytest.raises(ScenarioError, match="'joint_damping' is given 2 times"):
+        run_sensitivity(load_config(), ["step"], ["joint_damping", "joint_damping"])
+    with pytest.raises(ScenarioError, match="'ditch_length' does not enter step; it moves ditch only"):
+        run_sensitivity(load_config(), ["step"], ["ditch_length"])
 
 
-def test_a_stalled_run_is_out_of_the_band_and_printed_as_such():
+def test_a_stalled_or_unstable_run_is_out_of_the_band_and_printed_as_such():
     e = Entry("ditch", "VA", "locked", 0.8, 0.5, {"ditch_length": (0.4, math.nan)})
-    assert not e.in_band(math.nan) and e.brought_in() == []
-    s = Sensitivity([e, Entry("ditch", "LA", "locked", 1.0, 1.1, {"ditch_length": (1.2, math.nan)})],
-                    {"ditch_length": (0.7, 1.1)})
-    assert s.pushed_out("ditch_length") == ["ditch LA locked"]  # in the band at the nominal, stalls at one end
+    assert not e.in_band(math.nan) and not e.in_band(math.inf) and e.brought_in() == []
+    s = Sensitivity([e, Entry("ditch", "LA", "locked", 1.0, 1.1, {"ditch_length": (1.2, math.inf)})],
+                    {"ditch_length": (0.7, 1.1)}, {"ditch_length": 0.9})
+    # in the band at the nominal, it leaves it at the high end only
+    assert s.pushed_out("ditch_length", 1) == ["ditch LA locked"] and s.pushed_out("ditch_length", 0) == []
     table = sensitivity_table(s)
-    assert "x0.50 .. stalls" in table and "pushes out ditch LA locked" in table
+    assert "x0.50 .. stalls" in table and "**x1.20** .. unstable" in table
+    assert "- ditch_length 1.1: brings in nothing; pushes out ditch LA locked." in table
+    assert "out of it and brought in by no unknown: ditch VA locked." in table
     assert json.loads(json.dumps(s.as_json()))["entries"][0]["moved"]["ditch_length"] == [0.4, None]
 
 
@@ -109,10 +121,12 @@ def test_cli_writes_the_table_the_png_and_the_json_and_refuses_bad_input(tmp_pat
     assert (out / "sensitivity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     doc = json.loads((out / "s.json").read_text())
     assert [e["quantity"] for e in doc["entries"]] == ["VA", "VA", "ratio"]
-    assert doc["ranges"] == {"rms_window": ["run", "run"]}
+    assert doc["ranges"] == {"rms_window": ["event", "run"]} and doc["nominal"] == {"rms_window": "event"}
+    assert doc["entries"][0]["moved"]["rms_window"][0] == doc["entries"][0]["nominal"]  # the event is the nominal
     assert "sensitivity.png" in (out / "sensitivity.md").read_text()
     bad = tmp_path / "bad"
-    for args, needle in ((["--unknowns", "bogus"], "'bogus'"), (["--all"], "--sensitivity runs both")):
+    for args, needle in ((["--unknowns", "bogus"], "'bogus'"), (["--all"], "drop --all"),
+                         (["--unknowns", ","], "--unknowns ','")):
         p = _cli("scenario", "step", "--sensitivity", *args, "--out", bad)
         assert p.returncode == 2 and needle in p.stderr and p.stderr.count("\n") == 1, p.stderr
         assert not bad.exists()

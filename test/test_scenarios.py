@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from polibot_sim.scenarios.paper import paper_ratio
+from polibot_sim.scenarios.paper import paper_ratio, ratio_quantity
 from polibot_sim.scenarios.runner import CHALLENGING, SCENARIOS, run_scenario
+from polibot_sim.scenarios.sensitivity import PAPER_FACTOR, RATIO_TOL  # the issue's bounds, declared once
 from polibot_sim.terrain import make_terrain
 
 PENETRATION_BOUND = 0.010  # m: MuJoCo's soft contact at 2 dt timeconst sinks ~1 mm at rest; impacts add a few
@@ -24,7 +25,7 @@ _DITCH_RISES = ("unlocked RMS VA 0.50 vs locked 0.45 m/s^2 at the 0.90 m ditch, 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_DITCH_RISES))
                                   if n == "ditch" else n for n in CHALLENGING])
 def test_unlocked_suspension_lowers_rms_vertical_acceleration(results, name):
-    q = "BA" if name == "bump" else "VA"
+    q = ratio_quantity(name)
     lo, un = results[(name, "locked")], results[(name, "unlocked")]
     ratio = un.rms[q] / lo.rms[q]
     print(f"{name}: RMS {q} unlocked/locked {ratio:.2f} (paper {paper_ratio(name, q):.2f})")
@@ -127,8 +128,6 @@ def test_ditch_and_step_dimensions():
 
 
 # ------------------------------------------------------------------ the paper's tables (issue 10)
-PAPER_FACTOR = 1.5  # the issue's bound on every absolute RMS of Tables V-VIII
-RATIO_TOL = 0.30  # the issue's bound on the unlocked/locked RMS ratio, relative to the paper's
 # Known misses, measured on this model at the scenario step (python -m polibot_sim scenario --all), each with its
 # measured cause where found.  strict: a fix flips them to XPASS, which fails, so the list cannot go stale.
 _MISSES = {
@@ -176,7 +175,7 @@ def _table_cases():
         for q in PAPER[name]["rms"]:
             for col, state in enumerate(("locked", "unlocked")):
                 cases.append((name, q, state, PAPER[name]["rms"][q][col]))
-        cases.append((name, "ratio", None, paper_ratio(name, "BA" if name == "bump" else "VA")))
+        cases.append((name, "ratio", None, paper_ratio(name, ratio_quantity(name))))
     return [pytest.param(*c, id=f"{c[0]}-{c[1]}-{c[2]}", marks=[pytest.mark.xfail(strict=True, reason=_MISSES[c[:3]])]
                          if c[:3] in _MISSES else []) for c in cases]
 
@@ -186,7 +185,7 @@ def _table_cases():
 def test_rms_beside_the_papers_tables(results, name, q, state, paper):
     """Every RMS of Tables V-VIII within a factor 1.5 of the paper's; each ratio within 30 %."""
     if q == "ratio":
-        qq = "BA" if name == "bump" else "VA"
+        qq = ratio_quantity(name)
         ours = results[(name, "unlocked")].rms[qq] / results[(name, "locked")].rms[qq]
         assert abs(ours / paper - 1.0) <= RATIO_TOL, (ours, paper)
     else:

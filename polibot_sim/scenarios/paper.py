@@ -30,6 +30,12 @@ PAPER = {
 }
 
 
+def ratio_quantity(scenario: str) -> str:
+    """The quantity whose unlocked/locked RMS ratio the paper's text quotes: bounce acceleration for the bump,
+    vertical acceleration for the others."""
+    return "BA" if "BA" in PAPER.get(scenario, {}).get("rms", {}) else "VA"
+
+
 def paper_ratio(scenario: str, quantity: str = "VA") -> float | None:
     """Unlocked / locked RMS ratio published for a challenging scenario."""
     p = PAPER.get(scenario)

@@ -157,13 +157,14 @@ def _metrics(signals: dict, t: np.ndarray, drive: np.ndarray, terrain, quantitie
     return lo, hi, p2p, rms
 
 
-def _locked_reference(cfg, terrain, signals: dict, t: np.ndarray, t_event: float) -> dict:
+def _locked_reference(cfg, terrain, signals: dict, t: np.ndarray) -> dict:
     """The locked hull's extremes over the bump beside its quasi-static rest poses on its wheel circles
-    (:mod:`polibot_sim.scenarios.kinematics`): what the wheel layout alone imposes."""
+    (:mod:`polibot_sim.scenarios.kinematics`): what the wheel layout alone imposes.  Heights and pitch are taken
+    from their values on the flat road before the event window, whatever window the metrics use."""
     from .kinematics import locked_rest_poses
     x = signals["x"]
     poses = locked_rest_poses(cfg, terrain.profile_x, terrain.profile_h, np.arange(x.min(), x.max(), 0.002))
-    before = t < t_event
+    before = t < _event_window(terrain, x, t)[0]
     z0, p0 = float(np.median(signals["z"][before])), float(np.median(signals["pitch"][before]))
     up = -(signals["pitch"] - p0)  # the signal's pitch is about +y (left): nose down
     twin = {"rise_mm": 1e3 * float(signals["z"].max() - z0), "nose_up_deg": float(up.max()),
@@ -272,7 +273,7 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
     res = ScenarioResult(sc, suspension, t - t0, {k: np.asarray(v_) for k, v_ in signals.items()},
                          (lo - t0, hi - t0), p2p, rms, pen, finite and bool(np.isfinite(data).all()), ach,
                          dict(terrain.facts), cutoff_hz=cutoff, rms_window=window,
-                         reference=_locked_reference(cfg, terrain, signals, t, lo) if (
+                         reference=_locked_reference(cfg, terrain, signals, t) if (
                              sc.terrain == "bump" and suspension == "locked") else {})
     res.wall_time = _time.perf_counter() - wall0
     return res

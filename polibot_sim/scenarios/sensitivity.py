@@ -18,7 +18,7 @@ import numpy as np
 
 from ..config import RobotConfig
 from ..errors import ScenarioError
-from .paper import PAPER, paper_ratio
+from .paper import PAPER, paper_ratio, ratio_quantity
 from .runner import CHALLENGING, accel_cutoff, run_scenario
 
 PAPER_FACTOR = 1.5  # issue 10: every absolute RMS within a factor 1.5 of the paper's
@@ -46,10 +46,10 @@ UNKNOWNS: dict[str, Unknown] = {u.name: u for u in (
 
 
 def unknown_values(cfg: RobotConfig, name: str) -> tuple:
-    """The (low, high) ends of one unknown: its config range, or the RMS window's alternative, twice."""
+    """The (low, high) ends of one unknown: its config range, or the RMS window's two spans."""
     u = UNKNOWNS[name]
     if u.key is None:
-        return ("run", "run")
+        return ("event", "run")
     lo, hi = cfg[f"scenarios.unknowns.{name}"]
     nominal = cfg[u.key]
     if not (lo < hi and lo <= nominal <= hi):
@@ -59,22 +59,32 @@ def unknown_values(cfg: RobotConfig, name: str) -> tuple:
     return (lo, hi)
 
 
+def nominal_value(cfg: RobotConfig, name: str):
+    """An unknown's value in the twin as configured (the RMS window: the event)."""
+    key = UNKNOWNS[name].key
+    return "event" if key is None else cfg[key]
+
+
 def _job(cfg: RobotConfig, scenario: str, state: str, moves: tuple) -> dict:
-    """One scenario run with the unknowns of *moves*, ((unknown, value), ...), moved (none: nominal); its RMS values,
-    NaN where it stalled."""
+    """One scenario run with the unknowns of *moves*, ((unknown, value), ...), moved (none: nominal); its RMS values:
+    NaN where it stalled, +inf where it went unstable."""
     c = cfg.copy()
     kw: dict = {}
     for unknown, value in moves:
         u = UNKNOWNS[unknown]
         if u.key is None:
             kw["window"] = value
-        elif unknown == "contact_timeconst":
-            # the stiffness alone: the bandwidth stays at its Hz (moved with the ratio, if that is moved too)
-            kw["cutoff"] = accel_cutoff(cfg) * _ratio_of(moves, cfg) / cfg["contact.accel_bandwidth_ratio"]
-            c.set(u.key, value, source=f"assumed: scenario sensitivity, {unknown} moved to {value}")
-        else:
-            c.set(u.key, value, source=f"assumed: scenario sensitivity, {unknown} moved to {value}")
+            continue
+        if unknown == "contact_timeconst":
+            # the stiffness alone: the bandwidth stays at the nominal contact mode's Hz x the ratio (moved, if the
+            # ratio is moved too), the mode taken at the scenarios' own step as run_scenario takes it
+            at_step = cfg.copy()
+            at_step.set("simulation.timestep", cfg["scenarios.timestep"], source="derived: scenarios.timestep")
+            kw["cutoff"] = accel_cutoff(at_step) * _ratio_of(moves, cfg) / cfg["contact.accel_bandwidth_ratio"]
+        c.set(u.key, value, source=f"assumed: scenario sensitivity, {unknown} moved to {value}")
     r = run_scenario(scenario, state, c, **kw)
+    if not r.finite:
+        return {q: math.inf for q in r.rms}
     if r.achieved_speed < STALL_FRACTION * r.scenario.speed:  # stuck (in the ditch): its RMS is of no crossing
         return {q: math.nan for q in r.rms}
     return r.rms
@@ -136,22 +146,31 @@ class Sensitivity:
     entries: list[Entry]
     ranges: dict[str, tuple]
 
-    def pushed_out(self, unknown: str) -> list[str]:
-        """Entries in the band at the nominal values that an end of *unknown*'s range pushes out."""
+    nominal: dict = field(default_factory=dict)  # unknown -> its value in the twin as configured
+    pairs: bool = False
+
+    def brought_in(self, unknown: str, end: int) -> list[str]:
+        """Entries out of the band at the nominal values that *unknown* at *end* (0 low, 1 high) brings in."""
+        return [e.label for e in self.entries if unknown in e.moved and not e.in_band(e.nominal)
+                and e.in_band(e.moved[unknown][end])]
+
+    def pushed_out(self, unknown: str, end: int) -> list[str]:
+        """Entries in the band at the nominal values that *unknown* at *end* (0 low, 1 high) pushes out."""
         return [e.label for e in self.entries if unknown in e.moved and e.in_band(e.nominal)
-                and not all(e.in_band(v) for v in e.moved[unknown])]
+                and not e.in_band(e.moved[unknown][end])]
 
     def corners(self) -> list[tuple[tuple, int]]:
         """Every setting that was run for all entries, ((unknown, end), ...) (() the nominal), with the number of
         entries it puts in the band, most first: whether one setting serves every table at once."""
-        sets = [()] + _settings(list(self.ranges), any(e.paired for e in self.entries))
+        sets = [()] + _settings(list(self.ranges), self.pairs, self.ranges, self.nominal)
         counts = [(c, sum(e.in_band(_value_at(e, c)) for e in self.entries)) for c in sets]
         return sorted(counts, key=lambda x: -x[1])
 
     def as_json(self) -> dict:
         return {"ranges": {k: list(v) for k, v in self.ranges.items()},
                 "entries": [e.as_json() for e in self.entries],
-                "pushed_out": {u: self.pushed_out(u) for u in self.ranges},
+                "nominal": dict(self.nominal),
+                "pushed_out": {u: {"low": self.pushed_out(u, 0), "high": self.pushed_out(u, 1)} for u in self.ranges},
                 "corners": [{"moves": {u: self.ranges[u][i] for u, i in c}, "in_band": n}
                             for c, n in self.corners()]}
 
@@ -174,58 +193,56 @@ def describe(ranges: dict, moves: tuple) -> str:
     return ", ".join(f"{u} {ranges[u][i]}" for u, i in moves) or "nominal"
 
 
-def _ratio_q(scenario: str) -> str:
-    return "BA" if scenario == "bump" else "VA"
-
-
-def _ends(u: str) -> tuple[int, ...]:
-    """The ends of an unknown's range that are runs of their own (the RMS window has one alternative)."""
-    return (0,) if UNKNOWNS[u].key is None else (0, 1)
-
-
 def _applies(u: str, name: str) -> bool:
     return UNKNOWNS[u].scenarios is None or name in UNKNOWNS[u].scenarios
 
 
-def _settings(us: list[str], pairs: bool) -> list[tuple]:
-    """The moved settings, ((unknown, end), ...): each unknown's ends, then (with *pairs*) each two at their corners."""
-    out = [((u, i),) for u in us for i in _ends(u)]
+def _live(u: str, ranges: dict, nominal: dict) -> tuple[int, ...]:
+    """The ends of an unknown's range that are runs of their own: an end at the nominal value is the nominal run."""
+    return tuple(i for i in (0, 1) if ranges[u][i] != nominal[u])
+
+
+def _settings(us: list[str], pairs: bool, ranges: dict, nominal: dict) -> list[tuple]:
+    """The moved settings, ((unknown, end), ...): each unknown's ends, then (with *pairs*) each two at their corners;
+    ends at the nominal value left out."""
+    ends = {u: _live(u, ranges, nominal) for u in us}
+    out = [((u, i),) for u in us for i in ends[u]]
     if pairs:
-        out += [((u, i), (v, j)) for k, u in enumerate(us) for v in us[k + 1:] for i in _ends(u) for j in _ends(v)]
+        out += [((u, i), (v, j)) for k, u in enumerate(us) for v in us[k + 1:] for i in ends[u] for j in ends[v]]
     return out
 
 
-def _plan(names, unknowns, pairs: bool) -> list[tuple]:
+def _plan(names, unknowns, pairs: bool, ranges: dict, nominal: dict) -> list[tuple]:
     """The runs: (scenario, state, ((unknown, end), ...)), nominal first, then one unknown at a time, then pairs."""
     jobs = [(n, st, ()) for n in names for st in STATES]
     for n in names:
-        jobs += [(n, st, m) for m in _settings([u for u in unknowns if _applies(u, n)], pairs) for st in STATES]
+        us = [u for u in unknowns if _applies(u, n)]
+        jobs += [(n, st, m) for m in _settings(us, pairs, ranges, nominal) for st in STATES]
     return jobs
 
 
-def _entries(names, ranges: dict, rms: dict) -> list[Entry]:
+def _entries(names, ranges: dict, nominal: dict, rms: dict, pairs: bool) -> list[Entry]:
     """Table entries from the runs' RMS values, *rms[(scenario, state, ((unknown, end), ...))]* (() nominal)."""
     def get(name, st, moves, q):
-        key = tuple((u, min(i, len(_ends(u)) - 1)) for u, i in moves)  # the window's second end is its first
+        key = tuple((u, i) for u, i in moves if ranges[u][i] != nominal[u])  # an end at the nominal is the nominal
         if q != "ratio":
             return rms[(name, st, key)][q]
-        qq = _ratio_q(name)
+        qq = ratio_quantity(name)
         return rms[(name, "unlocked", key)][qq] / rms[(name, "locked", key)][qq]
 
     out: list[Entry] = []
     for name in names:
         cases = [(q, st, PAPER[name]["rms"][q][col]) for q in PAPER[name]["rms"] for col, st in enumerate(STATES)]
-        cases.append(("ratio", None, paper_ratio(name, _ratio_q(name))))
+        cases.append(("ratio", None, paper_ratio(name, ratio_quantity(name))))
         us = [u for u in ranges if _applies(u, name)]
         for q, st, paper in cases:
             st_ = st or "locked"
             e = Entry(name, q, st, paper, get(name, st_, (), q))
             for u in us:
                 e.moved[u] = (get(name, st_, ((u, 0),), q), get(name, st_, ((u, 1),), q))
-            for k, u in enumerate(us):
+            for k, u in enumerate(us if pairs else []):
                 for v in us[k + 1:]:
-                    if (name, st_, ((u, 0), (v, 0))) in rms:
-                        e.paired[f"{u}+{v}"] = [get(name, st_, ((u, i), (v, j)), q) for i in (0, 1) for j in (0, 1)]
+                    e.paired[f"{u}+{v}"] = [get(name, st_, ((u, i), (v, j)), q) for i in (0, 1) for j in (0, 1)]
             out.append(e)
     return out
 
@@ -240,11 +257,10 @@ def run_sensitivity(cfg: RobotConfig, names=CHALLENGING, unknowns=None, workers:
         if n not in CHALLENGING:
             raise ScenarioError(f"scenario {n!r} has no paper table; expected one of {', '.join(CHALLENGING)}")
     unknowns = list(UNKNOWNS) if unknowns is None else list(unknowns)
-    for u in unknowns:
-        if u not in UNKNOWNS:
-            raise ScenarioError(f"{u!r} is not an unknown the sensitivity knows; expected one of {', '.join(UNKNOWNS)}")
+    _check_unknowns(names, unknowns)
     ranges = {u: unknown_values(cfg, u) for u in unknowns}
-    jobs = _plan(names, unknowns, pairs)
+    nominal = {u: nominal_value(cfg, u) for u in unknowns}
+    jobs = _plan(names, unknowns, pairs, ranges, nominal)
     rms: dict = {}
     with ProcessPoolExecutor(max_workers=max(1, workers)) as ex:
         futs = [(j, ex.submit(_job, cfg, j[0], j[1], tuple((u, ranges[u][i]) for u, i in j[2]))) for j in jobs]
@@ -252,12 +268,28 @@ def run_sensitivity(cfg: RobotConfig, names=CHALLENGING, unknowns=None, workers:
             rms[j] = f.result()
             if progress is not None:
                 progress(done, len(futs))
-    return Sensitivity(_entries(names, ranges, rms), ranges)
+    return Sensitivity(_entries(names, ranges, nominal, rms, pairs), ranges, nominal, pairs)
+
+
+def _check_unknowns(names: list[str], unknowns: list[str]) -> None:
+    """Each unknown known, named once, and entering one of the scenarios *names*."""
+    if not unknowns:
+        raise ScenarioError(f"no unknown given; expected one or more of {', '.join(UNKNOWNS)}")
+    for u in unknowns:
+        if u not in UNKNOWNS:
+            raise ScenarioError(f"{u!r} is not an unknown the sensitivity knows; expected one of {', '.join(UNKNOWNS)}")
+        if unknowns.count(u) > 1:
+            raise ScenarioError(f"unknown {u!r} is given {unknowns.count(u)} times; give each once")
+        if not any(_applies(u, n) for n in names):
+            raise ScenarioError(f"unknown {u!r} does not enter {', '.join(names)}; "
+                                f"it moves {', '.join(UNKNOWNS[u].scenarios or ())} only")
 
 
 def _cell(e: Entry, v: float) -> str:
-    if not math.isfinite(v):
+    if math.isnan(v):
         return "stalls"
+    if math.isinf(v):
+        return "unstable"
     s = f"x{v / e.paper:.2f}"
     return f"**{s}**" if e.in_band(v) else s
 
@@ -271,24 +303,24 @@ def sensitivity_table(s: Sensitivity) -> str:
     for e in s.entries:
         lo, hi = e.band
         cells = [f"{_cell(e, e.moved[u][0])} .. {_cell(e, e.moved[u][1])}" if u in e.moved else "-" for u in us]
-        if "rms_window" in e.moved:
-            cells[us.index("rms_window")] = _cell(e, e.moved["rms_window"][0])
         by = "(in band)" if e.in_band(e.nominal) else ", ".join(e.brought_in()) or "none"
         rows.append(f"| {e.label} | {e.paper:.4g} | {lo / e.paper:.2f}-{hi / e.paper:.2f} | {_cell(e, e.nominal)} | "
                     + " | ".join(cells) + f" | {by} |")
-    ranges = ", ".join(f"{u} {v[0]:g} .. {v[1]:g}" if UNKNOWNS[u].key else f"{u} event .. run"
-                       for u, v in s.ranges.items())
+    ranges = ", ".join(f"{u} {v[0]} .. {v[1]} (nominal {s.nominal[u]})" for u, v in s.ranges.items())
     foot = ["", f"Ranges (low .. high): {ranges}.",
             f"In the band at the nominal values: {sum(e.in_band(e.nominal) for e in s.entries)} of {len(s.entries)}; "
-            f"brought in by no unknown: {', '.join(e.label for e in s.entries if not e.brought_in()) or 'none'}."]
+            "out of it and brought in by no unknown: "
+            + (", ".join(e.label for e in s.entries if not e.in_band(e.nominal) and not e.brought_in()) or "none")
+            + "."]
     for u in us:
-        ins = [e.label for e in s.entries if u in e.brought_in() and not e.in_band(e.nominal)]
-        outs = s.pushed_out(u)
-        if ins or outs:
-            foot.append(f"- {u}: brings in {', '.join(ins) or 'nothing'}; pushes out {', '.join(outs) or 'nothing'}.")
+        for i in _live(u, s.ranges, s.nominal):
+            ins, outs = s.brought_in(u, i), s.pushed_out(u, i)
+            if ins or outs:
+                foot.append(f"- {u} {s.ranges[u][i]}: brings in {', '.join(ins) or 'nothing'}; "
+                            f"pushes out {', '.join(outs) or 'nothing'}.")
     corners = s.corners()
     best = [c for c in corners if c[0]]
-    other = f"; the best other setting run, {describe(s.ranges, best[0][0])}, {best[0][1]}." if best else "."
+    other = f"; the best other setting run ({describe(s.ranges, best[0][0])}) puts {best[0][1]}." if best else "."
     foot.append(f"One setting for every entry: the nominal values put {dict(corners)[()]} of {len(s.entries)} in the "
                 "band" + other)
     return "\n".join(head + rows + foot + _pairs_foot(s))
@@ -296,7 +328,7 @@ def sensitivity_table(s: Sensitivity) -> str:
 
 def _pairs_foot(s: Sensitivity) -> list[str]:
     """For each entry that no single unknown brings in: the pairs of unknowns that do, else the nearest corner."""
-    if not any(e.paired for e in s.entries):
+    if not s.pairs:
         return []
     out = ["", "Pairs of unknowns, at the four corners of their two ranges, for the entries no single one brings in:"]
     if all(e.in_band(e.nominal) or e.brought_in() for e in s.entries):
