@@ -383,7 +383,7 @@ def plot_sensitivity(s: Sensitivity, path: Path) -> Path:
     ax.axvline(1.0, color="k", lw=0.6)
     ax.set_yticks(range(n), [e.label for e in reversed(s.entries)], fontsize=8)
     ax.set_xlabel("twin / paper (grey: the issue's band; o low end, > high end of each unknown; x at the nominal: "
-                  "that end stalls)")
+                  "that end stalls or is unstable)")
     ax.set_title("Tables V-VIII: which unknown moves which entry")
     vals = [v / e.paper for e in s.entries for v in (e.nominal, *[x for p in e.moved.values() for x in p])]
     vals = [v for v in vals if math.isfinite(v) and v > 0]
