@@ -74,6 +74,25 @@ def test_the_whole_run_window_holds_the_event_windows_energy():
         run_scenario("step", "locked", window="whole")
 
 
+@pytest.mark.slow
+def test_the_iso_band_top_reaches_the_iso_run_and_shorter_waves_shake_the_locked_hull_more():
+    """scenarios.iso_top_frequency is the ISO run's band top: at the range's high end (21 cycles/m, a wave a segment
+    of the paper's belt) the profile gains waves of 4.8-25 cm, excited at v n = 2-10.5 Hz, inside the 16.8 Hz
+    bandwidth; the locked hull follows them through its wheels, so its RMS vertical acceleration must rise, by more
+    than 20 % (four times the 5 % a scenario RMS moves when its step is halved, config scenarios.timestep) (a rigid
+    follower's would rise as n2^1.5, to 7.0 m/s^2; a wheel of 69 mm radius bridges the shortest of them)."""
+    cfg = load_config()
+    hi = cfg["scenarios.unknowns.iso_top_frequency"][1]
+    c = cfg.copy()
+    c.set("scenarios.iso_top_frequency", hi)
+    nominal, short = run_scenario("iso", "locked", cfg), run_scenario("iso", "locked", c)
+    assert short.terrain_facts["band_cycles_per_m"][1] == hi
+    assert nominal.terrain_facts["band_cycles_per_m"][1] == cfg["scenarios.iso_top_frequency"]
+    assert short.rms["VA"] > 1.2 * nominal.rms["VA"]
+    with pytest.raises(ScenarioError, match="'iso_top_frequency' does not enter step; it moves iso only"):
+        run_sensitivity(cfg, ["step"], ["iso_top_frequency"])
+
+
 def test_an_unknowns_range_must_hold_its_nominal_value():
     cfg = load_config().copy()
     assert unknown_values(cfg, "joint_damping") == tuple(cfg["scenarios.unknowns.joint_damping"])

@@ -90,12 +90,13 @@ def test_a_rigid_point_on_the_iso_profile_has_far_less_than_the_papers_accelerat
     0.1-4 cycles/m, while Table VIII's locked RMS is 3.75 (and a track averages the profile over its patch)."""
     import math
 
+    from polibot_sim.config import load_config
     from polibot_sim.terrain.iso8608 import ISO_CLASSES, N0, iso_profile
-    from polibot_sim.terrain.terrains import ISO_N2
     sc = SCENARIOS["iso"]
-    length = 10.0
+    length = sc.terrain_params["length"]
+    top = load_config()["scenarios.iso_top_frequency"]
     dx = 0.001  # 250 samples on the shortest wave: the finite-difference h'' is within 0.01 % of the exact one
-    p = iso_profile("F", length=length, dx=dx, seed=sc.terrain_params["seed"], band=(1.0 / length, ISO_N2))
+    p = iso_profile("F", length=length, dx=dx, seed=sc.terrain_params["seed"], band=(1.0 / length, top))
     v = sc.speed
     acc = v * v * np.diff(p.h, 2) / dx ** 2
     n1, n2 = p.band
@@ -108,8 +109,31 @@ def test_a_rigid_point_on_the_iso_profile_has_far_less_than_the_papers_accelerat
 
 
 def test_iso_scenario_profile_has_papers_rms():
-    t = make_terrain("iso", **SCENARIOS["iso"].terrain_params)
+    from polibot_sim.config import load_config
+    from polibot_sim.scenarios.runner import _terrain_params
+    cfg = load_config()
+    t = make_terrain("iso", **_terrain_params(SCENARIOS["iso"], cfg, None))
     assert abs(t.facts["rms_m"] - 0.0383) < 0.001
+    assert t.facts["band_cycles_per_m"] == [0.1, cfg["scenarios.iso_top_frequency"]]
+
+
+@pytest.mark.parametrize("top", [2.8, 21.0])
+def test_another_iso_band_top_moves_only_the_waves_above_the_lower_top(top):
+    """The unknown band top (scenarios.unknowns.iso_top_frequency) changes the profile only in its short waves:
+    the bins are 1 / length wide from the band's low end and their phases drawn in order, so the profiles at two
+    tops differ by exactly the waves between them.  Their difference's mean square is the PSD integrated between
+    the tops, G_d(n0) n0^2 (1/lo - 1/hi), to 1 % (bins at odd multiples of 1/(2 length) are orthogonal over the
+    profile; left are the end effects of the 10.005 m sample).  Were any longer wave
+    redrawn, that difference would hold about twice its band's variance (0.04^2 m^2 against 3e-5 here)."""
+    from polibot_sim.terrain.iso8608 import ISO_CLASSES, N0, iso_profile
+    from polibot_sim.terrain.terrains import ISO_DX, ISO_N2, ISO_SAMPLES_PER_WAVE
+    a = iso_profile("F", length=10.0, dx=0.005, seed=12, band=(0.1, ISO_N2))
+    b = iso_profile("F", length=10.0, dx=0.005, seed=12, band=(0.1, top))
+    lo, hi = sorted((ISO_N2, top))
+    assert np.var(b.h - a.h) == pytest.approx(ISO_CLASSES["F"] * N0 ** 2 * (1 / lo - 1 / hi), rel=0.01)
+    # left to itself, the height field keeps ISO_SAMPLES_PER_WAVE samples on the shortest wave (no finer than ISO_DX)
+    dx = float(np.diff(make_terrain("iso", seed=12, band=(0.1, top)).profile_x[:2])[0])
+    assert dx == pytest.approx(min(ISO_DX, 1.0 / (ISO_SAMPLES_PER_WAVE * top)))
 
 
 def test_ditch_and_step_dimensions():
@@ -148,8 +172,10 @@ _MISSES = {
     ("iso", "VA", "locked"): "0.83 vs 3.75: even a rigid point on the class F profile (0.1-4 cycles/m) has "
                              "(2 pi)^2 v^2 sqrt(G_d(n0) n0^2 (n2^3 - n1^3) / 3) = 0.58 m/s^2 at 0.5 m/s; 3.75 needs "
                              "waves down to 7 cm (14 cycles/m) or excitation the twin lacks (the paper's 56 belt "
-                             "segments pass at v / 48 mm = 10.5 Hz)",
-    ("iso", "VA", "unlocked"): "as locked",
+                             "segments pass at v / 48 mm = 10.5 Hz); the band's top at 21 cycles/m (a wave a "
+                             "segment) gives x0.45, and 2.54 (x0.68) read at the contact mode's bandwidth",
+    ("iso", "VA", "unlocked"): "0.64 vs 2.61, as locked; the twin's unlocked hull is isolated from the short waves "
+                               "the paper's is not: at the band top 21 cycles/m and the mode's bandwidth 1.31 (x0.50)",
 }
 
 

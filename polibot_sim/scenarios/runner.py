@@ -60,7 +60,7 @@ SCENARIOS: dict[str, Scenario] = {
     "ditch": Scenario("ditch", "ditch", 0.10, 2.0, ("VA", "LA"), "ditch"),  # length: scenarios.ditch_length
     "step": Scenario("step", "step", 0.50, 2.2, ("VA",), "step"),
     # seed 12: the first seed (of 0-59) whose 10 m class F profile has the paper's RMS, 0.0383 m
-    "iso": Scenario("iso", "iso", 0.50, 11.5, ("VA",), "iso", {"seed": 12}),
+    "iso": Scenario("iso", "iso", 0.50, 11.5, ("VA",), "iso", {"seed": 12, "length": 10.0}),
     "strips_0.1": Scenario("strips_0.1", "strips", 0.10, 6.6, ("VA",), "strips_0.1"),
     "strips_0.2": Scenario("strips_0.2", "strips", 0.20, 6.6, ("VA",), "strips_0.2"),
     "flat": Scenario("flat", "flat", 0.55, 3.0, ("VA",), "flat"),
@@ -198,6 +198,18 @@ def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
     }
 
 
+def _terrain_params(sc: Scenario, cfg: RobotConfig, extra: dict | None) -> dict:
+    """The scenario's terrain parameters, with those the config holds (the ditch's length, the ISO band's top) and
+    the caller's *extra* over them."""
+    params = dict(sc.terrain_params)
+    if sc.terrain == "ditch":
+        params["length"] = cfg["scenarios.ditch_length"]
+    if sc.terrain == "iso":
+        params["band"] = (1.0 / params["length"], cfg["scenarios.iso_top_frequency"])
+    params.update(extra or {})
+    return params
+
+
 def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | None = None,
                  speed: float | None = None, progress=None, terrain_params: dict | None = None,
                  cutoff: float | None = None, timestep: float | None = None, window: str = "event") -> ScenarioResult:
@@ -218,11 +230,7 @@ def run_scenario(name: str, suspension: str = "unlocked", cfg: RobotConfig | Non
     v = sc.speed if speed is None else float(speed)
     if not (0.01 <= v <= cfg["drive.max_speed"] * 1.5):
         raise ScenarioError(f"speed {v} m/s is out of range; allowed 0.01 .. {cfg['drive.max_speed'] * 1.5:g} m/s")
-    params = dict(sc.terrain_params)
-    if sc.terrain == "ditch":
-        params["length"] = cfg["scenarios.ditch_length"]
-    params.update(terrain_params or {})
-    terrain = make_terrain(sc.terrain, mu=cfg["contact.mu_static"], **params)
+    terrain = make_terrain(sc.terrain, mu=cfg["contact.mu_static"], **_terrain_params(sc, cfg, terrain_params))
     distance = sc.distance + (terrain.facts["length_m"] if sc.terrain == "ditch" else 0.0)
     wall0 = _time.perf_counter()
     tw = Twin(cfg, terrain, suspension)

@@ -41,6 +41,7 @@ UNKNOWNS: dict[str, Unknown] = {u.name: u for u in (
     Unknown("joint_damping", "suspension.joint_damping", doc="damping of the arms' pivots"),
     Unknown("pad_tension_lever", "track_ground.pad_tension_lever", doc="belt's rocking stiffness under a wheel"),
     Unknown("ditch_length", "scenarios.ditch_length", ("ditch",), doc="Fig. 19's ditch length"),
+    Unknown("iso_top_frequency", "scenarios.iso_top_frequency", ("iso",), doc="Fig. 24's shortest wave (band top)"),
     Unknown("rms_window", None, doc="RMS over the event (nominal) or the whole run after the speed ramp"),
 )}
 
@@ -382,8 +383,12 @@ def plot_sensitivity(s: Sensitivity, path: Path) -> Path:
     ax.set_xscale("log")
     ax.axvline(1.0, color="k", lw=0.6)
     ax.set_yticks(range(n), [e.label for e in reversed(s.entries)], fontsize=8)
-    ax.set_xlabel("twin / paper (grey: the issue's band; o low end, > high end of each unknown; x at the nominal: "
-                  "that end stalls or is unstable)")
+    ax.set_xlabel("twin / paper (grey: the issue's band; o low end, > high end of each unknown;\n"
+                  "x at the nominal: that end stalls or is unstable)")
+    from matplotlib.ticker import LogLocator, ScalarFormatter
+    ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_title("Tables V-VIII: which unknown moves which entry")
     vals = [v / e.paper for e in s.entries for v in (e.nominal, *[x for p in e.moved.values() for x in p])]
     vals = [v for v in vals if math.isfinite(v) and v > 0]

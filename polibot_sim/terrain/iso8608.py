@@ -16,6 +16,7 @@ exact integral of the PSD over the bin.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,10 +57,16 @@ def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, se
         raise TerrainError(f"ISO band [{n1}, {n2}] cycles/m is invalid; need 0 < n1 < n2 <= {0.5 / dx:g} (Nyquist)")
     gd0 = ISO_CLASSES[cls]
     rng = np.random.default_rng(seed)
-    # bins of width n1 (the profile's own frequency resolution); each bin's amplitude carries the
-    # exact integral of the PSD over the bin, so the sum's variance equals the band integral
-    n_freq = max(16, int(round((n2 - n1) / n1)))
-    edges = np.linspace(n1, n2, n_freq + 1)
+    # bins of width n1 (the profile's own frequency resolution) from n1 up, the last one cut at n2, so a profile
+    # with a higher n2 has the same waves below this one's n2 (16 equal bins where the band is narrower); each bin's
+    # amplitude carries the exact integral of the PSD over the bin, so the sum's variance equals the band integral
+    n_whole = (n2 - n1) / n1
+    if n_whole >= 16:
+        n_freq = int(math.ceil(n_whole - 1e-6))
+        edges = np.minimum(n1 + n1 * np.arange(n_freq + 1), n2)
+    else:
+        n_freq = 16
+        edges = np.linspace(n1, n2, n_freq + 1)
     n = 0.5 * (edges[:-1] + edges[1:])
     if abs(waviness - 1.0) < 1e-12:
         band_int = gd0 * N0 * np.log(edges[1:] / edges[:-1])

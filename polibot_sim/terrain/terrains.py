@@ -177,12 +177,19 @@ def step(mu: float = 0.9, height: float = 0.120, run_up: float = 0.3, **_) -> Te
 
 ISO_DX = 0.04  # m: height-field step (hfield collision cost grows with samples under a pad)
 ISO_N2 = 4.0  # cycles/m: shortest wavelength 0.25 m = 6 samples; shorter ones are filtered by the belt anyway
+ISO_SAMPLES_PER_WAVE = 6  # height-field samples on the band's shortest wave (the step shrinks below ISO_DX for it)
 
 
-def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int = 0, dx: float = ISO_DX,
+def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int = 0, dx: float | None = None,
         band: tuple[float, float] | None = None, **_) -> Terrain:
-    """ISO 8608 random profile (paper 4.4), same under both tracks (the paper's half-vehicle mode)."""
-    p = iso_profile(iso_class, length=length, dx=dx, seed=seed, band=band or (1.0 / length, ISO_N2))
+    """ISO 8608 random profile (paper 4.4), same under both tracks (the paper's half-vehicle mode).  *dx* (None:
+    ISO_DX, or finer to keep ISO_SAMPLES_PER_WAVE samples on the band's shortest wave).  The waves below one band
+    top are the same whatever the top: the bins are 1 / length wide from the band's low end, their phases drawn in
+    order from *seed*."""
+    band = band or (1.0 / length, ISO_N2)
+    if dx is None and band[1] > 0:
+        dx = min(ISO_DX, 1.0 / (ISO_SAMPLES_PER_WAVE * band[1]))
+    p = iso_profile(iso_class, length=length, dx=ISO_DX if dx is None else dx, seed=seed, band=band)
     x_start = TRACK_START + FRONT_REACH + 0.2
     x = p.x + x_start
     h = p.h - p.h[0]
