@@ -475,7 +475,9 @@ def _add_scenario_parser(sub) -> None:
     s.add_argument("--sensitivity", action="store_true",
                    help="the paper-table RMS values with each unknown the paper's text leaves out moved over its "
                         "range (config scenarios.unknowns); NAME limits it to one scenario")
-    s.add_argument("--unknowns", default=None, help="comma-separated unknowns for --sensitivity (default: all)")
+    s.add_argument("--unknowns", default=None,
+                   help="comma-separated unknowns for --sensitivity (default: all): the keys of config "
+                        "scenarios.unknowns, and rms_window")
     s.add_argument("--pairs", action="store_true",
                    help="--sensitivity also moves each two unknowns together, to the four corners of their ranges")
     s.add_argument("--workers", type=_workers, default=None, help="processes for --sensitivity (default 2)")

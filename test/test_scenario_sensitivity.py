@@ -89,8 +89,6 @@ def test_the_iso_band_top_reaches_the_iso_run_and_shorter_waves_shake_the_locked
     assert short.terrain_facts["band_cycles_per_m"][1] == hi
     assert nominal.terrain_facts["band_cycles_per_m"][1] == cfg["scenarios.iso_top_frequency"]
     assert short.rms["VA"] > 1.2 * nominal.rms["VA"]
-    with pytest.raises(ScenarioError, match="'iso_top_frequency' does not enter step; it moves iso only"):
-        run_sensitivity(cfg, ["step"], ["iso_top_frequency"])
 
 
 def test_an_unknowns_range_must_hold_its_nominal_value():
@@ -109,6 +107,8 @@ def test_an_unknowns_range_must_hold_its_nominal_value():
         run_sensitivity(load_config(), ["step"], ["joint_damping", "joint_damping"])
     with pytest.raises(ScenarioError, match="'ditch_length' does not enter step; it moves ditch only"):
         run_sensitivity(load_config(), ["step"], ["ditch_length"])
+    with pytest.raises(ScenarioError, match="'iso_top_frequency' does not enter step; it moves iso only"):
+        run_sensitivity(load_config(), ["step"], ["iso_top_frequency"])
 
 
 def test_a_stalled_or_unstable_run_is_out_of_the_band_and_printed_as_such():

@@ -108,6 +108,20 @@ def test_a_rigid_point_on_the_iso_profile_has_far_less_than_the_papers_accelerat
     assert theory * 1.5 < 3.753  # the paper's locked RMS is out of reach of the profile itself, by the issue's factor
 
 
+@pytest.mark.slow
+def test_iso_rms_converges_in_the_height_field_step():
+    """The ISO run's RMS is the profile's, not its height field's: halving the field's step (scenarios.iso_height_step,
+    whose linear pieces' kinks pass at v / dx, 50 Hz, three times the 16.8 Hz bandwidth) moves the locked RMS by less
+    than 5 %, the criterion scenarios.timestep's convergence study set for the time step (at 0.04 m, 12.5 Hz, the
+    live terrain's step, it was 22 %)."""
+    from polibot_sim.config import load_config
+    step = load_config()["scenarios.iso_height_step"]
+    base = run_scenario("iso", "locked")
+    assert base.terrain_facts["dx_m"] == step
+    fine = run_scenario("iso", "locked", terrain_params={"dx": step / 2})
+    assert fine.rms["VA"] == pytest.approx(base.rms["VA"], rel=0.05)
+
+
 def test_iso_scenario_profile_has_papers_rms():
     from polibot_sim.config import load_config
     from polibot_sim.scenarios.runner import _terrain_params
@@ -117,23 +131,28 @@ def test_iso_scenario_profile_has_papers_rms():
     assert t.facts["band_cycles_per_m"] == [0.1, cfg["scenarios.iso_top_frequency"]]
 
 
-@pytest.mark.parametrize("top", [2.8, 21.0])
+@pytest.mark.parametrize("top", [2.8, 17.33, 21.0])
 def test_another_iso_band_top_moves_only_the_waves_above_the_lower_top(top):
     """The unknown band top (scenarios.unknowns.iso_top_frequency) changes the profile only in its short waves:
     the bins are 1 / length wide from the band's low end and their phases drawn in order, so the profiles at two
-    tops differ by exactly the waves between them.  Their difference's mean square is the PSD integrated between
-    the tops, G_d(n0) n0^2 (1/lo - 1/hi), to 1 % (bins at odd multiples of 1/(2 length) are orthogonal over the
-    profile; left are the end effects of the 10.005 m sample).  Were any longer wave
+    tops, the lower one ending on a whole bin, differ by exactly the waves between them (17.33 cuts its last bin).
+    Their difference's mean square is the PSD integrated between the tops, G_d(n0) n0^2 (1/lo - 1/hi), to 1 %
+    (bins at odd multiples of 1/(2 length) are orthogonal over the profile; left are the end effects of the
+    10.005 m sample and, at 17.33, the cut bin's centre off that grid).  Were any longer wave
     redrawn, that difference would hold about twice its band's variance (0.04^2 m^2 against 3e-5 here)."""
+    from polibot_sim.config import load_config
     from polibot_sim.terrain.iso8608 import ISO_CLASSES, N0, iso_profile
-    from polibot_sim.terrain.terrains import ISO_DX, ISO_N2, ISO_SAMPLES_PER_WAVE
-    a = iso_profile("F", length=10.0, dx=0.005, seed=12, band=(0.1, ISO_N2))
+    from polibot_sim.terrain.terrains import ISO_DX, ISO_SAMPLES_PER_WAVE
+    nominal = load_config()["scenarios.iso_top_frequency"]
+    a = iso_profile("F", length=10.0, dx=0.005, seed=12, band=(0.1, nominal))
     b = iso_profile("F", length=10.0, dx=0.005, seed=12, band=(0.1, top))
-    lo, hi = sorted((ISO_N2, top))
+    assert b.band == (0.1, top)
+    lo, hi = sorted((nominal, top))
     assert np.var(b.h - a.h) == pytest.approx(ISO_CLASSES["F"] * N0 ** 2 * (1 / lo - 1 / hi), rel=0.01)
     # left to itself, the height field keeps ISO_SAMPLES_PER_WAVE samples on the shortest wave (no finer than ISO_DX)
-    dx = float(np.diff(make_terrain("iso", seed=12, band=(0.1, top)).profile_x[:2])[0])
-    assert dx == pytest.approx(min(ISO_DX, 1.0 / (ISO_SAMPLES_PER_WAVE * top)))
+    t = make_terrain("iso", seed=12, band=(0.1, top))
+    assert t.facts["dx_m"] == pytest.approx(float(np.diff(t.profile_x[:2])[0]))
+    assert t.facts["dx_m"] == pytest.approx(min(ISO_DX, 1.0 / (ISO_SAMPLES_PER_WAVE * top)))
 
 
 def test_ditch_and_step_dimensions():
@@ -169,12 +188,14 @@ _MISSES = {
     ("ditch", "LA", "locked"): "0.29 vs 1.14, as VA",
     ("ditch", "LA", "unlocked"): "0.46 vs 0.77 (x0.60), converged in the step (0.63 at 2.5 ms was numerics)",
     ("ditch", "ratio", None): "locked VA low (above): unlocked/locked 1.1 vs 0.70",
-    ("iso", "VA", "locked"): "0.83 vs 3.75: even a rigid point on the class F profile (0.1-4 cycles/m) has "
+    ("iso", "VA", "locked"): "0.69 vs 3.75: even a rigid point on the class F profile (0.1-4 cycles/m) has "
                              "(2 pi)^2 v^2 sqrt(G_d(n0) n0^2 (n2^3 - n1^3) / 3) = 0.58 m/s^2 at 0.5 m/s; 3.75 needs "
                              "waves down to 7 cm (14 cycles/m) or excitation the twin lacks (the paper's 56 belt "
                              "segments pass at v / 48 mm = 10.5 Hz); the band's top at 21 cycles/m (a wave a "
                              "segment) gives x0.45, and 2.54 (x0.68) read at the contact mode's bandwidth",
-    ("iso", "VA", "unlocked"): "0.64 vs 2.61, as locked; the twin's unlocked hull is isolated from the short waves "
+    ("iso", "ratio", None): "0.92 vs 0.70 (x1.33, just out): the locked RMS is the further off; either end of the "
+                            "band top's range (2.8 or 21 cycles/m) brings the ratio in, as do most unknowns' ends",
+    ("iso", "VA", "unlocked"): "0.63 vs 2.61, as locked; the twin's unlocked hull is isolated from the short waves "
                                "the paper's is not: at the band top 21 cycles/m and the mode's bandwidth 1.31 (x0.50)",
 }
 

@@ -1,11 +1,12 @@
 """Which unknown moves which table entry: the paper-table RMS values under each input the paper's text does not give.
 
-Tables V-VIII depend on inputs the text leaves out (the output bandwidth of its accelerations, Fig. 19's ditch,
-its RMS window, the units' damping).  The twin fixes each at an argued value; :func:`run_sensitivity` moves each
-over the range ``scenarios.unknowns.*`` declares, one at a time with the others at their nominal values, and
-records every RMS of Tables V-VIII and each unlocked/locked ratio.  An entry that no unknown brings into the
-paper's band is a miss of the model, not of an unknown; one that an unknown brings in names that unknown, and an
-unknown that brings some entries in while it pushes others out shows that one value cannot serve both.
+Tables V-VIII depend on inputs the text leaves out (the output bandwidth of its accelerations, the contact's
+stiffness, the arms' pivot damping, the belt's rocking lever, Fig. 19's ditch, Fig. 24's ISO band, its RMS
+window).  The twin fixes each at an argued value; :func:`run_sensitivity` moves each over the range
+``scenarios.unknowns.*`` declares, one at a time with the others at their nominal values, and records every RMS
+of Tables V-VIII and each unlocked/locked ratio.  An entry that no unknown brings into the paper's band is a miss
+of the model, not of an unknown; one that an unknown brings in names that unknown, and an unknown that brings
+some entries in while it pushes others out shows that one value cannot serve both.
 """
 from __future__ import annotations
 
@@ -358,6 +359,7 @@ def plot_sensitivity(s: Sensitivity, path: Path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
     from .report import save_png
     us = list(s.ranges)
@@ -385,10 +387,9 @@ def plot_sensitivity(s: Sensitivity, path: Path) -> Path:
     ax.set_yticks(range(n), [e.label for e in reversed(s.entries)], fontsize=8)
     ax.set_xlabel("twin / paper (grey: the issue's band; o low end, > high end of each unknown;\n"
                   "x at the nominal: that end stalls or is unstable)")
-    from matplotlib.ticker import LogLocator, ScalarFormatter
     ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
     ax.xaxis.set_major_formatter(ScalarFormatter())
-    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_title("Tables V-VIII: which unknown moves which entry")
     vals = [v / e.paper for e in s.entries for v in (e.nominal, *[x for p in e.moved.values() for x in p])]
     vals = [v for v in vals if math.isfinite(v) and v > 0]

@@ -3,7 +3,8 @@
 Displacement PSD G_d(n) = G_d(n0) (n / n0)^-w, n0 = 0.1 cycles/m, waviness
 w = 2.  Class centres G_d(n0), 1e-6 m^3: A 16, B 64, C 256, D 1024, E 4096,
 F 16384, G 65536, H 262144 (each class x4).  Synthesis over the band
-[n1, n2] with N equally spaced spatial frequencies:
+[n1, n2] in bins of width n1 from n1 up (the last one cut at n2; 16 equal bins
+where the band is narrower than 16 n1), each at its centre frequency n_i:
 
     h(x) = sum_i sqrt(2 G_d(n_i) dn) cos(2 pi n_i x + phi_i),  phi_i ~ U(0, 2 pi)
 
@@ -12,7 +13,10 @@ sigma^2 = G_d(n0) n0^2 (1/n1 - 1/n2) for w = 2.  The paper's class F profile
 (RMS 0.0383 m) fits the band n1 = 0.1 cycles/m (a 10 m profile) up to
 n2 = 4 cycles/m (0.25 m wavelength; shorter waves are below the belt's
 pads), for which sigma = 0.0400 m.  Each frequency bin's amplitude carries the
-exact integral of the PSD over the bin.
+exact integral of the PSD over the bin.  The phases are drawn in bin order from
+one seeded generator, so two profiles of one seed and n1 whose tops both end on
+a whole bin share every wave below the lower top: raising the top adds only
+shorter waves.
 """
 from __future__ import annotations
 
@@ -57,13 +61,14 @@ def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, se
         raise TerrainError(f"ISO band [{n1}, {n2}] cycles/m is invalid; need 0 < n1 < n2 <= {0.5 / dx:g} (Nyquist)")
     gd0 = ISO_CLASSES[cls]
     rng = np.random.default_rng(seed)
-    # bins of width n1 (the profile's own frequency resolution) from n1 up, the last one cut at n2, so a profile
-    # with a higher n2 has the same waves below this one's n2 (16 equal bins where the band is narrower); each bin's
-    # amplitude carries the exact integral of the PSD over the bin, so the sum's variance equals the band integral
+    # bins of width n1 (the profile's own frequency resolution) from n1 up, the last one cut at n2 (16 equal bins
+    # where the band is narrower); each bin's amplitude carries the exact integral of the PSD over the bin, so the
+    # sum's variance equals the band integral
     n_whole = (n2 - n1) / n1
     if n_whole >= 16:
         n_freq = int(math.ceil(n_whole - 1e-6))
         edges = np.minimum(n1 + n1 * np.arange(n_freq + 1), n2)
+        edges[-1] = n2
     else:
         n_freq = 16
         edges = np.linspace(n1, n2, n_freq + 1)

@@ -175,21 +175,27 @@ def step(mu: float = 0.9, height: float = 0.120, run_up: float = 0.3, **_) -> Te
                    profile_h=ph, start_z=height, feature_x=xe, facts={"height_m": height, "edge_x_m": xe})
 
 
-ISO_DX = 0.04  # m: height-field step (hfield collision cost grows with samples under a pad)
-ISO_N2 = 4.0  # cycles/m: shortest wavelength 0.25 m = 6 samples; shorter ones are filtered by the belt anyway
-ISO_SAMPLES_PER_WAVE = 6  # height-field samples on the band's shortest wave (the step shrinks below ISO_DX for it)
+# m: the height field's largest step by default.  Its linear pieces meet in kinks that a wheel rolls over at v / dx:
+# at 0.04 m and 0.5 m/s, 12.5 Hz, inside the scenarios' 16.8 Hz bandwidth, they add 22 % to the ISO run's locked
+# RMS (0.832 m/s^2 against 0.685 at 0.01 m), so the paper-table run takes config scenarios.iso_height_step; the
+# live terrain keeps 0.04 m, since the collision cost grows with the samples under a pad (bench/rtf.py iso: about
+# half the real-time factor at 0.01 m).
+ISO_DX = 0.04
+ISO_N2 = 4.0  # cycles/m: the iso terrain's default band top (0.25 m waves); the paper-table run's is config
+# scenarios.iso_top_frequency, an unknown of scenario --sensitivity
+ISO_SAMPLES_PER_WAVE = 6  # height-field samples on the band's shortest wave (the step shrinks below max_dx for it)
 
 
 def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int = 0, dx: float | None = None,
-        band: tuple[float, float] | None = None, **_) -> Terrain:
+        band: tuple[float, float] | None = None, max_dx: float = ISO_DX, **_) -> Terrain:
     """ISO 8608 random profile (paper 4.4), same under both tracks (the paper's half-vehicle mode).  *dx* (None:
-    ISO_DX, or finer to keep ISO_SAMPLES_PER_WAVE samples on the band's shortest wave).  The waves below one band
+    *max_dx*, or finer to keep ISO_SAMPLES_PER_WAVE samples on the band's shortest wave).  The waves below one band
     top are the same whatever the top: the bins are 1 / length wide from the band's low end, their phases drawn in
     order from *seed*."""
     band = band or (1.0 / length, ISO_N2)
-    if dx is None and band[1] > 0:
-        dx = min(ISO_DX, 1.0 / (ISO_SAMPLES_PER_WAVE * band[1]))
-    p = iso_profile(iso_class, length=length, dx=ISO_DX if dx is None else dx, seed=seed, band=band)
+    if dx is None:
+        dx = min(max_dx, 1.0 / (ISO_SAMPLES_PER_WAVE * band[1])) if band[1] > 0 else max_dx  # band checked below
+    p = iso_profile(iso_class, length=length, dx=dx, seed=seed, band=band)
     x_start = TRACK_START + FRONT_REACH + 0.2
     x = p.x + x_start
     h = p.h - p.h[0]
@@ -204,7 +210,8 @@ def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int =
                         f"{p.band[0]:.3g}-{p.band[1]:.3g} cycles/m, seed {seed}", xs, hs, mu,
                         feature_x=float(x[0]),
                         facts={"class": p.iso_class, "Gd_n0_m3": p.gd_n0, "band_cycles_per_m": list(p.band),
-                               "length_m": length, "seed": seed, "rms_m": float(np.sqrt(np.mean((h - h.mean()) ** 2))),
+                               "length_m": length, "seed": seed, "dx_m": dx,
+                               "rms_m": float(np.sqrt(np.mean((h - h.mean()) ** 2))),
                                "rms_theory_m": p.rms_theory,
                                "paper_rms_m": 0.0383})
     return t
