@@ -109,14 +109,14 @@ def test_a_rigid_point_on_the_iso_profile_has_far_less_than_the_papers_accelerat
 
 
 @pytest.mark.slow
-def test_iso_rms_converges_in_the_height_field_step():
+def test_iso_rms_converges_in_the_height_field_step(results):
     """The ISO run's RMS is the profile's, not its height field's: halving the field's step (scenarios.iso_height_step,
     whose linear pieces' kinks pass at v / dx, 50 Hz, three times the 16.8 Hz bandwidth) moves the locked RMS by less
     than 5 %, the criterion scenarios.timestep's convergence study set for the time step (at 0.04 m, 12.5 Hz, the
     live terrain's step, it was 22 %)."""
     from polibot_sim.config import load_config
     step = load_config()["scenarios.iso_height_step"]
-    base = run_scenario("iso", "locked")
+    base = results[("iso", "locked")]
     assert base.terrain_facts["dx_m"] == step
     fine = run_scenario("iso", "locked", terrain_params={"dx": step / 2})
     assert fine.rms["VA"] == pytest.approx(base.rms["VA"], rel=0.05)

@@ -200,14 +200,13 @@ def _signals(data: np.ndarray, names: list[str], sens: dict) -> dict:
 
 def _terrain_params(sc: Scenario, cfg: RobotConfig, extra: dict | None) -> dict:
     """The scenario's terrain parameters, with those the config holds (the ditch's length, the ISO band's top and
-    height-field step) and
-    the caller's *extra* over them."""
+    height-field step) and the caller's *extra* over them."""
     params = dict(sc.terrain_params)
     if sc.terrain == "ditch":
         params["length"] = cfg["scenarios.ditch_length"]
     params.update(extra or {})
     if sc.terrain == "iso":
-        params.setdefault("band", (1.0 / params["length"], cfg["scenarios.iso_top_frequency"]))
+        params.setdefault("top_frequency", cfg["scenarios.iso_top_frequency"])
         params.setdefault("max_dx", cfg["scenarios.iso_height_step"])
     return params
 

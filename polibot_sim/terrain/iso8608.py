@@ -67,7 +67,7 @@ def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, se
     n_whole = (n2 - n1) / n1
     if n_whole >= 16:
         n_freq = int(math.ceil(n_whole - 1e-6))
-        edges = np.minimum(n1 + n1 * np.arange(n_freq + 1), n2)
+        edges = n1 + n1 * np.arange(n_freq + 1)  # every inner edge is below n2 (n_freq <= n_whole + 1)
         edges[-1] = n2
     else:
         n_freq = 16

@@ -187,12 +187,14 @@ ISO_SAMPLES_PER_WAVE = 6  # height-field samples on the band's shortest wave (th
 
 
 def iso(mu: float = 0.9, iso_class: str = "F", length: float = 10.0, seed: int = 0, dx: float | None = None,
-        band: tuple[float, float] | None = None, max_dx: float = ISO_DX, **_) -> Terrain:
-    """ISO 8608 random profile (paper 4.4), same under both tracks (the paper's half-vehicle mode).  *dx* (None:
+        band: tuple[float, float] | None = None, max_dx: float = ISO_DX, top_frequency: float = ISO_N2,
+        **_) -> Terrain:
+    """ISO 8608 random profile (paper 4.4), same under both tracks (the paper's half-vehicle mode).  *band* (None:
+    1 / length .. *top_frequency* cycles/m); *dx* (None:
     *max_dx*, or finer to keep ISO_SAMPLES_PER_WAVE samples on the band's shortest wave).  The waves below one band
     top are the same whatever the top: the bins are 1 / length wide from the band's low end, their phases drawn in
     order from *seed*."""
-    band = band or (1.0 / length, ISO_N2)
+    band = band or (1.0 / length, top_frequency)
     if dx is None:
         dx = min(max_dx, 1.0 / (ISO_SAMPLES_PER_WAVE * band[1])) if band[1] > 0 else max_dx  # band checked below
     p = iso_profile(iso_class, length=length, dx=dx, seed=seed, band=band)
