@@ -46,9 +46,26 @@ class IsoProfile:
         return float(np.sqrt(np.mean((self.h - self.h.mean()) ** 2)))
 
 
-def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, seed: int = 0,
-                band: tuple[float, float] | None = None, waviness: float = 2.0) -> IsoProfile:
-    """A seeded ISO 8608 profile of *length* metres sampled every *dx* metres."""
+@dataclass(frozen=True)
+class IsoWaves:
+    """The profile's waves: h(x) = sum_i amp_i cos(2 pi n_i x + phi_i), a closed form of x (period 2 / n1 when the
+    bins are n1 wide).  ``var`` is the band integral of the PSD (the sum's variance)."""
+    n: np.ndarray
+    amp: np.ndarray
+    phi: np.ndarray
+    iso_class: str
+    gd_n0: float
+    band: tuple[float, float]
+    var: float
+
+    def __call__(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        return (self.amp * np.cos(2.0 * np.pi * self.n * x[..., None] + self.phi)).sum(axis=-1)
+
+
+def iso_waves(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, seed: int = 0,
+              band: tuple[float, float] | None = None, waviness: float = 2.0) -> IsoWaves:
+    """The waves of :func:`iso_profile` (same arguments, same checks, the same draws from *seed*)."""
     cls = str(iso_class).upper()
     if cls not in ISO_CLASSES:
         raise TerrainError(f"ISO 8608 class '{iso_class}' is unknown; expected one of A..H")
@@ -79,7 +96,13 @@ def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, se
         band_int = gd0 * N0 ** waviness * (edges[:-1] ** (1 - waviness) - edges[1:] ** (1 - waviness)) / (waviness - 1)
     amp = np.sqrt(2.0 * band_int)
     phi = rng.uniform(0.0, 2.0 * np.pi, n_freq)
+    return IsoWaves(n, amp, phi, cls, gd0, (float(n1), float(n2)), float(np.sum(band_int)))
+
+
+def iso_profile(iso_class: str = "F", length: float = 10.0, dx: float = 0.01, seed: int = 0,
+                band: tuple[float, float] | None = None, waviness: float = 2.0) -> IsoProfile:
+    """A seeded ISO 8608 profile of *length* metres sampled every *dx* metres."""
+    w = iso_waves(iso_class, length, dx, seed, band, waviness)
     x = np.arange(0.0, length + 0.5 * dx, dx)
-    h = (amp[None, :] * np.cos(2.0 * np.pi * n[None, :] * x[:, None] + phi[None, :])).sum(axis=1)
-    var = float(np.sum(band_int))
-    return IsoProfile(x, h, cls, gd0, (float(n1), float(n2)), int(seed), float(np.sqrt(var)))
+    h = (w.amp[None, :] * np.cos(2.0 * np.pi * w.n[None, :] * x[:, None] + w.phi[None, :])).sum(axis=1)
+    return IsoProfile(x, h, w.iso_class, w.gd_n0, w.band, int(seed), float(np.sqrt(w.var)))

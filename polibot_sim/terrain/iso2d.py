@@ -1,0 +1,157 @@
+"""ISO 8608 random ground in 2-D: isotropic, with the class's displacement PSD along every line.
+
+The 1-D profile (:mod:`.iso8608`) has G_d(n) = G_d(n0) (n / n0)^-w on its band [n1, n2].  A 2-D isotropic field
+seen along any straight line has a 1-D PSD that is the Abel projection of its radial spectrum: a ring of
+wavenumbers of radius k and power P spreads its power over the line's frequencies n in [0, k] with density
+(2 / pi) / sqrt(k^2 - n^2).  So the radial power density P(k) on [n1, n2] that gives G_d exactly on [n1, n2] along
+every line is the inverse Abel transform of G_d truncated at n2 (derivation in :func:`radial_density`):
+
+    P(k) = k [ w C int_0^acosh(n2/k) (k cosh t)^(-w-1) dt  +  C n2^-w / sqrt(n2^2 - k^2) ],   C = G_d(n0) n0^w
+
+(the second term, from the PSD's drop to zero at n2, is the waves that run nearly across the line).  A line also
+sees power below n1 (waves of n1 <= k crossing it obliquely), which a 1-D profile does not have: the field's
+variance is the band's closed form sigma^2 = C (n1^(1-w) - n2^(1-w)) / (w - 1) plus that part.
+
+Synthesis: a sum of plane waves h = sum_j a_j cos(2 pi k_j . p + phi_j).  The band is cut into log-spaced radial
+strata; each stratum holds M waves of equal amplitude carrying the stratum's exact power, at radii spread over the
+stratum's power quantiles, in M directions evenly spaced over [0, pi) with a random offset, radii paired with
+directions by a random permutation, phases uniform; all drawn from one generator seeded by *seed*, stratum by
+stratum.  The field is a closed form of (x, y): deterministic, unbounded, costing memory only for its waves.
+:meth:`IsoField.grid` evaluates it on a lattice block in O(rows * cols * waves) through one complex matrix product
+(separable plane waves), which is how the physics window fills its tiles.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import TerrainError
+from .iso8608 import ISO_CLASSES, N0
+
+DEFAULT_BAND = (0.1, 4.0)  # cycles/m: the live 1-D ISO terrain's band (a 10 m profile up to 0.25 m waves)
+STRATA = 64  # radial strata over the band (with 48 waves each: the band powers along any line within ~6 % of G_d)
+WAVES_PER_STRATUM = 48  # waves per stratum (directions)
+_SUB = 256  # sub-points per stratum for the power quantiles
+
+
+def _reg_density(k: np.ndarray, C: float, w: float, n2: float) -> np.ndarray:
+    """The regular part of P(k): k w C int_0^acosh(n2/k) (k cosh t)^(-w-1) dt (Gauss-Legendre, 48 points)."""
+    k = np.asarray(k, dtype=float)
+    T = np.arccosh(np.clip(n2 / k, 1.0, None))
+    u, wt = np.polynomial.legendre.leggauss(48)
+    t = 0.5 * T[..., None] * (u + 1.0)
+    integ = 0.5 * T * np.sum(wt * np.cosh(t) ** (-w - 1.0), axis=-1)
+    return k * w * C * k ** (-w - 1.0) * integ
+
+
+def radial_density(k, gd_n0: float, band: tuple[float, float], waviness: float = 2.0) -> np.ndarray:
+    """P(k), the 2-D field's power per unit radial wavenumber (m^2 per cycle/m), for n1 <= k < n2.
+
+    With G(n) = C n^-w on [n1, n2] and 0 above, the Abel pair G(n) = (2/pi) int_n^n2 P(k) / sqrt(k^2 - n^2) dk,
+    P(k) = k f(k), inverts as f(k) = -int_k^inf G'(n) / sqrt(n^2 - k^2) dn; G' is -w C n^(-w-1) on (k, n2) and a
+    step of -C n2^-w at n2, whence the two terms (n = k cosh t removes the integrable singularity)."""
+    n1, n2 = band
+    C = gd_n0 * N0 ** waviness
+    k = np.asarray(k, dtype=float)
+    return _reg_density(k, C, waviness, n2) + k * C * n2 ** (-waviness) / np.sqrt(np.maximum(n2 * n2 - k * k, 1e-300))
+
+
+def _stratum_cdf(a: float, b: float, C: float, w: float, n2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-point radii over [a, b] and the power below each (the regular part by the trapezoid rule on a grid that
+    is uniform in sqrt(n2 - k), so the sqrt behaviour at n2 is resolved; the singular part in closed form)."""
+    sa, sb = math.sqrt(n2 - a), math.sqrt(max(n2 - b, 0.0))
+    s = np.linspace(sa, sb, _SUB + 1)
+    k = n2 - s * s
+    reg = _reg_density(k, C, w, n2)
+    dk = np.diff(k)
+    cum_reg = np.concatenate([[0.0], np.cumsum(0.5 * (reg[1:] + reg[:-1]) * dk)])
+    sing = C * n2 ** (-w) * (math.sqrt(max(n2 * n2 - a * a, 0.0)) - np.sqrt(np.maximum(n2 * n2 - k * k, 0.0)))
+    return k, cum_reg + sing
+
+
+@dataclass(frozen=True)
+class IsoField:
+    """A seeded ISO 8608 2-D isotropic field: ``field(x, y)`` (vectorised), ``field.grid(xs, ys)``."""
+    iso_class: str
+    gd_n0: float
+    band: tuple[float, float]
+    seed: int
+    waviness: float
+    kx: np.ndarray  # cycles/m
+    ky: np.ndarray
+    amp: np.ndarray  # m
+    phase: np.ndarray  # rad
+    rms_band_theory: float  # m: sqrt of the PSD integrated over the band (the 1-D profile's closed form)
+    rms_theory: float  # m: the field's RMS, band plus the part a line sees below n1 (the strata's powers)
+
+    def __call__(self, x, y) -> np.ndarray:
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        xf, yf = x.ravel(), y.ravel()
+        out = np.empty(xf.shape)
+        step = max(1, 2 ** 21 // len(self.amp))
+        for i in range(0, len(xf), step):
+            ph = np.outer(xf[i:i + step], 2 * np.pi * self.kx)
+            ph += np.outer(yf[i:i + step], 2 * np.pi * self.ky)
+            ph += self.phase
+            out[i:i + step] = np.cos(ph) @ self.amp
+        return out.reshape(x.shape)
+
+    def grid(self, xs, ys) -> np.ndarray:
+        """The field on the lattice xs x ys: an array (len(ys), len(xs)), rows along y (MuJoCo's height field)."""
+        ex = np.exp(1j * 2 * np.pi * np.outer(np.asarray(xs, dtype=float), self.kx))
+        ey = np.exp(1j * (2 * np.pi * np.outer(np.asarray(ys, dtype=float), self.ky) + self.phase)) * self.amp
+        return (ey @ ex.T).real
+
+    def lines(self, origins, direction, s) -> np.ndarray:
+        """The field along parallel lines p = origin_r + s u: an array (len(origins), len(s))."""
+        o = np.atleast_2d(np.asarray(origins, dtype=float))
+        u = np.asarray(direction, dtype=float)
+        u = u / np.linalg.norm(u)
+        a = np.exp(1j * (2 * np.pi * (o[:, :1] * self.kx + o[:, 1:2] * self.ky) + self.phase)) * self.amp
+        b = np.exp(1j * 2 * np.pi * np.outer(np.asarray(s, dtype=float), self.kx * u[0] + self.ky * u[1]))
+        return (a @ b.T).real
+
+    def line_spectrum(self, direction) -> tuple[np.ndarray, np.ndarray]:
+        """The realisation's exact 1-D spectrum along *direction*: each wave's frequency on the line, its power."""
+        u = np.asarray(direction, dtype=float)
+        u = u / np.linalg.norm(u)
+        return np.abs(self.kx * u[0] + self.ky * u[1]), 0.5 * self.amp ** 2
+
+
+def iso_field(iso_class: str = "F", seed: int = 0, band: tuple[float, float] | None = None, waviness: float = 2.0,
+              strata: int = STRATA, waves_per_stratum: int = WAVES_PER_STRATUM) -> IsoField:
+    """The seeded 2-D field of an ISO 8608 class over *band* (cycles/m; None: :data:`DEFAULT_BAND`)."""
+    cls = str(iso_class).upper()
+    if cls not in ISO_CLASSES:
+        raise TerrainError(f"ISO 8608 class '{iso_class}' is unknown; expected one of A..H")
+    n1, n2 = band if band is not None else DEFAULT_BAND
+    if not (0 < n1 < n2 <= 50.0):
+        raise TerrainError(f"ISO band [{n1}, {n2}] cycles/m is invalid; need 0 < n1 < n2 <= 50")
+    if not (0.5 <= waviness <= 3.5):
+        raise TerrainError(f"ISO waviness {waviness!r} is out of range; allowed 0.5 .. 3.5")
+    if not (1 <= strata <= 512) or not (4 <= waves_per_stratum <= 1024):
+        raise TerrainError(f"ISO 2-D synthesis: {strata} strata x {waves_per_stratum} waves; allowed 1..512 x 4..1024")
+    gd0 = ISO_CLASSES[cls]
+    C = gd0 * N0 ** waviness
+    rng = np.random.default_rng(seed)
+    edges = n1 * (n2 / n1) ** (np.arange(strata + 1) / strata)
+    M = int(waves_per_stratum)
+    kr, th, amp, power = [], [], [], 0.0
+    for j in range(strata):
+        k, cum = _stratum_cdf(edges[j], edges[j + 1], C, waviness, n2)
+        p_j = float(cum[-1])
+        power += p_j
+        q = (rng.permutation(M) + 0.5) / M * p_j
+        kr.append(np.interp(q, cum, k))
+        th.append(np.pi * (np.arange(M) + rng.uniform()) / M)
+        amp.append(np.full(M, math.sqrt(2.0 * p_j / M)))
+    kr, th, amp = np.concatenate(kr), np.concatenate(th), np.concatenate(amp)
+    phase = rng.uniform(0.0, 2 * np.pi, kr.size)
+    if abs(waviness - 1.0) < 1e-12:
+        band_var = C * math.log(n2 / n1)
+    else:
+        band_var = C * (n1 ** (1 - waviness) - n2 ** (1 - waviness)) / (waviness - 1)
+    return IsoField(cls, gd0, (float(n1), float(n2)), int(seed), float(waviness), kr * np.cos(th), kr * np.sin(th),
+                    amp, phase, math.sqrt(band_var), math.sqrt(power))
