@@ -51,6 +51,13 @@ MAX_STRIPS = 1000
 MAX_ISO_TERMS = 20_000_000
 #: metres or any other magnitude of one terrain parameter
 MAX_TERRAIN_VALUE = 1.0e6
+#: posts of a world file's rows (polibot_sim.terrain.vineyard; the shipped vineyard: 210)
+MAX_WORLD_POSTS = 100_000
+#: bytes: a heightmap file (a PNG or a GeoTIFF DEM)
+MAX_HEIGHTMAP_BYTES = 512 * MiB
+#: pixels of a heightmap, and samples of the grid a GeoTIFF is resampled onto (4097 x 4097: Gazebo's largest
+#: usual heightmap; 16.8 M float64 samples are 134 MB)
+MAX_HEIGHTMAP_PIXELS = 4097 * 4097
 
 
 class LimitError(UserError):
@@ -264,6 +271,6 @@ def path_text(p) -> str:
 
 __all__ = ["LimitError", "MAX_TEXT_BYTES", "MAX_YAML_DEPTH", "MAX_INT_DIGITS", "MAX_STORAGE_BYTES",
            "MAX_MCAP_CHUNK_BYTES", "MAX_MCAP_INFLATION", "MAX_TERRAIN_SAMPLES", "MAX_STRIPS", "MAX_ISO_TERMS",
-           "MAX_TERRAIN_VALUE", "special",
+           "MAX_TERRAIN_VALUE", "MAX_WORLD_POSTS", "MAX_HEIGHTMAP_BYTES", "MAX_HEIGHTMAP_PIXELS", "special",
            "regular_file", "read_bytes", "read_text", "limited_loader", "load_yaml", "read_yaml", "cpus",
            "cap_workers", "pool", "path_text"]
