@@ -255,7 +255,7 @@ def load_geotiff(path, resolution: float | None = None) -> Heightmap:
     z, transform, crs = _read_dem(path)
     dem = _Dem(z, transform, crs)
     rows, cols = z.shape
-    lat_c, lon_c = (float(v) for v in dem.to_geo(np.array([cols / 2]), np.array([rows / 2])))
+    lat_c, lon_c = (float(np.ravel(v)[0]) for v in dem.to_geo(np.array([cols / 2]), np.array([rows / 2])))
     origin = (lat_c, lon_c, float(dem.height_at(np.array([lat_c]), np.array([lon_c]))[0]))
     try:
         (x0, x1, y0, y1), px = _enu_rectangle(dem, origin)
