@@ -1,0 +1,144 @@
+"""The simulator's scene for RViz and Foxglove: the ground around the robot, the posts and rows, and two paths.
+
+* ``/terrain/markers`` (``visualization_msgs/MarkerArray``, reliable, transient local, depth 1: a late viewer gets
+  the newest): ``terrain`` 0, a TRIANGLE_LIST of the ground (:func:`polibot_sim.terrain.display.terrain_mesh`: fine
+  by the robot, coarser away from it) in ``odom``; ``posts`` 0..n-1, a CYLINDER a post; ``rows`` 0, a LINE_LIST
+  along each row's post tops.  Every message holds them all.  The window is re-centred (and the array published
+  again) when the robot is more than half the fine square's half size from its centre, at most once every
+  :data:`MIN_WALL_PERIOD` s of wall time; the robot is looked at ``rates.display`` times a second of simulation
+  time.  The array is serialised with numpy (:mod:`.marker_cdr`): rclpy builds a point at a time.
+* ``/ground_truth/path`` (``nav_msgs/Path``, ``odom``, transient local): ``base_link``'s trail, a pose every
+  :data:`TRAIL_STEP` m, the newest :data:`TRAIL_POSES`; ``/gps/path``: the primary antenna's fixes (noise
+  included) in the same ENU frame, for RViz, which has no NavSatFix display (Foxglove's map takes ``/gps/fix``).
+  Published with the window check when they changed.  A jump of more than :data:`TRAIL_JUMP` m (``~/reset``,
+  a replay's start) starts a trail afresh.
+
+The mesh has no colours: RViz lights a TRIANGLE_LIST by its face normals only when it has none (with colours it
+turns the lighting off), and Foxglove lights it as well, so the relief shows as shading.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from visualization_msgs.msg import MarkerArray
+
+from ..terrain.display import DisplayGrid, post_shapes, rows, terrain_mesh, terrain_world
+from .description import LATCHED
+from .marker_cdr import ADD, CYLINDER, LINE_LIST, TRIANGLE_LIST, MarkerSpec, marker_array_cdr
+
+MIN_WALL_PERIOD = 0.5  # s: the most often the terrain is published (at real_time_factor:=0 too)
+TRAIL_STEP = 0.05  # m between two poses of a trail
+TRAIL_POSES = 4000  # poses a trail keeps (200 m of ground truth at TRAIL_STEP)
+TRAIL_JUMP = 2.0  # m: a step this long between two samples is a restart, not motion
+GROUND_RGBA = (0.56, 0.47, 0.35, 1.0)
+POST_RGBA = (0.45, 0.30, 0.15, 1.0)
+ROW_RGBA = (0.15, 0.55, 0.15, 1.0)
+ROW_WIDTH = 0.04  # m
+
+
+def display_world(twin):
+    """The World the twin stands on (a 1-D terrain through :func:`~polibot_sim.terrain.display.terrain_world`)."""
+    world = getattr(twin, "world", None)
+    return world if world is not None else terrain_world(twin.terrain)
+
+
+def scene_markers(world, mesh, stamp=(0, 0), frame: str = "odom") -> list[MarkerSpec]:
+    """The markers of *world* with ground *mesh* (:func:`terrain_mesh`)."""
+    out = []
+    if len(mesh.triangles):
+        out.append(MarkerSpec("terrain", 0, TRIANGLE_LIST, frame, stamp, color=GROUND_RGBA,
+                              points=mesh.corners.reshape(-1, 3)))
+    for i, p in enumerate(post_shapes(world)):
+        out.append(MarkerSpec("posts", i, CYLINDER, frame, stamp, position=p.centre,
+                              scale=(2 * p.radius, 2 * p.radius, p.height), color=POST_RGBA))
+    lines = [seg for r in rows(world) for seg in zip(r[:-1], r[1:])]
+    if lines:
+        out.append(MarkerSpec("rows", 0, LINE_LIST, frame, stamp, action=ADD, scale=(ROW_WIDTH, 0.0, 0.0),
+                              color=ROW_RGBA, points=np.array(lines).reshape(-1, 3)))
+    return out
+
+
+class Trail:
+    """A ``nav_msgs/Path`` that grows by a pose every TRAIL_STEP m, published when it changed."""
+
+    def __init__(self, node, topic: str, frame: str = "odom"):
+        self.pub = node.create_publisher(Path, topic, LATCHED)
+        self.msg = Path()
+        self.msg.header.frame_id = frame
+        self.last = None
+        self.changed = False
+
+    def add(self, stamp, xyz, quat_wxyz=(1.0, 0.0, 0.0, 0.0)) -> None:
+        x, y, z = (float(v) for v in xyz)
+        if self.last is not None:
+            d = math.dist(self.last, (x, y, z))
+            if d < TRAIL_STEP:
+                return
+            if d > TRAIL_JUMP:
+                self.msg.poses = []
+        ps = PoseStamped()
+        ps.header.stamp, ps.header.frame_id = stamp, self.msg.header.frame_id
+        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = x, y, z
+        o = ps.pose.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in quat_wxyz)
+        self.msg.poses.append(ps)
+        if len(self.msg.poses) > TRAIL_POSES:
+            del self.msg.poses[:len(self.msg.poses) - TRAIL_POSES]
+        self.last, self.changed = (x, y, z), True
+
+    def publish(self, stamp) -> None:
+        if self.changed:
+            self.msg.header.stamp = stamp
+            self.pub.publish(self.msg)
+            self.changed = False
+
+
+class SceneDisplay:
+    """/terrain/markers, /ground_truth/path and /gps/path of a simulator node (see the module docstring)."""
+
+    def __init__(self, node, world, grid: DisplayGrid, frame: str = "odom"):
+        self.world, self.grid, self.frame = world, grid, frame
+        self.pub = node.create_publisher(MarkerArray, "/terrain/markers", LATCHED)
+        self.trail = Trail(node, "/ground_truth/path", frame)
+        self.gnss = Trail(node, "/gps/path", frame)
+        self.centre: tuple[float, float] | None = None
+        self.wall = -math.inf
+        self.published = 0  # terrain publications
+        self.last_bytes = 0
+        self.last_cost_s = 0.0  # wall s to build and publish the newest one
+
+    def due(self, x: float, y: float) -> bool:
+        if self.centre is None:
+            return True
+        far = math.hypot(x - self.centre[0], y - self.centre[1]) > self.grid.fine_half / 2
+        return far and time.monotonic() - self.wall >= MIN_WALL_PERIOD
+
+    def tick(self, stamp, position) -> None:
+        """At the display rate: the terrain re-centred on *position* if due, the paths if they grew."""
+        x, y = float(position[0]), float(position[1])
+        if self.due(x, y):
+            t0 = time.perf_counter()
+            mesh = terrain_mesh(self.world, (x, y), self.grid)
+            data = marker_array_cdr(scene_markers(self.world, mesh, (stamp.sec, stamp.nanosec), self.frame))
+            self.pub.publish(data)
+            self.centre, self.wall = mesh.centre, time.monotonic()
+            self.published += 1
+            self.last_bytes, self.last_cost_s = len(data), time.perf_counter() - t0
+        self.trail.publish(stamp)
+        self.gnss.publish(stamp)
+
+
+def display_grid(p: dict) -> DisplayGrid:
+    """The DisplayGrid of the node's ``display.*`` parameters; an inconsistent set is a UserError."""
+    from ..errors import UserError
+    try:
+        return DisplayGrid(spacing=p["display.spacing"], fine_half=p["display.fine_half_size"],
+                           half_size=p["display.half_size"])
+    except ValueError:
+        raise UserError(f"parameters display.spacing = {p['display.spacing']:g}, display.fine_half_size = "
+                        f"{p['display.fine_half_size']:g}, display.half_size = {p['display.half_size']:g}; "
+                        "expected spacing <= fine_half_size <= half_size") from None
