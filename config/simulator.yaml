@@ -26,6 +26,7 @@ simulator:
       battery: 10.0  # /battery rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
       ground_truth: 50.0  # /ground_truth/odom rate, Hz of simulation time (0 = off) [a finite number in [0, 1000] Hz]
       clock: 100.0  # /clock rate, Hz of simulation time (at most one per control period; 0 = off) [a finite number in [0, 1000] Hz]
+      display: 2.0  # how often the scene for viewers is looked at, Hz of simulation time: /terrain/markers re-centred on the robot when it is half the fine square from the centre (at most twice a wall second), /ground_truth/path and /gps/path when they grew (0 = none of them) [a finite number in [0, 1000] Hz]
     cmd_timeout: 0.5  # command watchdog, s (of the clock cmd_timeout_clock names): no /cmd_vel or /motors/pwm for this long drives the motors to zero [a finite number in [0.01, 3600] s; rt]
     cmd_timeout_clock: wall  # clock of the command watchdog: 'wall' (real time at any real_time_factor, as the robot's own watchdog) or 'sim' (simulation time) [one of 'wall', 'sim']
     cmd_vel_stamped: false  # subscribe /cmd_vel as geometry_msgs/TwistStamped instead of Twist
@@ -37,3 +38,7 @@ simulator:
     init_fix_topic: /field/gps/fix  # joint_states mode: the replayed fixes; the first valid one (status >= 0) is the initial position and the geodetic origin
     init_imu_topic: /field/imu/data  # joint_states mode: the replayed IMU; its heading at the first valid fix is the initial heading
     drive_timeout: 0.25  # joint_states mode: s of replayed clock past the newest encoder sample after which the sprockets are stopped rather than waited for [a finite number in [0.01, 3600] s]
+    display:
+      spacing: 0.1  # /terrain/markers: the ground mesh's node spacing near the robot, m [a finite number in [0.01, 10] m]
+      fine_half_size: 2.0  # /terrain/markers: half size of the square around the robot meshed at display.spacing, m (beyond, each cell 1.25 times longer than the one before) [a finite number in [0.01, 1000] m]
+      half_size: 50.0  # /terrain/markers: half size of the meshed window around the robot (clipped to the world), m [a finite number in [0.01, 10000] m]

@@ -13,6 +13,7 @@ from sensor_msgs.msg import BatteryState, Imu, JointState, NavSatFix, NavSatStat
 from std_msgs.msg import Float32MultiArray
 
 from .description import DescriptionPublisher
+from .terrain_display import SceneDisplay, display_grid, display_world
 
 RELIABLE = QoSProfile(depth=10)  # reliable, volatile, keep last 10
 # The sensor topics: reliable, so that a reliable subscriber (the validator) misses nothing, while the best-effort
@@ -60,6 +61,8 @@ class Outputs:
         self.pub_clock = node.create_publisher(Clock, "/clock", RELIABLE)
         # /robot_description (transient local) and, where tf2_msgs is installed, /tf and /tf_static
         self.description = DescriptionPublisher(node, twin.model, sensors.joint_names)
+        # /terrain/markers, /ground_truth/path, /gps/path (rates.display 0: none)
+        self.scene = SceneDisplay(node, display_world(twin), display_grid(node.p)) if rates["display"] > 0 else None
         self.use(sensors)
 
     def use(self, sensors) -> None:
@@ -115,6 +118,8 @@ class Outputs:
                 m.header.stamp = stamp
                 m.latitude, m.longitude, m.altitude = fix.latitude, fix.longitude, fix.altitude
                 pub.publish(m)
+                if self.scene is not None and fix.frame_id == "gps_link":
+                    self.scene.gnss.add(stamp, sensors.gnss.to_enu(fix.latitude, fix.longitude, fix.altitude))
         if s["joint_states"].due(k):
             js = sensors.joint_states()
             m = self.m_js
@@ -129,6 +134,8 @@ class Outputs:
             self._battery(stamp)
         if s["ground_truth"].due(k):
             self._ground_truth(stamp)
+        if s["display"].due(k):
+            self.scene.tick(stamp, self.sensors.ground_truth().position)
 
     def _battery(self, stamp) -> None:
         b = self.sensors.read_battery()
@@ -152,6 +159,8 @@ class Outputs:
         ta.x, ta.y, ta.z = g.angular_velocity.tolist()
         self.pub_gt.publish(m)
         self.description.odom(stamp, g.position, g.orientation)
+        if self.scene is not None:
+            self.scene.trail.add(stamp, g.position, g.orientation)
 
 
 class DiagnosticsTimer:

@@ -76,7 +76,23 @@ def _rates() -> list[Param]:
            for k, t in topics.items()]
     out.append(Param("rates.clock", 100.0, "/clock rate, Hz of simulation time (at most one per control period; "
                                            "0 = off)", (0.0, 1000.0), "Hz"))
+    out.append(Param("rates.display", 2.0, "how often the scene for viewers is looked at, Hz of simulation time: "
+                                           "/terrain/markers re-centred on the robot when it is half the fine "
+                                           "square from the centre (at most twice a wall second), "
+                                           "/ground_truth/path and /gps/path when they grew (0 = none of them)",
+                     (0.0, 1000.0), "Hz"))
     return out
+
+
+def _display() -> list[Param]:
+    """The ground's window for viewers (polibot_sim.terrain.display.DisplayGrid)."""
+    return [Param("display.spacing", 0.1, "/terrain/markers: the ground mesh's node spacing near the robot, m",
+                  (0.01, 10.0), "m"),
+            Param("display.fine_half_size", 2.0, "/terrain/markers: half size of the square around the robot "
+                                                  "meshed at display.spacing, m (beyond, each cell 1.25 times "
+                                                  "longer than the one before)", (0.01, 1000.0), "m"),
+            Param("display.half_size", 50.0, "/terrain/markers: half size of the meshed window around the robot "
+                                             "(clipped to the world), m", (0.01, 10000.0), "m")]
 
 
 # Ranges: a pose within 10 km of the odom origin and a heading in [-pi, pi]; a geodetic origin on the earth's surface
@@ -132,6 +148,7 @@ PARAMS: tuple[Param, ...] = (
                                                "fix is the initial heading", topic=True),
     Param("drive_timeout", 0.25, "joint_states mode: s of replayed clock past the newest encoder sample after which "
                                  "the sprockets are stopped rather than waited for", (0.01, 3600.0), "s"),
+    *_display(),
 )
 BY_NAME = {p.name: p for p in PARAMS}
 _CONFIG_NAMES = {"soils": soil_names}  # config_choices: the names a config section gives
