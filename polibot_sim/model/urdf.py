@@ -13,7 +13,7 @@ and broadcasts the same tree as TF.  Frames follow REP-103 (x forward, y left, z
   are fixed to their arm at the design pose (their ``<body>_link`` frames are the road-wheel axles).
 
 Every link carries the MuJoCo body's mass and inertia (so the URDF weighs what the twin weighs) and
-visuals of its geoms (a capsule is drawn as a cylinder of the same radius and length).  The tree and the
+visuals of its geoms, in their MuJoCo colours (a capsule as its cylinder and a sphere at each end).  The tree and the
 joint motion are also exposed as numbers (:func:`robot_tree`, :func:`joint_transforms`) for TF.
 """
 from __future__ import annotations
@@ -46,7 +46,8 @@ class RobotTree:
     links: list[str]
     joints: list[UJoint]
     inertial: dict[str, tuple[float, np.ndarray, np.ndarray, np.ndarray]]  # link -> (mass, pos, quat, diag)
-    visuals: dict[str, list[tuple[str, tuple, np.ndarray, np.ndarray]]]  # link -> [(shape, size, pos, quat)]
+    visuals: dict[str, list[tuple[str, tuple, np.ndarray, np.ndarray, tuple]]]  # link -> [(shape, size, pos, quat,
+    #                                                                               rgba)]
 
     @property
     def movable(self) -> list[UJoint]:
@@ -110,20 +111,24 @@ def robot_tree(m, joint_names=None) -> RobotTree:
 
 
 def _visuals(m, b) -> list:
+    """(shape, size, pos, quat, rgba) of body *b*'s geoms in URDF's shapes: a box, a cylinder (along its z), a sphere;
+    a capsule is its cylinder and the spheres at its two ends (URDF has no capsule)."""
     import mujoco
     G = mujoco.mjtGeom
     out = []
     for g in np.flatnonzero(m.geom_bodyid == b):
-        t, s = m.geom_type[g], m.geom_size[g]
+        t, s, pos, quat = int(m.geom_type[g]), m.geom_size[g], m.geom_pos[g].copy(), m.geom_quat[g].copy()
+        rgba = tuple(float(v) for v in m.geom_rgba[g])
         if t == G.mjGEOM_BOX:
-            shape = ("box", tuple(2 * s))
+            out.append(("box", tuple(2 * s), pos, quat, rgba))
         elif t in (G.mjGEOM_CYLINDER, G.mjGEOM_CAPSULE):
-            shape = ("cylinder", (s[0], 2 * s[1]))
+            out.append(("cylinder", (s[0], 2 * s[1]), pos, quat, rgba))
+            if t == G.mjGEOM_CAPSULE:
+                from ..sensors.imu import quat_to_matrix
+                axis = quat_to_matrix(quat)[:, 2] * s[1]
+                out += [("sphere", (s[0],), pos + sign * axis, np.array([1.0, 0, 0, 0]), rgba) for sign in (1, -1)]
         elif t == G.mjGEOM_SPHERE:
-            shape = ("sphere", (s[0],))
-        else:
-            continue
-        out.append((*shape, m.geom_pos[g].copy(), m.geom_quat[g].copy()))
+            out.append(("sphere", (s[0],), pos, quat, rgba))
     return out
 
 
@@ -133,9 +138,13 @@ def _visuals(m, b) -> list:
 
 def quat_to_rpy(q_wxyz) -> np.ndarray:
     """URDF roll-pitch-yaw (fixed axes x, y, z: R = Rz(yaw) Ry(pitch) Rx(roll)) of a quaternion (w, x, y, z)."""
+    import warnings
+
     from scipy.spatial.transform import Rotation
     w, x, y, z = q_wxyz
-    return Rotation.from_quat([x, y, z, w]).as_euler("xyz")
+    with warnings.catch_warnings():  # at pitch +-90 deg (a part along x) the angles are one of many that hold: fine
+        warnings.filterwarnings("ignore", "Gimbal lock detected")
+        return Rotation.from_quat([x, y, z, w]).as_euler("xyz")
 
 
 def _axis_quat(axis, angle: float) -> np.ndarray:
@@ -195,7 +204,7 @@ def to_urdf(tree: RobotTree, name: str = "polibot") -> str:
             ET.SubElement(ine, "mass", value=f"{mass:.9g}")
             ET.SubElement(ine, "inertia", ixx=f"{diag[0]:.9g}", ixy="0", ixz="0", iyy=f"{diag[1]:.9g}", iyz="0",
                           izz=f"{diag[2]:.9g}")
-        for shape, size, pos, quat in tree.visuals.get(link, []):
+        for shape, size, pos, quat, rgba in tree.visuals.get(link, []):
             vis = ET.SubElement(el, "visual")
             _origin(vis, pos, quat)
             geo = ET.SubElement(ET.SubElement(vis, "geometry"), shape)
@@ -206,6 +215,9 @@ def to_urdf(tree: RobotTree, name: str = "polibot") -> str:
                 geo.set("length", f"{size[1]:.9g}")
             else:
                 geo.set("radius", f"{size[0]:.9g}")
+            # a material a colour, named by it (URDF materials are global by name)
+            mat = ET.SubElement(vis, "material", name="rgba_" + "_".join(f"{v:.3g}" for v in rgba))
+            ET.SubElement(mat, "color", rgba=_f(rgba))
     for j in tree.joints:
         el = ET.SubElement(robot, "joint", name=j.name, type=j.kind)
         _origin(el, j.xyz, j.quat)

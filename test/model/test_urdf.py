@@ -97,3 +97,65 @@ def test_model_cli_writes_the_same_urdf(tmp_path, urdf):
                        text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stderr
     assert out.read_text() == urdf
+
+
+def _frame_geoms(m, d, root: int) -> list[tuple[str, tuple, np.ndarray, np.ndarray]]:
+    """(shape, size, centre, axis) of every geom of the bodies below *root*, in *root*'s frame; a capsule as URDF
+    draws it: its cylinder and its two end spheres; sizes as URDF gives them (box edges, cylinder radius and
+    length, sphere radius)."""
+    G = mujoco.mjtGeom
+    R0, p0 = d.xmat[root].reshape(3, 3), d.xpos[root]
+    out = []
+    for g in range(m.ngeom):
+        b = int(m.geom_bodyid[g])
+        if b == 0:
+            continue
+        t, s = int(m.geom_type[g]), m.geom_size[g]
+        c = R0.T @ (d.geom_xpos[g] - p0)
+        z = R0.T @ d.geom_xmat[g].reshape(3, 3)[:, 2]
+        if t == G.mjGEOM_BOX:
+            out.append(("box", tuple(2 * s), c, R0.T @ d.geom_xmat[g].reshape(3, 3)))
+        elif t in (G.mjGEOM_CYLINDER, G.mjGEOM_CAPSULE):
+            out.append(("cylinder", (s[0], 2 * s[1]), c, z))
+            if t == G.mjGEOM_CAPSULE:
+                out += [("sphere", (s[0],), c + k * s[1] * z, None) for k in (1, -1)]
+        elif t == G.mjGEOM_SPHERE:
+            out.append(("sphere", (s[0],), c, None))
+    return out
+
+
+def _same(a, b) -> bool:
+    if a[0] != b[0] or not np.allclose(a[1], b[1], atol=1e-7) or not np.allclose(a[2], b[2], atol=1e-7):
+        return False
+    if a[0] == "cylinder":  # the axis, either way
+        return abs(abs(float(np.dot(a[3], b[3]))) - 1) < 1e-7
+    if a[0] == "box":  # the same box: the axes may be permuted only with the edges (sizes compared above)
+        return np.allclose(np.abs(a[3].T @ b[3]), np.eye(3), atol=1e-6)
+    return True
+
+
+def test_urdf_visuals_are_the_twins_geoms_and_stand_on_the_ground(cfg, urdf):
+    """RobotModel draws what the twin simulates: MuJoCo's importer, keeping the URDF's visuals, gives every geom of
+    the twin (hull, belly, sprockets, arms, road wheels, the belt's pads and runs) at its design-pose place and size;
+    and the belt's pads reach down to the ground under base_link (config geometry.ground_depth)."""
+    root = ET.fromstring(urdf)
+    assert all(v.find("material/color") is not None for v in root.iter("visual"))
+    m_u = mujoco.MjModel.from_xml_string(urdf.replace('<robot name="polibot">', '<robot name="polibot"><mujoco>'
+                                                      '<compiler fusestatic="false" discardvisual="false"/></mujoco>',
+                                                      1))
+    d_u = mujoco.MjData(m_u)
+    mujoco.mj_kinematics(m_u, d_u)
+    got = _frame_geoms(m_u, d_u, m_u.body("base_link").id)
+    tw = Twin(cfg)
+    d = mujoco.MjData(tw.model)  # the design pose: every joint at 0
+    mujoco.mj_kinematics(tw.model, d)
+    want = _frame_geoms(tw.model, d, tw.model.body("hull").id)
+    assert len(got) == len(want) > 60
+    unmatched = list(got)
+    for w in want:
+        hit = next((i for i, g in enumerate(unmatched) if _same(w, g)), None)
+        assert hit is not None, f"no URDF visual for the twin's {w[0]} {w[1]} at {np.round(w[2], 4)}"
+        unmatched.pop(hit)
+    # the lowest point of the spheres and of the cylinders lying down (the pads' ends, the wheels): centre - radius
+    lowest = min(g[2][2] - g[1][0] for g in got if g[0] == "sphere" or (g[0] == "cylinder" and abs(g[3][2]) < 1e-9))
+    assert lowest == pytest.approx(-cfg["geometry.ground_depth"], abs=1e-9)
