@@ -6,6 +6,7 @@
     polibot-sim static [--json FILE]
     polibot-sim model [--terrain T] [--suspension S] [--xml FILE] [--urdf FILE]
     polibot-sim terrain NAME [--iso-class F] [--seed N] [--length L]
+    polibot-sim world FILE|vineyard       (a world YAML: checks it and prints its facts)
 
 Bad input prints one line ``polibot-sim: error: ...`` and exits with status 2.
 """
@@ -403,6 +404,17 @@ def cmd_terrain(args) -> int:
     return 0
 
 
+def cmd_world(args) -> int:
+    """A world YAML (polibot_sim.terrain.vineyard), or a shipped world's name: checked, its facts printed."""
+    from .terrain.vineyard import load_world, shipped_world, shipped_world_names, world_facts
+    path = shipped_world(args.file) if args.file in shipped_world_names() else args.file
+    w = load_world(path)
+    print(f"{w.name}: {w.description}")
+    for k, v in world_facts(w).items():
+        print(f"  {k}: {v}")
+    return 0
+
+
 def cmd_validate(args) -> int:
     from .validation.report import write_report
     from .validation.validate import append_history, history_record, json_safe, validate_bag
@@ -663,6 +675,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=None)
     s.add_argument("--length", type=_positive, default=None)
     s.set_defaults(func=cmd_terrain)
+    s = sub.add_parser("world", help="check a world YAML (rows, posts, slopes, a heightmap) and print its facts")
+    s.add_argument("file", help="a world YAML, or the name of a shipped one (vineyard)")
+    s.set_defaults(func=cmd_world)
     return p
 
 
