@@ -1,6 +1,7 @@
 """The ``replay`` node: publishes a field bag's messages on their topics, with /clock from the bag.
 
     ros2 run polibot_sim replay --ros-args -p bag:=runs/straight -p rate:=2.0 -p prefix:=/field
+    ros2 run polibot_sim replay --ros-args -p bag:=asphalt_turns     # a bag installed with the package
     python -m polibot_sim.nodes.replay --ros-args -p bag:=runs/straight -p rate:=0.0
 
 Every message is published once per pass, as its stored CDR bytes, in recording-time order, on ``prefix +
@@ -29,12 +30,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from ..bags.installed import resolve_bag
 from ..bags.reader import BagSource
 from ..errors import UserError
 from . import STOP, close_node, declare_params, init_ros, running
 
 PARAMS: dict[str, tuple] = {
-    "bag": ("", "the bag to replay: a rosbag2 directory, or an .mcap/.db3 file"),
+    "bag": ("", "the bag to replay: a rosbag2 directory or an .mcap/.db3 file, or the name of a bag installed in "
+                "the package's share folder (asphalt_turns, ...)"),
     "rate": (1.0, "playback speed: 1 = the bag's real time, 2 = twice as fast, 0 = as fast as possible"),
     "loop": (False, "replay the bag again and again (until Ctrl-C)"),
     "prefix": ("", "namespace put before every topic of the bag, e.g. /field (/clock is never prefixed)"),
@@ -80,7 +83,9 @@ class Replay(Node):
         if prefix and not prefix.startswith("/"):
             prefix = "/" + prefix
         self.p, self.prefix = p, prefix
-        self.source = BagSource(p["bag"])  # BagError: the caller logs it and exits 2
+        # a path, or the name of a bag installed in the share folder (bags.installed.resolve_bag); BagError and
+        # UserError: the caller logs it and exits 2
+        self.source = BagSource(resolve_bag(p["bag"]))
         self.offset_ns = self.source.epoch_offset_ns
         self.pubs: dict[str, object] = {}
         self.skipped_topics: dict[str, str] = {}

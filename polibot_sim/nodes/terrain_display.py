@@ -123,7 +123,8 @@ class SceneDisplay:
         if self.due(x, y):
             t0 = time.perf_counter()
             mesh = terrain_mesh(self.world, (x, y), self.grid)
-            data = marker_array_cdr(scene_markers(self.world, mesh, (stamp.sec, stamp.nanosec), self.frame))
+            # stamp 0: "the latest transform" (the ground is fixed in odom; a viewer on the wall clock finds it too)
+            data = marker_array_cdr(scene_markers(self.world, mesh, (0, 0), self.frame))
             self.pub.publish(data)
             self.centre, self.wall = mesh.centre, time.monotonic()
             self.published += 1
