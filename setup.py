@@ -5,10 +5,19 @@ full ROS 2 install they come from the distribution, in a venv
 scripts/setup_venv.sh installs them.
 """
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "polibot_sim"
+
+
+def _bags():
+    """share/polibot_sim/bags/<bag>/: every bundled field bag, for bag:=NAME (polibot_sim/bags/installed.py)."""
+    folders = sorted({str(Path(m).parent) for m in glob("bags/*/metadata.yaml")})
+    return [(f"share/{PACKAGE}/bags/{Path(f).name}", sorted(p for p in glob(f"{f}/*") if Path(p).is_file()))
+            for f in folders]
+
 
 setup(
     name=PACKAGE,
@@ -23,8 +32,9 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.json"))),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.json") + glob("config/*.rviz"))),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
+        *_bags(),
     ],
     install_requires=[
         "mujoco>=3.3",

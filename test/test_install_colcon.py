@@ -110,9 +110,16 @@ def test_colcon_build_installs_ament_python_layout(colcon_ws):
     assert exe.is_file(), f"{exe} missing: setup.cfg must put scripts in $base/lib/{PKG}"
     assert os.access(exe, os.X_OK), f"{exe} is not executable"
     share = prefix / "share" / PKG
-    for rel in ("package.xml", "config/polibot.yaml", "launch/simulator.launch.py"):
+    for rel in ("package.xml", "config/polibot.yaml", "config/polibot.rviz", "config/foxglove_layout.json",
+                "launch/simulator.launch.py", "launch/live_validation.launch.py",
+                "bags/asphalt_turns/metadata.yaml", "bags/asphalt_turns/asphalt_turns.mcap"):
         assert (share / rel).is_file(), f"{share / rel} not installed"
     assert (prefix / "share/ament_index/resource_index/packages" / PKG).is_file()
+    # bag:=NAME from the install alone (not the source tree: its copy is the workspace's): the share folder's bag
+    env = _clean_env(AMENT_PREFIX_PATH=install, PYTHONPATH=colcon_ws["site"])
+    r = _run([sys.executable, "-c", "from polibot_sim.bags.installed import resolve_bag; "
+              "print(resolve_bag('asphalt_turns'))"], env=env, cwd=colcon_ws["ws"])
+    assert Path(r.stdout.strip().splitlines()[-1]) == (share / "bags" / "asphalt_turns").resolve()
 
 
 @needs_colcon
