@@ -68,6 +68,7 @@ class ModelInfo:
     tensioner_ref: dict[str, float]
     initial_qpos: np.ndarray = field(default=None)
     robot_geoms: set = field(default_factory=set)
+    window: object = None  # a 2-D world's height-field window (terrain.window.HeightWindow), bound to this model
 
 
 def _sensor_table(m: mujoco.MjModel) -> dict[str, tuple[int, int]]:
@@ -155,14 +156,17 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
 
 
 def build_spec(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_ref: dict | None = None,
-               locked_pose: dict | None = None, start=(None, 0.0, None), pad_ref: dict | None = None) -> mujoco.MjSpec:
+               locked_pose: dict | None = None, start=(None, 0.0, None), pad_ref: dict | None = None,
+               window=None, start_y: float = 0.0) -> mujoco.MjSpec:
     """The robot on *terrain* as an MjSpec.  *locked_pose* maps '<side>_<unit>' to (angle, slide) for the locked
     build; *pad_ref* maps each pad joint to its settled angle (the rest angle of its rocking spring; None: no spring,
     as in the static analysis, where the pads settle flat on the ground); *start*: hull (x, yaw, z), None: the
-    terrain's start."""
+    terrain's start; *start_y* the hull's y.  *window*: a 2-D world's height-field window (terrain.window), whose
+    MJCF stands for the terrain's."""
     if suspension not in SUSPENSION_STATES:
         raise ConfigError(f"suspension '{suspension}' is unknown; expected one of {', '.join(SUSPENSION_STATES)}")
-    spec = mujoco.MjSpec.from_string(_WORLD.format(gravity=common.G, assets=terrain.assets, geoms=terrain.geoms))
+    assets, geoms = (terrain.assets, terrain.geoms) if window is None else window.mjcf(terrain.world.mu)
+    spec = mujoco.MjSpec.from_string(_WORLD.format(gravity=common.G, assets=assets, geoms=geoms))
     spec.option.timestep = cfg["simulation.timestep"]
     spec.option.iterations = int(cfg["simulation.solver_iterations"])
     shear = track_model(cfg) == "janosi"
@@ -171,7 +175,7 @@ def build_spec(cfg, terrain: Terrain, suspension: str = "unlocked", tensioner_re
     z0 = terrain.start_z + cfg["geometry.ground_depth"] + 0.002 if start[2] is None else start[2]
     yaw = start[1] or 0.0
     b = T.Build(spec, suspension == "locked", locked_pose or {}, tensioner_ref or {}, pad_ref, shear)
-    T.assemble(cfg, b, [x0, 0.0, z0], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    T.assemble(cfg, b, [x0, float(start_y), z0], [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
     _add_drive(spec, cfg)
     _add_sensors(spec)
     return spec
@@ -270,12 +274,15 @@ def _settle(m, d, duration: float) -> None:
 
 
 def _model_spec(cfg, terrain: Terrain | str, suspension: str, start: tuple | None):
-    """The spec build_model compiles, with the settled pose at the start as its keyframe."""
+    """The spec build_model compiles, with the settled pose at the start as its keyframe (and a 2-D world's
+    height-field window around the start, or None)."""
     if isinstance(terrain, str):
         terrain = make_terrain(terrain, mu=cfg["contact.mu_static"])
     if suspension not in SUSPENSION_STATES:
         raise ConfigError(f"suspension '{suspension}' is unknown; expected one of {', '.join(SUSPENSION_STATES)}")
     st = static_setup(cfg)
+    if terrain.world is not None:
+        return _world_model_spec(cfg, terrain, suspension, start, st)
     x0 = terrain.start_x if start is None or start[0] is None else start[0]
     yaw = 0.0 if start is None else (start[1] or 0.0)
     z0 = st["hull_z"] + terrain.start_z + (0.0 if start is None or start[2] is None else start[2]) + 1e-4
@@ -293,17 +300,52 @@ def _model_spec(cfg, terrain: Terrain | str, suspension: str, start: tuple | Non
         q[2] += math.tan(terrain.slope) * x0
         q[3:7] = _yaw_tilt_quat(_pitch_quat(-terrain.slope), yaw)
     spec.add_key(name=KEYFRAME, qpos=q)
-    return spec, terrain, st
+    return spec, terrain, st, None
+
+
+def _settled_joints(m, st) -> np.ndarray:
+    q = m.qpos0.copy()
+    for j in range(m.njnt):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if name in st["joint_q"] and m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+            q[m.jnt_qposadr[j]] = st["joint_q"][name]
+    return q
+
+
+def _world_model_spec(cfg, terrain: Terrain, suspension: str, start: tuple | None, st: dict):
+    """_model_spec on a 2-D world: the start (x, y, yaw) is the world's (*start* may give x, yaw and a z offset),
+    the hull on the plane fitted to the ground under its footprint, raised so no belt point starts below it."""
+    from ..terrain.window import HeightWindow, ground_pose
+    wx, wy, wyaw = terrain.world.start
+    x0 = wx if start is None or start[0] is None else start[0]
+    yaw = wyaw if start is None or start[1] is None else start[1]
+    y0 = wy
+    zg, grade, cross, clear = ground_pose(terrain.world, x0, y0, yaw)
+    window = HeightWindow(terrain.lattice, (x0, y0), terrain.lattice.spec)
+    z0 = st["hull_z"] + zg + clear + (0.0 if start is None or start[2] is None else start[2]) + 1e-4
+    spec = build_spec(cfg, terrain, suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"],
+                      start=(x0, yaw, z0), pad_ref=st["joint_q"], window=window, start_y=y0)
+    q = _settled_joints(_compile(spec), st)
+    tilt = np.zeros(4)
+    mujoco.mju_mulQuat(tilt, _pitch_quat(-math.atan(grade)), _roll_quat(math.atan(cross)))
+    q3 = np.zeros(4)
+    mujoco.mju_mulQuat(q3, tilt, np.asarray(st["qpos"][3:7], dtype=float))
+    q[3:7] = _yaw_tilt_quat(q3, yaw)
+    spec.add_key(name=KEYFRAME, qpos=q)
+    return spec, terrain, st, window
 
 
 def build_model(cfg, terrain: Terrain | str = "flat", suspension: str = "unlocked",
                 start: tuple | None = None) -> tuple[mujoco.MjModel, ModelInfo]:
     """Compile the robot on *terrain* with the suspension locked or unlocked; its initial state is the keyframe
     'settled' (the static analysis' pose at the start), also in ``info.initial_qpos``."""
-    spec, terrain, st = _model_spec(cfg, terrain, suspension, start)
+    spec, terrain, st, window = _model_spec(cfg, terrain, suspension, start)
     m = _compile(spec)
     info = _make_info(m, cfg, terrain, suspension, st)
     info.initial_qpos = m.key_qpos[m.key(KEYFRAME).id].copy()
+    if window is not None:
+        window.attach(m)
+        info.window = window
     return m, info
 
 
@@ -314,6 +356,10 @@ def model_xml(cfg, terrain: Terrain | str = "flat", suspension: str = "unlocked"
 
 def _pitch_quat(a: float) -> np.ndarray:
     return np.array([math.cos(a / 2), 0.0, math.sin(a / 2), 0.0])
+
+
+def _roll_quat(a: float) -> np.ndarray:
+    return np.array([math.cos(a / 2), math.sin(a / 2), 0.0, 0.0])
 
 
 def _yaw_tilt_quat(q_tilt: np.ndarray, yaw: float) -> np.ndarray:

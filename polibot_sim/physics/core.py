@@ -24,7 +24,9 @@ import numpy as np
 
 from ..config import RobotConfig, load_config
 from ..model.builder import build_model, static_setup
+from ..errors import TerrainError
 from ..terrain import Terrain, make_terrain
+from ..terrain.world import World
 from .contracts import BeltInput, ControlView, GroundModifiers
 from .ground import make_ground_law
 from .motor import Battery, MotorConstants
@@ -50,7 +52,9 @@ def prepare(cfg: RobotConfig, effects=()) -> None:
 
 
 class Twin:
-    """POLIBOT on a terrain.  ``Twin(terrain='bump', suspension='locked')``."""
+    """POLIBOT on a terrain.  ``Twin(terrain='bump', suspension='locked')``; a 2-D world
+    (``Twin(terrain=make_world('iso_f'))``) rides on a height-field window that follows the robot
+    (:mod:`polibot_sim.terrain.window`), re-centred between control periods."""
 
     def __init__(self, cfg: RobotConfig | None = None, terrain: Terrain | str = "flat", suspension: str = "unlocked",
                  start: tuple | None = None, terrain_params: dict | None = None, effects=(), soil=None):
@@ -63,8 +67,15 @@ class Twin:
                 terrain, terrain_params = e.modify_terrain(terrain, dict(terrain_params or {}))
         if isinstance(terrain, str):
             terrain = make_terrain(terrain, mu=self.cfg["contact.mu_static"], **(terrain_params or {}))
+        if isinstance(terrain, World):
+            from ..terrain.window import world_terrain
+            terrain = world_terrain(terrain)
+        if terrain.world is not None and soil is not None:
+            raise TerrainError(f"soil '{getattr(soil, 'name', soil)}' on the 2-D world '{terrain.name}' is not "
+                               f"supported yet (the soil law's ruts and bed follow a 1-D profile); use firm ground")
         self.terrain = terrain
         self.model, self.info = build_model(self.cfg, terrain, suspension, start=start)
+        self.window = self.info.window  # a 2-D world's height-field window, or None
         self.data = mujoco.MjData(self.model)
         m = self.model
         m.flg_surfacevel = True
@@ -95,6 +106,8 @@ class Twin:
         if isinstance(soil, str):
             from .terramechanics import soil_from_config
             soil = soil_from_config(self.cfg, soil)
+        for e in self.effects:  # a soil effect (polibot_sim.effects) names or changes the soil
+            soil = e.modify_soil(soil, self.cfg)
         self.soil = soil  # a terramechanics.Soil under the belts, or None: firm ground
         self.ground = make_ground_law(m, self.data, self.info, self.cfg, mods, SIDES, soil, terrain)
         self.track_model = self.ground.name
@@ -116,6 +129,8 @@ class Twin:
         self.ground.reset()
         self.battery = Battery.from_config(self.cfg)
         self._electrical_stale = True
+        if self.window is not None:
+            self.window.reset()
         mujoco.mj_forward(self.model, self.data)
 
     @property
@@ -219,6 +234,8 @@ class Twin:
     def step(self, record=None) -> None:
         """Advance one control period; *record(data)*, if given, is called after every physics step."""
         m, d, law = self.model, self.data, self.ground
+        if self.window is not None:  # a 2-D world: re-centre its height field on the hull when it nears the edge
+            self.window.follow(d.qpos[0], d.qpos[1])
         voltage = self._mode == "voltage"
         scale = _UNIT_SCALE  # replaced, never written, when something scales the belt
         wrench = self._wrench

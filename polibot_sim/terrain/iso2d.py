@@ -23,7 +23,7 @@ stratum.  The field is a closed form of (x, y): deterministic, unbounded, costin
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -71,9 +71,32 @@ def _stratum_cdf(a: float, b: float, C: float, w: float, n2: float) -> tuple[np.
     return k, cum_reg + sing
 
 
+_GEMM_MNK = 1 << 18  # OpenBLAS runs a product of M N K at most this on one thread (GEMM_MULTITHREAD_THRESHOLD 4)
+
+
+def dot1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b in blocks small enough that OpenBLAS keeps each on the calling thread.  Its threads cost 100x here: on
+    a machine whose cores are busy (2 cores shared by parallel test workers) a 32 x 3072 x 32 product took 136 ms on
+    two threads against 1.1 ms on one."""
+    M, K = a.shape
+    N = b.shape[1]
+    if M * N * K <= _GEMM_MNK:
+        return a @ b
+    mb, nb = min(M, 64), min(N, 64)
+    kb = max(16, _GEMM_MNK // (mb * nb))
+    out = np.zeros((M, N), dtype=np.result_type(a, b))
+    for i in range(0, M, mb):
+        for j in range(0, N, nb):
+            acc = out[i:i + mb, j:j + nb]
+            for k in range(0, K, kb):
+                acc += a[i:i + mb, k:k + kb] @ b[k:k + kb, j:j + nb]
+    return out
+
+
 @dataclass(frozen=True)
 class IsoField:
-    """A seeded ISO 8608 2-D isotropic field: ``field(x, y)`` (vectorised), ``field.grid(xs, ys)``."""
+    """A seeded ISO 8608 2-D isotropic field: ``field(x, y)`` (vectorised), ``field.grid(xs, ys)``,
+    ``field.block(x0, y0, n, d)``, ``field.lines(origins, direction, s)``."""
     iso_class: str
     gd_n0: float
     band: tuple[float, float]
@@ -85,6 +108,11 @@ class IsoField:
     phase: np.ndarray  # rad
     rms_band_theory: float  # m: sqrt of the PSD integrated over the band (the 1-D profile's closed form)
     rms_theory: float  # m: the field's RMS, band plus the part a line sees below n1 (the strata's powers)
+    _steps: dict = field(default_factory=dict, compare=False, repr=False)  # (n, d) -> exp(i 2 pi k j d), j < n
+
+    @property
+    def coef(self) -> np.ndarray:
+        return self.amp * np.exp(1j * self.phase)
 
     def __call__(self, x, y) -> np.ndarray:
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
@@ -101,17 +129,29 @@ class IsoField:
     def grid(self, xs, ys) -> np.ndarray:
         """The field on the lattice xs x ys: an array (len(ys), len(xs)), rows along y (MuJoCo's height field)."""
         ex = np.exp(1j * 2 * np.pi * np.outer(np.asarray(xs, dtype=float), self.kx))
-        ey = np.exp(1j * (2 * np.pi * np.outer(np.asarray(ys, dtype=float), self.ky) + self.phase)) * self.amp
-        return (ey @ ex.T).real
+        ey = np.exp(1j * 2 * np.pi * np.outer(np.asarray(ys, dtype=float), self.ky)) * self.coef
+        return dot1(ey, ex.T).real
+
+    def block(self, x0: float, y0: float, n: int, d: float) -> np.ndarray:
+        """The field at (x0 + i d, y0 + j d), i, j < n: an array (n, n), rows along y.  The phases of the steps
+        j d are computed once per (n, d); a block costs one n x waves x n product."""
+        key = (int(n), float(d))
+        st = self._steps.get(key)
+        if st is None:
+            j = np.arange(n) * d
+            st = self._steps[key] = (np.exp(1j * 2 * np.pi * np.outer(j, self.kx)),
+                                     np.exp(1j * 2 * np.pi * np.outer(j, self.ky)))
+        c = self.coef * np.exp(1j * 2 * np.pi * (self.kx * x0 + self.ky * y0))
+        return dot1(st[1] * c, st[0].T).real
 
     def lines(self, origins, direction, s) -> np.ndarray:
         """The field along parallel lines p = origin_r + s u: an array (len(origins), len(s))."""
         o = np.atleast_2d(np.asarray(origins, dtype=float))
         u = np.asarray(direction, dtype=float)
         u = u / np.linalg.norm(u)
-        a = np.exp(1j * (2 * np.pi * (o[:, :1] * self.kx + o[:, 1:2] * self.ky) + self.phase)) * self.amp
+        a = np.exp(1j * 2 * np.pi * (o[:, :1] * self.kx + o[:, 1:2] * self.ky)) * self.coef
         b = np.exp(1j * 2 * np.pi * np.outer(np.asarray(s, dtype=float), self.kx * u[0] + self.ky * u[1]))
-        return (a @ b.T).real
+        return dot1(a, b.T).real
 
     def line_spectrum(self, direction) -> tuple[np.ndarray, np.ndarray]:
         """The realisation's exact 1-D spectrum along *direction*: each wave's frequency on the line, its power."""

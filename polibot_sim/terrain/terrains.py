@@ -28,8 +28,13 @@ class Terrain:
     slope: float = 0.0  # rad, ground grade (positive uphill in +x)
     facts: dict = field(default_factory=dict)
     feature_x: float | None = None  # where the obstacle is, for plots
+    world: object = None  # a 2-D world (terrain.world.World) under a height-field window (terrain.window), or None
+    lattice: object = None  # its samples (terrain.window.Lattice), shared by the windows of this terrain
 
-    def height(self, x) -> np.ndarray:
+    def height(self, x, y=0.0) -> np.ndarray:
+        """The ground's height at x (a 2-D world's at (x, y); a 1-D terrain is the same at every y)."""
+        if self.world is not None:
+            return self.world.z(x, y)
         x = np.asarray(x, dtype=float)
         if self.profile_x is None:
             return np.tan(self.slope) * x

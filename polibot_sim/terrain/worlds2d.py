@@ -88,6 +88,15 @@ class Ground:
             out = out + t.grid(xs, ys)
         return out
 
+    def block(self, x0: float, y0: float, n: int, d: float):
+        """The heights at (x0 + i d, y0 + j d), i, j < n: (n, n), rows along y (the physics window's tiles)."""
+        out = np.zeros((n, n))
+        ax = x0 + np.arange(n) * d
+        ay = y0 + np.arange(n) * d
+        for t in self.terms:
+            out = out + (t.block(x0, y0, n, d) if hasattr(t, "block") else t.grid(ax, ay))
+        return out
+
 
 def _plane(grade_deg: float, cross_deg: float) -> Plane:
     for what, v in (("grade", grade_deg), ("cross-slope", cross_deg)):
