@@ -37,6 +37,7 @@ from ..errors import TerrainError, UserError
 from ..limits import MAX_HEIGHTMAP_BYTES, MAX_HEIGHTMAP_PIXELS, path_text, read_bytes, regular_file
 
 PNG_SUFFIXES = (".png",)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TIFF_SUFFIXES = (".tif", ".tiff")
 MIN_RESOLUTION = 0.01  # m: the finest grid a heightmap is sampled on
 
@@ -100,12 +101,16 @@ def png_levels(path) -> np.ndarray:
     """The pixel values of a grayscale PNG (rows from the top), as float64; TerrainError for anything else."""
     from PIL import Image, UnidentifiedImageError
     data = read_bytes(path, "heightmap", MAX_HEIGHTMAP_BYTES)
+    if not data.startswith(PNG_SIGNATURE):
+        try:  # what it is instead, when Pillow knows
+            kind = f"a {Image.open(io.BytesIO(data)).format} image"
+        except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
+            kind = "not an image Pillow knows"
+        raise TerrainError(f"{_where(path)} is {kind}, not a PNG (no PNG signature); expected a grayscale PNG")
     try:
         img = Image.open(io.BytesIO(data))
-    except UnidentifiedImageError:
-        raise TerrainError(f"{_where(path)} is not an image (no PNG signature); expected a grayscale PNG") from None
-    if img.format != "PNG":
-        raise TerrainError(f"{_where(path)} is a {img.format} image; expected a grayscale PNG")
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+        raise TerrainError(f"{_where(path)} is a corrupt PNG ({' '.join(str(exc).split())[:120]})") from None
     _check_pixels(path, *img.size)
     try:
         img.load()
@@ -157,9 +162,13 @@ def _open_dem(path):
         import rasterio
     except ImportError:  # pragma: no cover - rasterio is in install_requires and the lock
         raise TerrainError(f"{_where(path)}: reading a GeoTIFF needs rasterio (pip install rasterio)") from None
-    from rasterio.errors import RasterioError
+    import warnings
+
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
     try:
-        ds = rasterio.open(path)
+        with warnings.catch_warnings():  # a file without a georeference is refused below, in one line
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            ds = rasterio.open(path)
     except RasterioError as exc:
         raise TerrainError(f"{_where(path)} cannot be read as a GeoTIFF ({' '.join(str(exc).split())[:160]})") \
             from None
@@ -204,6 +213,12 @@ def _bilinear_pixels(z: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndar
     return (z[j, i] * (1 - fu) + z[j, i + 1] * fu) * (1 - fv) + (z[j + 1, i] * (1 - fu) + z[j + 1, i + 1] * fu) * fv
 
 
+def _apply(t, u, v) -> tuple[np.ndarray, np.ndarray]:
+    """The affine transform *t* (rasterio's: a b c / d e f) of points (u, v)."""
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    return t.a * u + t.b * v + t.c, t.d * u + t.e * v + t.f
+
+
 class _Dem:
     """A DEM in its CRS, asked by latitude and longitude."""
 
@@ -213,7 +228,7 @@ class _Dem:
     def to_geo(self, col, row):
         """(lat, lon) of fractional pixel-corner coordinates."""
         from rasterio.warp import transform as warp
-        xs, ys = self.transform * (np.asarray(col, dtype=float), np.asarray(row, dtype=float))
+        xs, ys = _apply(self.transform, col, row)
         lon, lat = warp(self.crs, "EPSG:4326", np.ravel(xs).tolist(), np.ravel(ys).tolist())
         return np.reshape(lat, np.shape(xs)), np.reshape(lon, np.shape(xs))
 
@@ -221,7 +236,7 @@ class _Dem:
         from rasterio.warp import transform as warp
         lat, lon = np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
         xs, ys = warp("EPSG:4326", self.crs, lon.ravel().tolist(), lat.ravel().tolist())
-        col, row = ~self.transform * (np.asarray(xs), np.asarray(ys))
+        col, row = _apply(~self.transform, xs, ys)
         return _bilinear_pixels(self.z, np.asarray(col), np.asarray(row)).reshape(lat.shape)
 
 
@@ -301,13 +316,21 @@ def heightmap_from_section(s, world_path: Path) -> Heightmap:
         if size is None or size[0] <= 0 or size[1] <= 0:
             raise TerrainError(f"{s.where}: {s.prefix}size = {list(size) if size else None}; expected [sx, sy, sz] "
                                "m with sx, sy > 0 (Gazebo's <size>) for a PNG")
-        return _loaded(lambda: load_png(p, size, pos), p)
+        return _loaded(lambda: load_png(p, size, pos), p, f"{s.where}: {s.prefix}file: ")
     res = s.number("resolution", MIN_RESOLUTION, 1000.0, unit="m (the grid the DEM is resampled on)")
     s.done()
-    return _loaded(lambda: load_geotiff(p, res), p)
+    return _loaded(lambda: load_geotiff(p, res), p, f"{s.where}: {s.prefix}file: ")
 
 
-def _loaded(fn, p: Path) -> Heightmap:
+def _loaded(fn, p: Path, where: str = "") -> Heightmap:
+    """fn(), every error of the file one TerrainError line that starts with *where* (the world file's key)."""
+    try:
+        return _load(fn, p)
+    except TerrainError as exc:
+        raise TerrainError(f"{where}{exc}") from None
+
+
+def _load(fn, p: Path) -> Heightmap:
     try:
         return fn()
     except FileNotFoundError:
