@@ -69,6 +69,7 @@ class ModelInfo:
     initial_qpos: np.ndarray = field(default=None)
     robot_geoms: set = field(default_factory=set)
     window: object = None  # a 2-D world's height-field window (terrain.window.HeightWindow), bound to this model
+    posts: object = None  # a 2-D world's posts near the robot (model.posts.PostPool), bound to this model
 
 
 def _sensor_table(m: mujoco.MjModel) -> dict[str, tuple[int, int]]:
@@ -300,7 +301,7 @@ def _model_spec(cfg, terrain: Terrain | str, suspension: str, start: tuple | Non
         q[2] += math.tan(terrain.slope) * x0
         q[3:7] = _yaw_tilt_quat(_pitch_quat(-terrain.slope), yaw)
     spec.add_key(name=KEYFRAME, qpos=q)
-    return spec, terrain, st, None
+    return spec, terrain, st, None, None
 
 
 def _settled_joints(m, st) -> np.ndarray:
@@ -325,27 +326,46 @@ def _world_model_spec(cfg, terrain: Terrain, suspension: str, start: tuple | Non
     z0 = st["hull_z"] + zg + clear + (0.0 if start is None or start[2] is None else start[2]) + 1e-4
     spec = build_spec(cfg, terrain, suspension, tensioner_ref=st["tensioner_ref"], locked_pose=st["pose"],
                       start=(x0, yaw, z0), pad_ref=st["joint_q"], window=window, start_y=y0)
-    q = _settled_joints(_compile(spec), st)
+    m0 = _compile(spec)
+    q = _settled_joints(m0, st)
+    posts = _add_posts(spec, cfg, terrain.world, m0, q)
     tilt = np.zeros(4)
     mujoco.mju_mulQuat(tilt, _pitch_quat(-math.atan(grade)), _roll_quat(math.atan(cross)))
     q3 = np.zeros(4)
     mujoco.mju_mulQuat(q3, tilt, np.asarray(st["qpos"][3:7], dtype=float))
     q[3:7] = _yaw_tilt_quat(q3, yaw)
     spec.add_key(name=KEYFRAME, qpos=q)
-    return spec, terrain, st, window
+    return spec, terrain, st, window, posts
+
+
+def _add_posts(spec, cfg, world, m0, q):
+    """A world's posts: the pool of post geoms near the robot and the hull's bumper that they stop
+    (:mod:`.posts`); None for a world without posts (the model unchanged)."""
+    if not world.posts:
+        return None
+    from . import posts as P
+    pool = P.PostPool(world)
+    P.add_defaults(spec, spec.find_default("shoe"))
+    lo, hi = P.robot_box(m0, q, mujoco.mj_name2id(m0, mujoco.mjtObj.mjOBJ_BODY, "hull"))
+    P.add_bumper(spec, lo, hi)
+    pool.add_to_spec(spec)
+    return pool
 
 
 def build_model(cfg, terrain: Terrain | str = "flat", suspension: str = "unlocked",
                 start: tuple | None = None) -> tuple[mujoco.MjModel, ModelInfo]:
     """Compile the robot on *terrain* with the suspension locked or unlocked; its initial state is the keyframe
     'settled' (the static analysis' pose at the start), also in ``info.initial_qpos``."""
-    spec, terrain, st, window = _model_spec(cfg, terrain, suspension, start)
+    spec, terrain, st, window, posts = _model_spec(cfg, terrain, suspension, start)
     m = _compile(spec)
     info = _make_info(m, cfg, terrain, suspension, st)
     info.initial_qpos = m.key_qpos[m.key(KEYFRAME).id].copy()
     if window is not None:
         window.attach(m)
         info.window = window
+    if posts is not None:
+        posts.attach(m)
+        info.posts = posts
     return m, info
 
 

@@ -70,12 +70,10 @@ class Twin:
         if isinstance(terrain, World):
             from ..terrain.window import world_terrain
             terrain = world_terrain(terrain)
-        if terrain.world is not None and soil is not None:
-            raise TerrainError(f"soil '{getattr(soil, 'name', soil)}' on the 2-D world '{terrain.name}' is not "
-                               f"supported yet (the soil law's ruts and bed follow a 1-D profile); use firm ground")
         self.terrain = terrain
         self.model, self.info = build_model(self.cfg, terrain, suspension, start=start)
         self.window = self.info.window  # a 2-D world's height-field window, or None
+        self.posts = self.info.posts  # a 2-D world's posts near the robot (model.posts.PostPool), or None
         self.data = mujoco.MjData(self.model)
         m = self.model
         m.flg_surfacevel = True
@@ -108,6 +106,9 @@ class Twin:
             soil = soil_from_config(self.cfg, soil)
         for e in self.effects:  # a soil effect (polibot_sim.effects) names or changes the soil
             soil = e.modify_soil(soil, self.cfg)
+        if terrain.world is not None and soil is not None:
+            raise TerrainError(f"soil '{getattr(soil, 'name', soil)}' on the 2-D world '{terrain.name}' is not "
+                               f"supported yet (the soil law's ruts and bed follow a 1-D profile); use firm ground")
         self.soil = soil  # a terramechanics.Soil under the belts, or None: firm ground
         self.ground = make_ground_law(m, self.data, self.info, self.cfg, mods, SIDES, soil, terrain)
         self.track_model = self.ground.name
@@ -131,6 +132,8 @@ class Twin:
         self._electrical_stale = True
         if self.window is not None:
             self.window.reset()
+        if self.posts is not None:
+            self.posts.reset(self.data.qpos[0], self.data.qpos[1])
         mujoco.mj_forward(self.model, self.data)
 
     @property
@@ -236,6 +239,8 @@ class Twin:
         m, d, law = self.model, self.data, self.ground
         if self.window is not None:  # a 2-D world: re-centre its height field on the hull when it nears the edge
             self.window.follow(d.qpos[0], d.qpos[1])
+        if self.posts is not None:  # the posts within reach of the hull into the model's post geoms
+            self.posts.follow(d.qpos[0], d.qpos[1])
         voltage = self._mode == "voltage"
         scale = _UNIT_SCALE  # replaced, never written, when something scales the belt
         wrench = self._wrench

@@ -163,6 +163,17 @@ class Ground:
             z = z + self.rough.grid(xs, ys)
         return z
 
+    def block(self, x0: float, y0: float, n: int, d: float) -> np.ndarray:
+        """The heights at (x0 + i d, y0 + j d), i, j < n, rows along y (the physics window's tiles; the
+        roughness' fast path, iso2d.IsoField.block)."""
+        xs, ys = x0 + np.arange(n) * d, y0 + np.arange(n) * d
+        z = self.gx * xs[None, :] + self.gy * ys[:, None]
+        if self.base is not None:
+            z = z + self.base.grid(xs, ys)
+        if self.rough is not None:
+            z = z + self.rough.block(x0, y0, n, d)
+        return z
+
 
 @dataclass(frozen=True)
 class Rows:
