@@ -6,7 +6,9 @@
   along each row's post tops.  Every message holds them all.  The window is re-centred (and the array published
   again) when the robot is more than half the fine square's half size from its centre, at most once every
   :data:`MIN_WALL_PERIOD` s of wall time; the robot is looked at ``rates.display`` times a second of simulation
-  time.  The array is serialised with numpy (:mod:`.marker_cdr`): rclpy builds a point at a time.
+  time.  A window is built on a thread of its own (the heights of the nodes not seen before, the mesh, the
+  bytes) and published by the node's thread at the next look once built.  The array is serialised with numpy
+  (:mod:`.marker_cdr`): rclpy builds a point at a time.
 * ``/ground_truth/path`` (``nav_msgs/Path``, ``odom``, transient local): ``base_link``'s trail, a pose every
   :data:`TRAIL_STEP` m, the newest :data:`TRAIL_POSES`; ``/gps/path``: the primary antenna's fixes (noise
   included) in the same ENU frame, for RViz, which has no NavSatFix display (Foxglove's map takes ``/gps/fix``).
@@ -19,6 +21,7 @@ turns the lighting off), and Foxglove lights it as well, so the relief shows as 
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -26,7 +29,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
-from ..terrain.display import DisplayGrid, post_shapes, rows, terrain_mesh, terrain_world
+from ..terrain.display import DisplayGrid, MeshCache, post_shapes, rows, terrain_world
 from .description import LATCHED
 from .marker_cdr import ADD, CYLINDER, LINE_LIST, TRIANGLE_LIST, MarkerSpec, marker_array_cdr
 
@@ -102,35 +105,55 @@ class SceneDisplay:
 
     def __init__(self, node, world, grid: DisplayGrid, frame: str = "odom"):
         self.world, self.grid, self.frame = world, grid, frame
+        self.cache = MeshCache(world, grid)
         self.pub = node.create_publisher(MarkerArray, "/terrain/markers", LATCHED)
         self.trail = Trail(node, "/ground_truth/path", frame)
         self.gnss = Trail(node, "/gps/path", frame)
-        self.centre: tuple[float, float] | None = None
-        self.wall = -math.inf
+        self.centre: tuple[float, float] | None = None  # of the newest window asked for
+        self.wall = -math.inf  # when it was asked for
+        self._job: threading.Thread | None = None
+        self._ready: tuple | None = None  # (bytes, build seconds) of a finished job, not yet published
         self.published = 0  # terrain publications
         self.last_bytes = 0
-        self.last_cost_s = 0.0  # wall s to build and publish the newest one
+        self.last_cost_s = 0.0  # wall s of the newest job (heights, mesh, bytes; on its own thread)
 
     def due(self, x: float, y: float) -> bool:
+        if self._job is not None:
+            return False
         if self.centre is None:
             return True
         far = math.hypot(x - self.centre[0], y - self.centre[1]) > self.grid.fine_half / 2
         return far and time.monotonic() - self.wall >= MIN_WALL_PERIOD
 
+    def _build(self, x: float, y: float) -> None:
+        t0 = time.perf_counter()
+        mesh = self.cache.mesh((x, y))
+        # stamp 0: "the latest transform" (the ground is fixed in odom; a viewer on the wall clock finds it too)
+        data = marker_array_cdr(scene_markers(self.world, mesh, (0, 0), self.frame))
+        self._ready = (data, time.perf_counter() - t0)
+
     def tick(self, stamp, position) -> None:
-        """At the display rate: the terrain re-centred on *position* if due, the paths if they grew."""
+        """At the display rate: the window re-centred on *position* if due (built on a thread of its own:
+        numpy's loops and the height fields' matrix products release the GIL while the twin steps), published
+        once built; the paths if they grew."""
         x, y = float(position[0]), float(position[1])
-        if self.due(x, y):
-            t0 = time.perf_counter()
-            mesh = terrain_mesh(self.world, (x, y), self.grid)
-            # stamp 0: "the latest transform" (the ground is fixed in odom; a viewer on the wall clock finds it too)
-            data = marker_array_cdr(scene_markers(self.world, mesh, (0, 0), self.frame))
+        if self._ready is not None:
+            data, self.last_cost_s = self._ready
+            self._ready, self._job = None, None
             self.pub.publish(data)
-            self.centre, self.wall = mesh.centre, time.monotonic()
             self.published += 1
-            self.last_bytes, self.last_cost_s = len(data), time.perf_counter() - t0
+            self.last_bytes = len(data)
+        if self.due(x, y):
+            self.centre, self.wall = (x, y), time.monotonic()
+            self._job = threading.Thread(target=self._build, args=(x, y), name="terrain_display", daemon=True)
+            self._job.start()
         self.trail.publish(stamp)
         self.gnss.publish(stamp)
+
+    def wait(self, timeout: float = 30.0) -> None:
+        """Until the window being built is published (at the next :meth:`tick`); for tools and tests."""
+        if self._job is not None:
+            self._job.join(timeout)
 
 
 def display_grid(p: dict) -> DisplayGrid:

@@ -3,13 +3,16 @@ the posts, the rows.  Pure numpy; the simulator node turns it into a latched ``v
 (:mod:`polibot_sim.nodes.terrain_display`).
 
 **The window.**  A field of 100 m sampled at 0.1 m everywhere is a million triangles (72 MB as a TRIANGLE_LIST, whose
-points are 3 doubles per corner).  The mesh is a tensor-product grid around a centre instead: nodes every
-``spacing`` inside the fine square of half size ``fine_half``, then each cell ``growth`` times longer than the one
-before out to ``half_size`` (clipped to the world's bounds).  With the defaults (0.1 m, 2 m, 1.25, 50 m) that is
-83 nodes a side, 13,448 triangles, 0.97 MB; the cells 5 m from the centre are 0.75 m long, 20 m away 4.4 m.  The
-centre snaps to the ``spacing`` lattice, so the fine nodes of two windows are the same points and a re-centred
-window changes nothing near the robot.  Every node lies on the ground (``World.z`` there); between nodes the mesh
-is linear, so it departs from the ground by at most (1/8) |d^2 z / ds^2| h^2 along a cell edge of length h.
+points are 3 doubles per corner).  The mesh is a tensor-product grid around a centre instead, in levels as a
+geometry clipmap's (Losasso and Hoppe, 2004): nodes every ``spacing`` out to ``fine_half`` from the centre, then
+``cells_per_level`` cells of twice the spacing, then of four times, ... out to ``half_size`` (clipped to the world's
+bounds); every node of a level lies on its own lattice (a multiple of its spacing; a level runs on by a cell where
+needed to end on the next level's lattice).  With the defaults (0.1 m, 2 m, 3 cells, 50 m) that is about 89 nodes
+a side, 15,500 triangles, 1.1 MB.  So two windows round two centres share most of their nodes: the fine ones near
+the robot are the same points (a re-centred window changes nothing there), and :class:`MeshCache` evaluates
+``World.z`` only at the nodes it has not seen (``z`` of a 2-D ISO field costs some 0.1 ms a point).  Every node
+lies on the ground; between nodes the mesh is linear, so it departs from the ground by at most about
+(1/8) |d^2 z / ds^2| h^2 along a cell edge of length h.
 
 **Posts and rows.**  A post is a cylinder standing on the ground at its foot.  A row is a run of posts consecutive in
 ``World.posts`` and no further apart than :data:`ROW_GAP` times the median spacing of consecutive posts: a world
@@ -35,29 +38,33 @@ PLANE_HALF_WIDTH = 20.0  # m: a 1-D terrain's plane (terrains._plane: size 60 x 
 
 @dataclass(frozen=True)
 class DisplayGrid:
-    """How finely the ground is drawn: ``spacing`` within ``fine_half`` of the centre, cells ``growth`` times longer
-    each beyond, out to ``half_size`` (m)."""
+    """How finely the ground is drawn: ``spacing`` within ``fine_half`` of the centre, then levels of
+    ``cells_per_level`` cells each twice as long as the level before, out to ``half_size`` (m)."""
 
     spacing: float = 0.1
     fine_half: float = 2.0
     half_size: float = 50.0
-    growth: float = 1.25
+    cells_per_level: int = 3
 
     def __post_init__(self):
         if not (self.spacing > 0 and self.fine_half >= self.spacing and self.half_size >= self.fine_half
-                and self.growth >= 1.0):
+                and self.cells_per_level >= 1):
             raise ValueError(f"display grid {self}: needs spacing > 0, spacing <= fine_half <= half_size and "
-                             f"growth >= 1")
+                             f"cells_per_level >= 1")
 
-    def offsets(self) -> np.ndarray:
-        """The node offsets >= 0 from the centre along one axis, increasing, the last exactly ``half_size``."""
-        n_fine = int(math.floor(self.fine_half / self.spacing + 1e-9))
-        out = list(self.spacing * np.arange(n_fine + 1))
-        step = self.spacing
-        while out[-1] < self.half_size - 1e-9:
-            step *= self.growth
-            out.append(min(out[-1] + step, self.half_size))
-        return np.array(out)
+    def nodes(self, c: int) -> np.ndarray:
+        """The nodes of one axis about lattice node *c*, increasing, in units of ``spacing`` (integers)."""
+        out = [c]
+        for sign in (1, -1):
+            x, step, reach = c, 1, self.fine_half / self.spacing
+            far = self.half_size / self.spacing
+            while abs(x - c) < far:
+                if abs(x - c) >= reach and x % (2 * step) == 0:  # this level is done, on the next one's lattice
+                    step *= 2
+                    reach = abs(x - c) + self.cells_per_level * step
+                x += sign * step
+                out.append(x)
+        return np.unique(np.array(out, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -76,36 +83,85 @@ class Mesh:
         return self.vertices[self.triangles]
 
 
-def snap(centre, spacing: float) -> tuple[float, float]:
-    """*centre* (x, y) moved to the nearest node of the *spacing* lattice."""
-    return tuple(float(spacing * round(c / spacing)) for c in centre[:2])
+def snap(centre, spacing: float) -> tuple[int, int]:
+    """*centre* (x, y) as the nearest node of the *spacing* lattice (integers, in units of *spacing*)."""
+    return tuple(int(round(c / spacing)) for c in centre[:2])
 
 
-def _axis(c: float, offsets: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """Nodes ``c -+ offsets`` within [lo, hi] (the bounds themselves added where the window reaches past them)."""
-    nodes = np.concatenate([c - offsets[:0:-1], c + offsets])
-    inside = nodes[(nodes > lo) & (nodes < hi)]
-    ends = [lo] if nodes[0] <= lo else []
-    return np.concatenate([ends, inside, [hi] if nodes[-1] >= hi else []])
+def _axis(nodes: np.ndarray, spacing: float, lo: float, hi: float) -> tuple[np.ndarray, list]:
+    """(coordinates m, lattice keys) of one axis: the lattice *nodes* within (lo, hi), and a bound itself (key None)
+    where the window reaches past it."""
+    x = nodes * spacing
+    inside = (x > lo) & (x < hi)
+    keys = nodes[inside].tolist()
+    coords = [x[inside]]
+    if x[0] <= lo:
+        coords, keys = [[lo], *coords], [None, *keys]
+    if x[-1] >= hi:
+        coords, keys = [*coords, [hi]], [*keys, None]
+    return np.concatenate(coords).astype(float), keys
 
 
-def terrain_mesh(world: World, centre, grid: DisplayGrid = DisplayGrid()) -> Mesh:
+class MeshCache:
+    """``World.z`` at lattice nodes already evaluated (keys: integer node indices), for one world and spacing."""
+
+    MAX_NODES = 1_000_000  # forgotten all at once beyond this (a long drive: 1e6 floats, some 100 MB of dict)
+
+    def __init__(self, world: World, grid: DisplayGrid):
+        self.world, self.grid = world, grid
+        self.z: dict[tuple[int, int], float] = {}
+        self.evaluated = 0  # points World.z was asked for, in all
+
+    def heights(self, X: np.ndarray, Y: np.ndarray, exact_x: np.ndarray, exact_y: np.ndarray) -> np.ndarray:
+        """z at the nodes (X[i], Y[j]) (m), from the cache where the node is on the lattice on both axes
+        (*exact_x*, *exact_y*: the lattice indices, or None for a bound)."""
+        if len(self.z) > self.MAX_NODES:
+            self.z.clear()
+        out = np.empty((len(X), len(Y)))
+        todo = []
+        for i, kx in enumerate(exact_x):
+            for j, ky in enumerate(exact_y):
+                v = self.z.get((kx, ky)) if kx is not None and ky is not None else None
+                if v is None:
+                    todo.append((i, j))
+                else:
+                    out[i, j] = v
+        if todo:
+            ii, jj = np.array(todo).T
+            z = self.world.z(X[ii], Y[jj])
+            out[ii, jj] = z
+            self.evaluated += len(todo)
+            for i, j, v in zip(ii.tolist(), jj.tolist(), z.tolist()):
+                if exact_x[i] is not None and exact_y[j] is not None:
+                    self.z[(exact_x[i], exact_y[j])] = v
+        return out
+
+    def mesh(self, centre) -> Mesh:
+        return terrain_mesh(self.world, centre, self.grid, cache=self)
+
+
+def terrain_mesh(world: World, centre, grid: DisplayGrid = DisplayGrid(), cache: MeshCache | None = None) -> Mesh:
     """The ground of *world* around *centre* (x, y; snapped to the grid's lattice) as a :class:`Mesh`; a window
-    that misses the world's bounds gives no triangles."""
-    cx, cy = snap(centre, grid.spacing)
-    off = grid.offsets()
+    that misses the world's bounds gives no triangles.  *cache*: where heights already evaluated are kept."""
+    s = grid.spacing
+    cx, cy = snap(centre, s)
     x0, x1, y0, y1 = world.bounds if world.bounds is not None else (-math.inf, math.inf, -math.inf, math.inf)
-    xs, ys = _axis(cx, off, x0, x1), _axis(cy, off, y0, y1)
+    xs, kx = _axis(grid.nodes(cx), s, x0, x1)
+    ys, ky = _axis(grid.nodes(cy), s, y0, y1)
+    if cache is not None:
+        Z = cache.heights(xs, ys, kx, ky)
+    else:
+        Z = world.z(*np.meshgrid(xs, ys, indexing="ij"))
     X, Y = np.meshgrid(xs, ys, indexing="ij")
-    verts = np.stack([X.ravel(), Y.ravel(), world.z(X, Y).ravel()], axis=1)
+    verts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
     nx, ny = len(xs), len(ys)
     if nx < 2 or ny < 2:
-        return Mesh(xs, ys, verts, np.zeros((0, 3), dtype=np.int64), (cx, cy))
+        return Mesh(xs, ys, verts, np.zeros((0, 3), dtype=np.int64), (cx * s, cy * s))
     i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
     a = (i * ny + j).ravel()
     b, c, d = a + ny, a + ny + 1, a + 1  # (i+1, j), (i+1, j+1), (i, j+1)
     tris = np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], axis=1).reshape(-1, 3)
-    return Mesh(xs, ys, verts, tris, (cx, cy))
+    return Mesh(xs, ys, verts, tris, (cx * s, cy * s))
 
 
 def height_on_triangles(corners: np.ndarray, x, y) -> np.ndarray:
