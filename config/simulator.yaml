@@ -5,13 +5,13 @@
 simulator:
   ros__parameters:
     config: ""  # robot config file (YAML with value/unit/source leaves); empty = the bundled config/polibot.yaml
-    terrain: flat  # terrain name accepted by polibot_sim.terrain.make_terrain: flat, strips, bump, ditch, step, iso, slope, iso_a .. iso_h
+    terrain: flat  # terrain: a 1-D terrain of polibot_sim.terrain.make_terrain (flat, strips, bump, ditch, step, iso: the paper's 10 m ISO profile, slope), or iso_a .. iso_h: the ISO 8608 2-D field of that class, of any extent (a height field that follows the robot)
     soil: none  # deformable soil under the belts (Bekker-Wong, polibot_sim.physics.soil): 'none' = firm ground, or a soil named in the robot config's soils: section (ros2 param describe lists them); the twin is built on it at start ['none' or a name in the robot config's soils: section]
     suspension: unlocked  # suspension: 'unlocked' (swing arms free) or 'locked' (rigid) [one of 'unlocked', 'locked']
     initial_pose:
-      x: -0.7  # initial x of base_link in odom, m (the terrains place their features for a start at -0.7 m) [a finite number in [-10000, 10000] m]
-      y: 0.0  # initial y of base_link in odom, m (height-field terrains are 2 m wide about y = 0) [a finite number in [-10000, 10000] m]
-      yaw: 0.0  # initial heading, rad, ENU (0 = facing east, counter-clockwise positive) [a finite number in [-3.14159, 3.14159] rad]
+      x: -0.7  # initial x of base_link in odom, m (the terrains place their features for a start at -0.7 m; on a 2-D world the default is the world's start) [a finite number in [-10000, 10000] m]
+      y: 0.0  # initial y of base_link in odom, m (the 1-D terrains' height fields are 2 m wide about y = 0; a 2-D world has no such bound; its default there is the world's start) [a finite number in [-10000, 10000] m]
+      yaw: 0.0  # initial heading, rad, ENU (0 = facing east, counter-clockwise positive; on a 2-D world the default is the world's start) [a finite number in [-3.14159, 3.14159] rad]
     origin:
       latitude: 44.956833  # geodetic latitude of the odom/map origin, deg WGS84 [a finite number in [-90, 90] deg]
       longitude: 7.55721  # geodetic longitude of the odom/map origin, deg WGS84 [a finite number in [-180, 180] deg]

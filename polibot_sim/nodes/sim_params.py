@@ -102,8 +102,9 @@ def _display() -> list[Param]:
 PARAMS: tuple[Param, ...] = (
     Param("config", "", "robot config file (YAML with value/unit/source leaves); empty = the bundled "
                         "config/polibot.yaml"),
-    Param("terrain", "flat", "terrain name accepted by polibot_sim.terrain.make_terrain: flat, strips, bump, ditch, "
-                             "step, iso, slope, iso_a .. iso_h"),
+    Param("terrain", "flat", "terrain: a 1-D terrain of polibot_sim.terrain.make_terrain (flat, strips, bump, "
+                             "ditch, step, iso: the paper's 10 m ISO profile, slope), or iso_a .. iso_h: the ISO "
+                             "8608 2-D field of that class, of any extent (a height field that follows the robot)"),
     Param("soil", FIRM_GROUND, "deformable soil under the belts (Bekker-Wong, polibot_sim.physics.soil): 'none' = "
                                "firm ground, or a soil named in the robot config's soils: section (ros2 param "
                                "describe lists them); the twin is built on it at start",
@@ -111,11 +112,13 @@ PARAMS: tuple[Param, ...] = (
     Param("suspension", "unlocked", "suspension: 'unlocked' (swing arms free) or 'locked' (rigid)",
           choices=("unlocked", "locked")),
     Param("initial_pose.x", TRACK_START, "initial x of base_link in odom, m (the terrains place their features for a "
-                                         f"start at {TRACK_START} m)", (-1e4, 1e4), "m"),
-    Param("initial_pose.y", 0.0, "initial y of base_link in odom, m (height-field terrains are 2 m wide about y = 0)",
+                                         f"start at {TRACK_START} m; on a 2-D world the default is the world's "
+                                         "start)", (-1e4, 1e4), "m"),
+    Param("initial_pose.y", 0.0, "initial y of base_link in odom, m (the 1-D terrains' height fields are 2 m wide "
+                                 "about y = 0; a 2-D world has no such bound; its default there is the world's start)",
           (-1e4, 1e4), "m"),
-    Param("initial_pose.yaw", 0.0, "initial heading, rad, ENU (0 = facing east, counter-clockwise positive)",
-          (-math.pi, math.pi), "rad"),
+    Param("initial_pose.yaw", 0.0, "initial heading, rad, ENU (0 = facing east, counter-clockwise positive; on a 2-D "
+                                   "world the default is the world's start)", (-math.pi, math.pi), "rad"),
     Param("origin.latitude", None, "geodetic latitude of the odom/map origin, deg WGS84", (-90.0, 90.0), "deg"),
     Param("origin.longitude", None, "geodetic longitude of the odom/map origin, deg WGS84", (-180.0, 180.0), "deg"),
     Param("origin.altitude", None, "ellipsoidal height of the odom/map origin, m WGS84", (-500.0, 9000.0), "m"),

@@ -37,11 +37,13 @@ from ..config import load_config
 from ..errors import UserError
 from ..physics.core import Twin
 from ..sensors import SensorSuite
+from ..terrain.world import World, live_ground, with_start
 from . import close_node, init_ros
 from .sim_outputs import RELIABLE, Outputs, to_stamp
 from .sim_params import BY_NAME, PARAMS, check, declare, undeclared, with_config
 
 ORIGIN_PARAMS = ("origin.latitude", "origin.longitude", "origin.altitude")
+START_PARAMS = ("initial_pose.x", "initial_pose.y", "initial_pose.yaw")
 # ~/reset: requests (and responses) queued per client before the middleware drops the oldest; rclpy's default
 # is 10, which answered 22 of 300 asynchronous calls.  A client sending bursts needs as deep a queue of its own.
 SERVICE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -73,11 +75,16 @@ class Simulator(Node):
         for line in undeclared(self, list(self.params)):  # said, not silently dropped
             self.get_logger().warning(line)
         self.replay_mode = p["drive_source"] == "joint_states"
-        self.twin = Twin(cfg, terrain=p["terrain"], suspension=p["suspension"],
-                         start=(p["initial_pose.x"], p["initial_pose.yaw"], None), soil=p["soil"])
-        # The core's start has no y (the terrains are extruded along y): shift the initial state.
-        self.twin.info.initial_qpos[1] += p["initial_pose.y"]
-        self.twin.reset()
+        ground = live_ground(p["terrain"])
+        if isinstance(ground, World):  # a 2-D world: it starts where the initial pose says (a default: its own start)
+            ground = with_start(ground, *(None if p[k] == BY_NAME[k].default else p[k] for k in START_PARAMS))
+            self.twin = Twin(cfg, terrain=ground, suspension=p["suspension"], soil=p["soil"])
+        else:
+            self.twin = Twin(cfg, terrain=ground, suspension=p["suspension"],
+                             start=(p["initial_pose.x"], p["initial_pose.yaw"], None), soil=p["soil"])
+            # The core's start has no y (the terrains are extruded along y): shift the initial state.
+            self.twin.info.initial_qpos[1] += p["initial_pose.y"]
+            self.twin.reset()
         origin = tuple(p[k] for k in ORIGIN_PARAMS)
         self.sensors = SensorSuite(self.twin, cfg, noise=p["noise"], seed=p["seed"], origin=origin)
         self.period = self.twin.control_period

@@ -110,6 +110,10 @@ class IsoField:
     rms_theory: float  # m: the field's RMS, band plus the part a line sees below n1 (the strata's powers)
     _steps: dict = field(default_factory=dict, compare=False, repr=False)  # (n, d) -> exp(i 2 pi k j d), j < n
 
+    def __repr__(self) -> str:
+        return (f"IsoField(class {self.iso_class}, band {self.band[0]:g}-{self.band[1]:g} cycles/m, seed {self.seed}, "
+                f"{self.amp.size} waves)")
+
     @property
     def coef(self) -> np.ndarray:
         return self.amp * np.exp(1j * self.phase)

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from ..errors import TerrainError
+from ..model.world_geoms import refit_world_tree
 from .terrains import Terrain
 from .world import World
 
@@ -197,6 +198,7 @@ class HeightWindow:
         self.ic, self.jc, self.base = ic, jc, base
         self._data[:] = ((z - base) / self.range).ravel()
         self.model.geom_pos[self.gid] = (ic * self.dx, jc * self.dx, base)
+        refit_world_tree(self.model)  # the midphase's box of the moved geom (model.world_geoms)
 
     def needs_recentre(self, x: float, y: float) -> bool:
         r = self.spec.recentre

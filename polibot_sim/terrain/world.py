@@ -75,3 +75,22 @@ def make_world(name: str, **params) -> World:
         return worlds2d.WORLDS[key](**params)
     except TypeError as exc:
         raise TerrainError(f"world '{name}': bad parameters {params}: {exc}") from None
+
+
+LIVE_WORLDS = tuple(f"iso_{c}" for c in "abcdefgh")  # the simulator's terrain names that are 2-D worlds
+
+
+def live_ground(name: str):
+    """What the simulator node's ``terrain`` names: a 2-D :class:`World` for ``iso_a`` .. ``iso_h`` (the ISO 8608
+    2-D field, no edge), else the name of a 1-D terrain for :func:`polibot_sim.terrain.make_terrain` (``iso`` stays
+    the paper's 10 m profile)."""
+    key = str(name).lower()
+    return make_world(key) if key in LIVE_WORLDS else name
+
+
+def with_start(world: World, x: float | None = None, y: float | None = None, yaw: float | None = None) -> World:
+    """*world* starting at (x, y, yaw); None keeps the world's own coordinate."""
+    from dataclasses import replace
+    sx, sy, syaw = world.start
+    return replace(world, start=(sx if x is None else float(x), sy if y is None else float(y),
+                                 syaw if yaw is None else float(yaw)))
