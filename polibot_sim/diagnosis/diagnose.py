@@ -355,7 +355,7 @@ def _candidates(search, skip, cur_blocks, kept) -> list[dict]:
     gains on the same blocks, and the ratio F of the two; best first."""
     out = []
     for n in search.names:
-        if n in skip:
+        if n in skip or not search.cat[n].linear:  # judged by a fit, in _nonlinear_stage
             continue
         blocks = _union_blocks(kept + [n], search.cat)
         y = vec(cur_blocks, blocks)
@@ -488,6 +488,7 @@ def stepwise(search, max_effects: int) -> dict:
     st = {"kept": [], "theta": np.zeros(0), "vals": search.base_vals, "blocks": search.base_blocks, "steps": [],
           "history": [], "confounded": [], "dropped": []}
     excluded: set[str] = set()
+    _nonlinear_stage(search, st, max_effects)
     _forward(search, st, excluded, max_effects)
     if _converge(search, st)[0] and len(st["kept"]) < max_effects:
         # the converged fit leaves another residual: a candidate may now be significant
@@ -497,6 +498,90 @@ def stepwise(search, max_effects: int) -> dict:
             _converge(search, st)
     st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
     return st
+
+
+def _nonlinear_order(search) -> list[str]:
+    """The effects whose "off" is another law (``Effect.linear`` False, the soil's), those they require first."""
+    names = [n for n in search.names if not search.cat[n].linear]
+    return sorted(names, key=lambda n: len(search.cat[n].requires))
+
+
+def _screen_record(n, c0, cost, why) -> dict:
+    nan = float("nan")
+    return {"effect": n, "gain_predicted": nan, "gain_fitted": c0 - cost, "null_gain_mean": nan, "null_gains": [],
+            "F": nan, "p": nan, "level": nan, "screen": why}
+
+
+def _fit_nonlinear(search, st, n, blocks, th0, c0) -> dict:
+    """The candidate record of the nonlinear effect *n* fitted with the kept effects from *th0*: Gauss-Newton
+    from finite-difference columns at the start, its gain against the null copies projected on fresh columns
+    at the fit (which become the effect's columns, :meth:`Search.set_columns`)."""
+    names = st["kept"] + [n]
+    search.jacobian_at(names, th0, blocks)
+    search.set_columns(names, th0, only=n)
+    th, _v, _b, _cost, n_eval, _J = search.refit(names, th0, None, blocks)
+    J, (vals, blk) = search.jacobian_at(names, th, blocks)
+    search.set_columns(names, th, only=n)
+    k0 = len(st["theta"])
+    Xk, Xn = J[:, :k0], J[:, k0:]
+    nulls = np.array([gain(Xk, Xn, e) for e in search.null_vecs(blocks)])
+    cost = 0.5 * float(np.sum(vec(blk, blocks) ** 2))
+    F, p = p_value(c0 - cost, nulls, Xn.shape[1])
+    return {"effect": n, "blocks": blocks, "pred": c0 - cost, "null": nulls, "F": F, "p": p, "k": Xn.shape[1],
+            "c0": c0, "obs": c0 - cost, "F_obs": F, "p_obs": p, "fit": (th, vals, blk), "J": J, "n_eval": n_eval,
+            "pred_params": {q.name: float(th[k0 + i]) for i, q in enumerate(search.cat[n].params)}}
+
+
+def _nonlinear_stage(search, st, max_effects: int) -> None:
+    """The effects whose residual is not near-linear from "off" (the soil: off is firm ground, another law)
+    enter first or not at all, judged by a fit, never by sensitivity columns at off:
+
+    * **Screen**: one evaluation at the parameters' ``start`` (a loam for the soil).  If the bag is no closer
+      to it than to the model without it, the effect is not fitted (on firm ground every soil of the table
+      turns the robot slower than the rubber's friction does).
+    * **Fit** from the start (Gauss-Newton), then its gain against the null: the null copies projected on the
+      fit's own finite-difference columns (the first-order gain a fit of it makes on data it is absent from,
+      as for every effect), F(k, k B) at ``ALPHA`` over the stage's effects (Bonferroni).
+    * A kept one takes its columns at the fit (:meth:`Search.set_columns`), so the linear search that follows
+      projects it out as it does every kept effect."""
+    order = [n for n in _nonlinear_order(search) if len(st["kept"]) < max_effects]
+    if not order:
+        return
+    alpha = bonferroni(len(order))
+    records = []
+    for n in order:
+        cls = search.cat[n]
+        missing = [r for r in cls.requires if r not in st["kept"]]
+        if missing:
+            st["dropped"].append({"effect": n, "F": float("nan"), "p": float("nan"), "reason": (
+                f"not fitted: it needs {', '.join(missing)} in the model first")})
+            continue
+        names = st["kept"] + [n]
+        blocks = _union_blocks(names, search.cat)
+        y = vec(st["blocks"], blocks)
+        c0 = 0.5 * float(y @ y)
+        th0 = np.concatenate([st["theta"], [q.off if q.start is None else q.start for q in cls.params]])
+        start_cost = search.cost_of(names, th0, blocks)
+        if not start_cost < c0:
+            why = (f"not fitted: at its start ({', '.join(f'{q.name} {q.start:g} {q.unit}' for q in cls.params)}) "
+                   f"it leaves {start_cost:.4g} of the cost, more than the model without it ({c0:.4g})")
+            records.append(_screen_record(n, c0, start_cost, why))
+            st["dropped"].append({"effect": n, "F": float("nan"), "p": float("nan"), "reason": why})
+            continue
+        c = _fit_nonlinear(search, st, n, blocks, th0, c0)
+        records.append(_step_record(c, alpha))
+        if not c["p"] < alpha:
+            st["dropped"].append({"effect": n, "F": c["F"], "p": c["p"], "reason": (
+                f"not kept: fitted from its start it removes {c['obs']:.3g} of the cost, the nominal model's own "
+                f"copies {float(np.mean(c['null'])):.3g} on average (F = {c['F']:.3g}, p = {c['p']:.2g}, "
+                f"level {alpha:.2g})")})
+            continue
+        st["history"].append({"effect": n, "before": st["vals"], "cand": c, "rivals": [],
+                              "before_blocks": st["blocks"]})
+        st["kept"] = names
+        st["theta"], (_th, st["vals"], st["blocks"]) = c["fit"][0], c["fit"]
+    st["steps"].append({"step": len(st["steps"]) + 1, "stage": "nonlinear", "candidates": records,
+                        "chosen": ", ".join(n for n in order if n in st["kept"]) or None})
 
 
 def _forward(search, st, excluded: set, max_effects: int) -> None:

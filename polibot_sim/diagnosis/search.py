@@ -102,7 +102,9 @@ class Search:
         self._inflight = {}  # (names, theta) -> (effects, futures) of evaluations under way
         self._lock = threading.Lock()
         self._spec_stop = None
-        self.layout = [(n, j) for n in self.names for j in range(len(self.cat[n].params))]
+        # the sensitivity columns at off: of the near-linear effects only (a soil's off is firm ground, another
+        # law; its columns are taken at its fit, set_columns)
+        self.layout = [(n, j) for n in self.names if self.cat[n].linear for j in range(len(self.cat[n].params))]
         self._columns_and_null(copies, seed)
 
     def close(self):
@@ -310,6 +312,27 @@ class Search:
             self._seen[self._key(names, th)] = out
         costs = [self.cost_at(names, th, blocks) for th in [theta, *pts]]
         return [theta, *pts][int(np.argmin(costs))]  # the first of equals: theta
+
+    def cost_of(self, names, theta, blocks) -> float:
+        """0.5 |r|^2 on *blocks* of *names* at *theta*, evaluated now unless it was before."""
+        if self._key(names, theta) not in self._seen:
+            self._evaluator(names, blocks)(np.asarray(theta, float))
+        return self.cost_at(names, theta, blocks)
+
+    def set_columns(self, names, theta, only: str) -> None:
+        """The sensitivity columns of the effect *only* (a nonlinear one, in *names*) taken at *theta*, from
+        its finite-difference evaluations (:meth:`jacobian_at` made them)."""
+        points, hs = self._fd_points(names, theta)
+        base = self._seen[self._key(names, theta)][1]
+        j = 0
+        for n in names:
+            for i in range(len(self.cat[n].params)):
+                if n == only:
+                    blocks = self._seen[self._key(names, points[j])][1]
+                    self.columns[(n, i)] = [{b: (blk[b] - b0[b]) / hs[j] for b in blk
+                                             if b in b0 and len(blk[b]) == len(b0[b])}
+                                            for blk, b0 in zip(blocks, base)]
+                j += 1
 
     def cost_at(self, names, theta, blocks) -> float:
         """0.5 |r|^2 on *blocks* of the evaluation of *names* at *theta* (one already made)."""

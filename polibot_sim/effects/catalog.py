@@ -29,6 +29,7 @@ class Param:
     hi: float
     off: float
     meaning: str = ""
+    start: float | None = None  # where a fit starts (None: off); see Effect.linear
 
 
 class Effect:
@@ -45,8 +46,14 @@ class Effect:
     # too erratic in the twin to fit on names the steadier signal it also drives
     fit_on: ClassVar[tuple[str, ...]] = ()
     params: ClassVar[tuple[Param, ...]] = ()
-    # what it changes: any of 'config', 'terrain', 'ground', 'belt_scale', 'wrench', 'measurement'
+    # what it changes: any of 'config', 'terrain', 'ground', 'soil', 'belt_scale', 'wrench', 'measurement'
     changes: ClassVar[tuple[str, ...]] = ()
+    # whether the effect's residuals are near-linear in its parameters from "off": False for an effect whose
+    # "off" is another law (the soil's is firm ground): the diagnosis then judges it by a fit from its
+    # parameters' ``start``, never by the sensitivity columns at off
+    linear: ClassVar[bool] = True
+    # effects that must be in the model before this one can enter it
+    requires: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, **values):
         self.values = {p.name: p.off for p in self.params}
@@ -86,6 +93,11 @@ class Effect:
 
     def modify_ground(self, mods: GroundModifiers) -> GroundModifiers:
         return mods
+
+    def modify_soil(self, soil, cfg):
+        """The soil under the belts (a :class:`~polibot_sim.physics.terramechanics.Soil`, or None: firm ground)
+        with this effect: the Twin builds its ground law on the result."""
+        return soil
 
     def control(self, view: ControlView) -> EffectAction | None:
         """This control period's change (belt scale, hull wrench) from the Twin's read-only view; None: none."""
@@ -242,6 +254,73 @@ class SuspensionMismatch(Effect):
         return new
 
 
+# ---------------------------------------------------------------- soil effects (issue 22)
+# The soil the effects build starts from SOIL_BASE: Wong's unloading line of the named loams (config soils:
+# sandy_loam / clayey_soil: k0 4e7 Pa/m, A_u 5.03e8 Pa/m^2, both assumed there), a near-rigid linear
+# pressure-sinkage (0.02 mm at the robot's own uniform pressure: the clayey soil's) and, where soil_shear is
+# absent, a cohesionless shear at the firm ground's friction.  Each effect replaces only its own fields.
+SOIL_Z0_MIN = 2e-5  # m: the stiffest sinkage soil_sinkage can name, and its "off"
+PATCH_LENGTH = 1.1  # m: each belt's ground patch, front to rear road wheel (as scenarios/soil.py's Wong forms)
+
+
+def uniform_track_pressure(cfg) -> float:
+    """The robot's weight over its two belts' ground patches, W / (2 b l) (Pa)."""
+    return cfg["inertia.mass"] * G / (2 * cfg["track.belt_width"] * PATCH_LENGTH)
+
+
+def _soil_base(soil, cfg):
+    from ..physics.terramechanics import Soil
+    if soil is not None:
+        return soil
+    p0 = uniform_track_pressure(cfg)
+    return Soil("fitted", n=1.0, k_c=0.0, k_phi=p0 / SOIL_Z0_MIN, c=0.0, phi=math.atan(cfg["contact.mu_static"]),
+                K=float(cfg["track_ground.shear_modulus_K"]), k0=4.0e7, A_u=5.03e8)
+
+
+class SoilShear(Effect):
+    name = "soil_shear"
+    meaning = ("the belts shear a soil, not firm ground: Mohr-Coulomb strength c + p tan(phi) developed over the "
+               "shear displacement by Janosi-Hanamoto's K (Bekker-Wong soil under each belt, physics/soil.py). "
+               "The pivots show it first: the turning resistance is the soil's lateral strength, with a cohesive "
+               "part that does not scale with the load")
+    metric = "E_psi"
+    changes = ("soil",)
+    linear = False  # its off is the firm law; the fit starts from a loam (vineyard_loam of config soils:)
+    params = (Param("c", "kPa", 0.0, 20.0, 0.0, "cohesion", start=3.1),
+              Param("phi", "deg", 0.0, 45.0, 0.0, "angle of internal shearing resistance", start=29.8),
+              Param("K", "mm", 1.0, 60.0, 1.0, "shear deformation modulus", start=10.0))
+
+    def modify_soil(self, soil, cfg):
+        if self.is_off:
+            return soil
+        import dataclasses
+        v = self.values
+        return dataclasses.replace(_soil_base(soil, cfg), c=1e3 * v["c"], phi=math.radians(v["phi"]),
+                                   K=1e-3 * v["K"])
+
+
+class SoilSinkage(Effect):
+    name = "soil_sinkage"
+    meaning = ("the belts sink into the soil by Bekker's p = k z^n: z0 is the static sinkage under the robot's "
+               "uniform track pressure W / (2 b l) (so k = p0 / z0^n), n its exponent; the compaction resistance "
+               "b p0 z0 / (n + 1) per track follows from it (in torque), the hull sits lower by about z0")
+    metric = "torque"
+    changes = ("soil",)
+    linear = False
+    requires = ("soil_shear",)  # a soil that sinks but shears as firm ground is not one of the named soils
+    params = (Param("z0", "mm", 1e3 * SOIL_Z0_MIN, 30.0, 1e3 * SOIL_Z0_MIN, "static sinkage at the uniform pressure",
+                    start=1.0),
+              Param("n", "-", 0.3, 1.6, 1.0, "sinkage exponent", start=1.0))
+
+    def modify_soil(self, soil, cfg):
+        if self.is_off:
+            return soil
+        import dataclasses
+        z0, n = 1e-3 * self.values["z0"], self.values["n"]
+        return dataclasses.replace(_soil_base(soil, cfg), n=n, k_c=0.0,
+                                   k_phi=uniform_track_pressure(cfg) / z0 ** n)
+
+
 # ---------------------------------------------------------------- measurement effects
 class GpsLatency(Effect):
     name = "gps_latency"
@@ -307,7 +386,7 @@ class ImuHeadingBias(Effect):
 
 CATALOG: dict[str, type[Effect]] = {c.name: c for c in (
     TrackSlip, SkidResistance, TrackRadiusAsymmetry, RollingResistance, CogOffset, TerrainSlope,
-    SuspensionMismatch, GpsLatency, GpsAntennaOffset, ImuHeadingBias)}
+    SuspensionMismatch, SoilShear, SoilSinkage, GpsLatency, GpsAntennaOffset, ImuHeadingBias)}
 
 
 def catalog() -> dict[str, type[Effect]]:
