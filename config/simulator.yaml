@@ -5,7 +5,8 @@
 simulator:
   ros__parameters:
     config: ""  # robot config file (YAML with value/unit/source leaves); empty = the bundled config/polibot.yaml
-    terrain: flat  # terrain: a 1-D terrain of polibot_sim.terrain.make_terrain (flat, strips, bump, ditch, step, iso: the paper's 10 m ISO profile, slope), or iso_a .. iso_h: the ISO 8608 2-D field of that class, of any extent (a height field that follows the robot)
+    terrain: flat  # terrain: a 1-D terrain of polibot_sim.terrain.make_terrain (flat, strips, bump, ditch, step, iso: the paper's 10 m ISO profile, slope), or iso_a .. iso_h: the ISO 8608 2-D field of that class, of any extent (a height field that follows the robot), or vineyard: the shipped world config/worlds/vineyard.yaml
+    world: ""  # a world YAML file (polibot_sim.terrain.vineyard: rows of posts, headlands, slopes, ISO roughness, a PNG or GeoTIFF heightmap; its origin, if any, is the geodetic origin's default); empty = the terrain parameter's ground; given, it stands for terrain
     soil: none  # deformable soil under the belts (Bekker-Wong, polibot_sim.physics.soil): 'none' = firm ground, or a soil named in the robot config's soils: section (ros2 param describe lists them); the twin is built on it at start ['none' or a name in the robot config's soils: section]
     suspension: unlocked  # suspension: 'unlocked' (swing arms free) or 'locked' (rigid) [one of 'unlocked', 'locked']
     initial_pose:

@@ -104,7 +104,11 @@ PARAMS: tuple[Param, ...] = (
                         "config/polibot.yaml"),
     Param("terrain", "flat", "terrain: a 1-D terrain of polibot_sim.terrain.make_terrain (flat, strips, bump, "
                              "ditch, step, iso: the paper's 10 m ISO profile, slope), or iso_a .. iso_h: the ISO "
-                             "8608 2-D field of that class, of any extent (a height field that follows the robot)"),
+                             "8608 2-D field of that class, of any extent (a height field that follows the robot), "
+                             "or vineyard: the shipped world config/worlds/vineyard.yaml"),
+    Param("world", "", "a world YAML file (polibot_sim.terrain.vineyard: rows of posts, headlands, slopes, ISO "
+                       "roughness, a PNG or GeoTIFF heightmap; its origin, if any, is the geodetic origin's default); "
+                       "empty = the terrain parameter's ground; given, it stands for terrain"),
     Param("soil", FIRM_GROUND, "deformable soil under the belts (Bekker-Wong, polibot_sim.physics.soil): 'none' = "
                                "firm ground, or a soil named in the robot config's soils: section (ros2 param "
                                "describe lists them); the twin is built on it at start",

@@ -27,7 +27,7 @@ from sensor_msgs.msg import Imu, JointState, NavSatFix
 
 from ..physics.core import Twin
 from ..sensors import SensorSuite
-from ..terrain.world import live_ground
+from ..terrain.vineyard import node_ground
 from ..validation.live import FixInitialiser, SprocketSpeedEstimator, stamp_seconds, world_origin_for
 from . import running
 from .sim_outputs import DiagnosticsTimer
@@ -155,7 +155,7 @@ class ReplayMode:
         if any(e.kind != "physical" for e in effects):
             n.get_logger().warning("the model's measurement effects are applied by the offline validation only; "
                                    "the published sensors here do not include them")
-        n.twin = Twin(n.cfg, terrain=live_ground(p["terrain"]), suspension=p["suspension"],
+        n.twin = Twin(n.cfg, terrain=node_ground(p["terrain"], p["world"]), suspension=p["suspension"],
                       start=(None, st.yaw0, None),
                       effects=[e for e in effects if e.kind == "physical"], soil=p["soil"])
         origin = world_origin_for(st.fix, n.twin.sensor("gps_pos"))

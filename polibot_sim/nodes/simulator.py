@@ -37,7 +37,8 @@ from ..config import load_config
 from ..errors import UserError
 from ..physics.core import Twin
 from ..sensors import SensorSuite
-from ..terrain.world import World, live_ground, with_start
+from ..terrain.vineyard import node_ground
+from ..terrain.world import World, with_start
 from . import close_node, init_ros
 from .sim_outputs import RELIABLE, Outputs, to_stamp
 from .sim_params import BY_NAME, PARAMS, check, declare, undeclared, with_config
@@ -66,16 +67,20 @@ class Simulator(Node):
     def __init__(self, context=None):
         super().__init__("simulator", context=context)
         # the config first: the geodetic origin's defaults and the soil's choices come from it
-        p = declare(self, [BY_NAME["config"]])
+        first = ("config", "terrain", "world")
+        p = declare(self, [BY_NAME[k] for k in first])
         cfg = _load_config(p["config"])
+        # the ground next (a 2-D World, or a 1-D terrain's name): a world's geodetic origin (a DEM's, a world file's
+        # origin:) is the origin's default, else the config's
+        ground = node_ground(p["terrain"], p["world"])
+        origin0 = getattr(ground, "origin_geodetic", None) or cfg["sensors.geodetic_origin"]
         self.params = {q.name: q for q in with_config(PARAMS, cfg)}  # as declared and checked here
-        p |= declare(self, [q for q in self.params.values() if q.name != "config"],
-                     defaults=dict(zip(ORIGIN_PARAMS, cfg["sensors.geodetic_origin"])))
+        p |= declare(self, [q for q in self.params.values() if q.name not in first],
+                     defaults=dict(zip(ORIGIN_PARAMS, origin0)))
         self.cfg, self.p = cfg, p
         for line in undeclared(self, list(self.params)):  # said, not silently dropped
             self.get_logger().warning(line)
         self.replay_mode = p["drive_source"] == "joint_states"
-        ground = live_ground(p["terrain"])
         if isinstance(ground, World):  # a 2-D world: it starts where the initial pose says (a default: its own start)
             ground = with_start(ground, *(None if p[k] == BY_NAME[k].default else p[k] for k in START_PARAMS))
             self.twin = Twin(cfg, terrain=ground, suspension=p["suspension"], soil=p["soil"])

@@ -37,15 +37,32 @@ ROUGH_SAMPLES_PER_WAVE = 6  # window samples on the roughness band's shortest wa
 ROUGH_MAX_DX = 0.04  # m: the 1-D ISO terrain's largest step (terrains.ISO_DX)
 
 
-def shipped_world(name: str) -> Path:
-    """The YAML of a world shipped in config/worlds (``terrain:=vineyard``), source tree or installed share."""
+def _shipped_dir() -> Path:
+    """config/worlds: in the source tree (or an editable install), else the installed share/polibot_sim/config."""
     from ..config import _find_share
-    p = SHIPPED / f"{name}.yaml"
-    return p if p.exists() else _find_share(f"worlds/{name}.yaml")
+    return SHIPPED if SHIPPED.is_dir() else _find_share("worlds")
+
+
+def shipped_world(name: str) -> Path:
+    """The YAML of a world shipped in config/worlds (``terrain:=vineyard``)."""
+    return _shipped_dir() / f"{name}.yaml"
 
 
 def shipped_world_names() -> list[str]:
-    return sorted(p.stem for p in SHIPPED.glob("*.yaml")) if SHIPPED.is_dir() else []
+    d = _shipped_dir()
+    return sorted(p.stem for p in d.glob("*.yaml")) if d.is_dir() else []
+
+
+def node_ground(terrain: str, world: str = ""):
+    """What the simulator node's ``terrain`` and ``world`` parameters name: ``world:=FILE``'s World (any world
+    YAML); else a shipped world by name (``terrain:=vineyard``); else :func:`polibot_sim.terrain.world.live_ground`
+    (a built-in 2-D world, or a 1-D terrain's name)."""
+    from .world import live_ground
+    if world:
+        return load_world(world)
+    if str(terrain).lower() in shipped_world_names():
+        return load_world(shipped_world(str(terrain).lower()))
+    return live_ground(terrain)
 
 
 # ---------------------------------------------------------------------------------------------------- checking
