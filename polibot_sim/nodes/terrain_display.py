@@ -45,7 +45,7 @@ ROW_WIDTH = 0.04  # m
 
 def display_world(twin):
     """The World the twin stands on (a 1-D terrain through :func:`~polibot_sim.terrain.display.terrain_world`)."""
-    world = getattr(twin, "world", None)
+    world = getattr(twin.terrain, "world", None)  # a 2-D world's Terrain (terrain.window.world_terrain) carries it
     return world if world is not None else terrain_world(twin.terrain)
 
 
@@ -104,7 +104,7 @@ class SceneDisplay:
     """/terrain/markers, /ground_truth/path and /gps/path of a simulator node (see the module docstring)."""
 
     def __init__(self, node, world, grid: DisplayGrid, frame: str = "odom"):
-        self.world, self.grid, self.frame = world, grid, frame
+        self.node, self.world, self.grid, self.frame = node, world, grid, frame
         self.cache = MeshCache(world, grid)
         self.pub = node.create_publisher(MarkerArray, "/terrain/markers", LATCHED)
         self.trail = Trail(node, "/ground_truth/path", frame)
@@ -116,6 +116,14 @@ class SceneDisplay:
         self.published = 0  # terrain publications
         self.last_bytes = 0
         self.last_cost_s = 0.0  # wall s of the newest job (heights, mesh, bytes; on its own thread)
+        self.last_publish_s = 0.0  # wall s of its publish call (the node's thread)
+        self.last_triangles = 0
+
+    def stats(self) -> dict:
+        """What the display costs, for /diagnostics."""
+        return {"terrain_windows": str(self.published), "terrain_bytes": str(self.last_bytes),
+                "terrain_build_s": f"{self.last_cost_s:.3f}", "terrain_publish_s": f"{self.last_publish_s:.4f}",
+                "terrain_heights_evaluated": str(self.cache.evaluated)}
 
     def due(self, x: float, y: float) -> bool:
         if self._job is not None:
@@ -130,6 +138,7 @@ class SceneDisplay:
         mesh = self.cache.mesh((x, y))
         # stamp 0: "the latest transform" (the ground is fixed in odom; a viewer on the wall clock finds it too)
         data = marker_array_cdr(scene_markers(self.world, mesh, (0, 0), self.frame))
+        self.last_triangles = len(mesh.triangles)
         self._ready = (data, time.perf_counter() - t0)
 
     def tick(self, stamp, position) -> None:
@@ -140,9 +149,15 @@ class SceneDisplay:
         if self._ready is not None:
             data, self.last_cost_s = self._ready
             self._ready, self._job = None, None
+            t0 = time.perf_counter()
             self.pub.publish(data)
             self.published += 1
-            self.last_bytes = len(data)
+            self.last_bytes, self.last_publish_s = len(data), time.perf_counter() - t0
+            if self.published == 1:
+                self.node.get_logger().info(
+                    f"terrain display: /terrain/markers {self.last_triangles} triangles, {len(data) / 1e6:.2f} MB, "
+                    f"built in {self.last_cost_s:.2f} s (its own thread), published in {self.last_publish_s * 1e3:.1f}"
+                    f" ms; re-centred when the robot is {self.grid.fine_half / 2:g} m from its centre")
         if self.due(x, y):
             self.centre, self.wall = (x, y), time.monotonic()
             self._job = threading.Thread(target=self._build, args=(x, y), name="terrain_display", daemon=True)
