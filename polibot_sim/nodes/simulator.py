@@ -178,7 +178,8 @@ class Simulator(Node):
         self.get_logger().info(f"{msg}, simulation time {self.now:.2f} s")
         st = DiagnosticStatus(level=level, name="simulator: physics", message=msg, hardware_id="polibot_twin")
         vals = {"real_time_factor": f"{rtf:.3f}", "target_real_time_factor": f"{self.rtf_target:g}",
-                "sim_time": f"{self.now:.3f}", **{k: str(v) for k, v in self.counts.items()}, **values}
+                "sim_time": f"{self.now:.3f}", **{k: str(v) for k, v in self.counts.items()}, **values,
+                **(self.out.scene.stats() if self.out.scene is not None else {})}
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         self.pub_diag.publish(DiagnosticArray(header=Header(stamp=to_stamp(self.now)), status=[st]))
 
