@@ -217,7 +217,7 @@ def _peak(world, half: float = 15.0, d: float = 0.1) -> tuple[float, float]:
 
 def test_on_a_geotiff_dem_the_gnss_fix_lands_where_the_dem_says(tmp_path):
     from polibot_sim.terrain.world import with_start
-    from test_world_files import LAT0, LON0, utm32, write_dem  # the same DEM writer (test/ is on sys.path)
+    from dems import LAT0, LON0, utm32, write_dem
     e0, n0 = (float(v[0]) for v in utm32(LAT0, LON0))
     eh, nh = e0 + 7.3, n0 - 4.1  # a hill's top in UTM 32N, 0.3 m high, 2 m wide (sigma): where the DEM says it is
     write_dem(tmp_path / "dem.tif", 300, 300, 0.1,

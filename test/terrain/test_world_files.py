@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from dems import pixel_utm, write_dem
 from PIL import Image
 
 from polibot_sim.cli import main as cli_main
@@ -14,7 +15,6 @@ from polibot_sim.errors import TerrainError
 from polibot_sim.terrain.terrains import FRONT_REACH
 from polibot_sim.terrain.vineyard import load_world, shipped_world
 
-LAT0, LON0 = 44.956833, 7.557210  # the bundled config's geodetic origin (paper Fig. 13), in UTM zone 32N
 
 
 def _write(tmp_path, text: str, name: str = "w.yaml"):
@@ -156,35 +156,6 @@ def test_a_bad_png_is_one_line_and_exit_2(tmp_path, capsys, kind, words):
 
 
 # ------------------------------------------------------------------------------------------------ GeoTIFF DEMs
-def utm32(lat, lon):
-    from rasterio.warp import transform
-    e, n = transform("EPSG:4326", "EPSG:32632", np.ravel(lon).tolist(), np.ravel(lat).tolist())
-    return np.array(e), np.array(n)
-
-
-def pixel_utm(tr, col, row) -> tuple[float, float]:
-    """Easting and northing of fractional pixel-corner coordinates (the DEM's affine transform)."""
-    return tr.a * col + tr.b * row + tr.c, tr.d * col + tr.e * row + tr.f
-
-
-def write_dem(path, width=240, height=160, px=0.25, z=None, crs="EPSG:32632", nodata=None):
-    """A float32 GeoTIFF in UTM 32N with its top-left corner near the config's origin; *z*(E, N) its heights
-    (default: a tilted plane with waves)."""
-    import rasterio
-    from rasterio.transform import from_origin
-    e0, n0 = utm32(LAT0, LON0)
-    tr = from_origin(float(e0[0]) - width * px / 2, float(n0[0]) + height * px / 2, px, px)
-    c, r = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    E, N = pixel_utm(tr, c, r)
-    if z is None:
-        z = lambda E, N: 240.0 + 0.04 * (E - e0[0]) - 0.03 * (N - n0[0]) + 0.2 * np.sin((E - e0[0]) / 3.0)  # noqa
-    Z = z(E, N).astype("float32")
-    with rasterio.open(path, "w", driver="GTiff", width=width, height=height, count=1, dtype="float32", crs=crs,
-                       transform=tr, nodata=nodata) as ds:
-        ds.write(Z, 1)
-    return tr, Z
-
-
 def test_a_geotiff_dem_loads_with_its_geodetic_origin_and_heights(tmp_path):
     import pymap3d
     from rasterio.warp import transform
