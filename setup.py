@@ -33,6 +33,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.json") + glob("config/*.rviz"))),
+        (f"share/{PACKAGE}/config/worlds", sorted(glob("config/worlds/*.yaml"))),  # terrain:=vineyard
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.py"))),
         *_bags(),
     ],
@@ -46,6 +47,8 @@ setup(
         "tqdm",
         "rosbags",
         "mcap",
+        "pillow",  # PNG heightmaps (polibot_sim/terrain/heightmap.py)
+        "rasterio>=1.4",  # GeoTIFF DEMs: GDAL and PROJ in its wheels (any CRS to WGS84)
     ],
     extras_require={"test": ["pytest", "pytest-xdist", "hypothesis", "ruff"],
                     "cluster": ["ray"]},  # validate --engine ray (polibot_sim/validation/batch.py)
