@@ -9,8 +9,9 @@ centre.  When the robot's hull is more than ``recentre`` metres from the centre 
 window to re-centre between two control periods: the centre moves to the lattice point nearest the hull, the block
 is copied from the tiles into ``model.hfield_data`` and the geom moves with ``model.geom_pos``.  Because the centre
 is a lattice point and the data are the lattice's own samples, the surface under the robot is the same before and
-after (the same heights at the same world points; the vertical offset of the geom, ``base``, moves only when the
-window's relief leaves the field's fixed height range, by a float32 rounding of the samples).
+after: the same heights at the same world points, to the float32 rounding of MuJoCo's samples (each window's height
+range is its own relief plus :data:`RANGE_PAD`, with the field's bounding box set to it, so the box stays below the
+hull: about 1e-8 m).
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ MAX_TILES = 2048  # tiles kept (32 x 32 float64: 8 KiB each, 16 MiB in all)
 MAX_SAMPLES = 513  # window samples per side at most (the field's data: 1 MiB of float32)
 HALF = 4.0  # m: the window's half side (8 m x 8 m)
 RECENTRE = 1.5  # m: the hull's distance from the centre (along x or y) beyond which the window re-centres
-MIN_RANGE = 0.5  # m: the height field's smallest height range
+RANGE_PAD = 0.02  # m: the height field's range beyond the window's lowest and highest samples
 BASE_DEPTH = 0.1  # m: the height field's base below its lowest sample
 FOOTPRINT = (0.65, 0.65, 0.37)  # m: base_link to the belt's front and rear, half the outer track width
 
@@ -144,14 +145,11 @@ class HeightWindow:
                                f"{self.h * self.dx:g} m half-window around the robot")
         self.ic, self.jc = self._nearest(*centre)
         z = self._block(self.ic, self.jc)
-        lo, hi = float(z.min()), float(z.max())
-        self.range = max(MIN_RANGE, 2.0 * (hi - lo) + 0.2)  # the field's height range (fixed in the model)
-        self.base = self._base_for(lo, hi)
-        self.start = (self.ic, self.jc, self.base)
+        self.base, self.range = self._span(z)
+        self.start = (self.ic, self.jc)
         self._initial = z
         self.model = None
         self.recentres = 0
-        self.rebases = 0
         self.seconds = 0.0  # spent re-centring (tiles, copy, write)
 
     # ------------------------------------------------------------------ MJCF
@@ -175,12 +173,11 @@ class HeightWindow:
         adr = int(model.hfield_adr[self.hid])
         self._data = model.hfield_data[adr:adr + self.n * self.n]  # a view into the model
         model.geom_sameframe[self.gid] = 0  # the geom's pos is read (it moves)
-        self._write(self._initial, self.ic, self.jc, self.base)
+        self._write(self._initial, *self.start)
 
     def reset(self) -> None:
         """Back to the window the model was built with (a reset Twin runs as a fresh one)."""
-        ic, jc, base = self.start
-        self._write(self._block(ic, jc), ic, jc, base)
+        self._write(self._block(*self.start), *self.start)
 
     # ------------------------------------------------------------------ following the robot
     def _nearest(self, x: float, y: float) -> tuple[int, int]:
@@ -189,16 +186,26 @@ class HeightWindow:
     def _block(self, ic: int, jc: int) -> np.ndarray:
         return self.lattice.block(ic - self.h, jc - self.h, self.n, self.n)
 
-    def _base_for(self, lo: float, hi: float) -> float:
-        # the base a multiple of a tenth of the range below the window's lowest point, with the relief centred
-        q = self.range / 10.0
-        return math.floor(((lo + hi) / 2 - self.range / 2) / q) * q
+    @staticmethod
+    def _span(z: np.ndarray) -> tuple[float, float]:
+        """The height field's base (its geom's z) and height range for the block *z*: RANGE_PAD beyond its lowest
+        and highest samples.  A range as tight as the relief keeps the field's bounding box below the hull, so
+        MuJoCo's broadphase does not hand the robot's upper geoms to the height-field collision."""
+        lo, hi = float(z.min()), float(z.max())
+        return lo - RANGE_PAD, hi - lo + 2 * RANGE_PAD
 
-    def _write(self, z: np.ndarray, ic: int, jc: int, base: float) -> None:
-        self.ic, self.jc, self.base = ic, jc, base
-        self._data[:] = ((z - base) / self.range).ravel()
-        self.model.geom_pos[self.gid] = (ic * self.dx, jc * self.dx, base)
-        refit_world_tree(self.model)  # the midphase's box of the moved geom (model.world_geoms)
+    def _write(self, z: np.ndarray, ic: int, jc: int) -> None:
+        m = self.model
+        base, rng = self._span(z)
+        self.ic, self.jc, self.base, self.range = ic, jc, base, rng
+        self._data[:] = ((z - base) / rng).ravel()
+        # the height range and the geom's bounding box and sphere as MuJoCo's compiler makes them for a height field
+        m.hfield_size[self.hid, 2] = rng
+        sx, sy, _, b = m.hfield_size[self.hid]
+        m.geom_aabb[self.gid, 2], m.geom_aabb[self.gid, 5] = (rng - b) / 2, (rng + b) / 2
+        m.geom_rbound[self.gid] = math.sqrt(sx * sx + sy * sy + max(rng, b) ** 2)
+        m.geom_pos[self.gid] = (ic * self.dx, jc * self.dx, base)
+        refit_world_tree(m)  # the midphase's box of the moved geom (model.world_geoms)
 
     def needs_recentre(self, x: float, y: float) -> bool:
         r = self.spec.recentre
@@ -210,17 +217,7 @@ class HeightWindow:
             return False
         t0 = time.perf_counter()
         ic, jc = self._nearest(x, y)
-        z = self._block(ic, jc)
-        lo, hi = float(z.min()), float(z.max())
-        if hi - lo > self.range * 0.95:
-            raise TerrainError(f"world '{self.lattice.world.name}': the ground's relief within the window at "
-                               f"x {ic * self.dx:.1f}, y {jc * self.dx:.1f} m is {hi - lo:.3f} m, more than the height "
-                               f"field's range {self.range:.3f} m (set from the start's window)")
-        base = self.base
-        if lo < base + 0.02 * self.range or hi > base + 0.98 * self.range:
-            base = self._base_for(lo, hi)
-            self.rebases += 1
-        self._write(z, ic, jc, base)
+        self._write(self._block(ic, jc), ic, jc)
         self.recentres += 1
         self.seconds += time.perf_counter() - t0
         return True
