@@ -71,26 +71,34 @@ def _stratum_cdf(a: float, b: float, C: float, w: float, n2: float) -> tuple[np.
     return k, cum_reg + sing
 
 
-_GEMM_MNK = 1 << 18  # OpenBLAS runs a product of M N K at most this on one thread (GEMM_MULTITHREAD_THRESHOLD 4)
+_GEMM_MNK = 1 << 17  # products of M N K at most this OpenBLAS runs on the calling thread (dgemm; measured)
 
 
-def dot1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a @ b in blocks small enough that OpenBLAS keeps each on the calling thread.  Its threads cost 100x here: on
-    a machine whose cores are busy (2 cores shared by parallel test workers) a 32 x 3072 x 32 product took 136 ms on
-    two threads against 1.1 ms on one."""
+def _dot1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b (real, C-contiguous) in blocks small enough that OpenBLAS keeps each on the calling thread."""
     M, K = a.shape
     N = b.shape[1]
     if M * N * K <= _GEMM_MNK:
         return a @ b
     mb, nb = min(M, 64), min(N, 64)
     kb = max(16, _GEMM_MNK // (mb * nb))
-    out = np.zeros((M, N), dtype=np.result_type(a, b))
+    out = np.zeros((M, N))
     for i in range(0, M, mb):
         for j in range(0, N, nb):
             acc = out[i:i + mb, j:j + nb]
             for k in range(0, K, kb):
                 acc += a[i:i + mb, k:k + kb] @ b[k:k + kb, j:j + nb]
     return out
+
+
+def re_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Re(a @ b) for complex a (M, K) and b (K, N), as real products on one thread.  OpenBLAS's threads cost 10 to
+    1000 times the work here: on a machine whose cores are busy (2 cores shared by parallel test workers) a
+    32 x 3072 x 32 product took 44 ms on two threads against 0.1 ms in single-thread blocks (complex products go
+    to threads at smaller sizes still)."""
+    ar, ai = np.ascontiguousarray(a.real), np.ascontiguousarray(a.imag)
+    br, bi = np.ascontiguousarray(b.real), np.ascontiguousarray(b.imag)
+    return _dot1(ar, br) - _dot1(ai, bi)
 
 
 @dataclass(frozen=True)
@@ -134,7 +142,7 @@ class IsoField:
         """The field on the lattice xs x ys: an array (len(ys), len(xs)), rows along y (MuJoCo's height field)."""
         ex = np.exp(1j * 2 * np.pi * np.outer(np.asarray(xs, dtype=float), self.kx))
         ey = np.exp(1j * 2 * np.pi * np.outer(np.asarray(ys, dtype=float), self.ky)) * self.coef
-        return dot1(ey, ex.T).real
+        return re_dot(ey, ex.T)
 
     def block(self, x0: float, y0: float, n: int, d: float) -> np.ndarray:
         """The field at (x0 + i d, y0 + j d), i, j < n: an array (n, n), rows along y.  The phases of the steps
@@ -143,10 +151,10 @@ class IsoField:
         st = self._steps.get(key)
         if st is None:
             j = np.arange(n) * d
-            st = self._steps[key] = (np.exp(1j * 2 * np.pi * np.outer(j, self.kx)),
+            st = self._steps[key] = (np.ascontiguousarray(np.exp(1j * 2 * np.pi * np.outer(self.kx, j))),
                                      np.exp(1j * 2 * np.pi * np.outer(j, self.ky)))
         c = self.coef * np.exp(1j * 2 * np.pi * (self.kx * x0 + self.ky * y0))
-        return dot1(st[1] * c, st[0].T).real
+        return re_dot(st[1] * c, st[0])
 
     def lines(self, origins, direction, s) -> np.ndarray:
         """The field along parallel lines p = origin_r + s u: an array (len(origins), len(s))."""
@@ -155,7 +163,7 @@ class IsoField:
         u = u / np.linalg.norm(u)
         a = np.exp(1j * 2 * np.pi * (o[:, :1] * self.kx + o[:, 1:2] * self.ky)) * self.coef
         b = np.exp(1j * 2 * np.pi * np.outer(np.asarray(s, dtype=float), self.kx * u[0] + self.ky * u[1]))
-        return dot1(a, b.T).real
+        return re_dot(a, b.T)
 
     def line_spectrum(self, direction) -> tuple[np.ndarray, np.ndarray]:
         """The realisation's exact 1-D spectrum along *direction*: each wave's frequency on the line, its power."""
