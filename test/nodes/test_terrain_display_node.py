@@ -2,6 +2,7 @@
 it was published (transient local) and is the ground the twin stands on; driving re-centres it on the robot; the
 trail of /ground_truth/path is the ground truth's own poses and /gps/path the fixes in odom."""
 import math
+from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
@@ -131,3 +132,41 @@ def _gnss_path_is_the_fixes(sim) -> None:
             assert math.dist((q.x, q.y, q.z), (e, n, u)) < 1e-6
             checked += 1
     assert checked >= 3
+
+
+RVIZ_TYPES = {"rviz_default_plugins/MarkerArray": "visualization_msgs/msg/MarkerArray",
+              "rviz_default_plugins/Path": "nav_msgs/msg/Path",
+              "rviz_default_plugins/RobotModel": "std_msgs/msg/String"}
+
+
+def _viewer_topics() -> dict[str, str]:
+    """topic -> the type the shipped viewer configs expect on it: config/polibot.rviz's displays, and the live 3D
+    panel (and the map's /gps/fix) of config/foxglove_layout.json."""
+    import json
+
+    import yaml
+    root = FilePath(__file__).resolve().parents[2] / "config"
+    out = {}
+    for d in yaml.safe_load((root / "polibot.rviz").read_text())["Visualization Manager"]["Displays"]:
+        topic = (d.get("Topic") or d.get("Description Topic") or {}).get("Value")
+        if topic:
+            out[topic] = RVIZ_TYPES[d["Class"]]
+    live = json.loads((root / "foxglove_layout.json").read_text())["configById"]["3D!live"]
+    kinds = {"/terrain/markers": "visualization_msgs/msg/MarkerArray"}
+    for topic in live["topics"]:
+        out.setdefault(topic, kinds.get(topic, "nav_msgs/msg/Path"))
+    out[live["layers"]["urdf"]["topic"]] = "std_msgs/msg/String"
+    out["/gps/fix"] = "sensor_msgs/msg/NavSatFix"
+    return out
+
+
+def test_the_viewer_configs_name_what_the_node_publishes(sim):
+    want = _viewer_topics()
+    assert {"/terrain/markers", "/ground_truth/path", "/gps/path", "/robot_description", "/gps/fix"} <= set(want)
+
+    def seen():
+        return dict(sim.node.get_topic_names_and_types())
+    sim.wait_for(lambda: all(t in seen() for t in want), 20.0, f"the node's topics {sorted(want)}")
+    got = seen()
+    for topic, typ in want.items():
+        assert got[topic] == [typ], (topic, got[topic])

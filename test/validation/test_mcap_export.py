@@ -101,7 +101,9 @@ def test_the_shipped_foxglove_layout_shows_the_files_topics(exported):
     for key in ("Plot!polibot", "StateTransitions!polibot"):
         used |= {p["value"].rsplit(".", 1)[0] for p in panels[key]["paths"]}
     used.add(panels["RawMessages!polibot"]["topicPath"].rsplit(".", 1)[0])
-    assert used == set(TOPICS)
+    # the file's panels show the file's topics; the live scene's (3D!live, /gps/fix on the map) are the simulator's,
+    # checked against the running node in test/nodes/test_terrain_display_node.py
+    assert {t for t in used if t != "/gps/fix"} == set(TOPICS)
 
     def leaves(node):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
