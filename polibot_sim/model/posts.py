@@ -1,9 +1,10 @@
 """Vine-row posts as MuJoCo collision geometry: a pool of static cylinders that follows the robot, and the hull's
 bumper that they stop.
 
-**The pool.** A whole field of posts in the model costs the collision broadphase every step even where the robot is
-nowhere near (210 static cylinders: 10-15 % of the real-time factor on flat ground, measured with
-``bench/posts_cost.py``), and a large field would cost more.  So the model holds :attr:`PostPool.slots` cylinders in
+**The pool.** A whole field of posts in the model costs the collision every step even where the robot is nowhere
+near: the shipped vineyard's 210 posts make a lane's drive cost 1.67-1.78 times as much as the same rows without
+posts, the pool's 11 geoms 1.07-1.09 times (``python bench/posts_cost.py``, best of 3 and 5 rounds alternating, on
+this loaded 2-core machine), and a larger field would cost more.  So the model holds :attr:`PostPool.slots` cylinders in
 the world body (MJCF default class ``post``) and :meth:`PostPool.follow` puts the posts within
 :data:`POOL_RADIUS` of base_link into them; it runs between two control periods once the robot has moved
 :data:`POOL_MOVE` m since the last time, so every post within POOL_RADIUS - POOL_MOVE (2.5 m, beyond the hull's
