@@ -18,6 +18,9 @@ naming the file and the limit (:class:`LimitError`, a :class:`~polibot_sim.error
 * **terrain grids** from a bag's ``polibot_sim.terrain_params``: at most :data:`MAX_TERRAIN_SAMPLES` height-field
   samples, :data:`MAX_STRIPS` strips and :data:`MAX_ISO_TERMS` profile terms, every value a finite number of at
   most :data:`MAX_TERRAIN_VALUE` (:func:`polibot_sim.validation.replay_sim.check_terrain_params`);
+* **world files and heightmaps**: at most :data:`MAX_WORLD_POSTS` posts, a heightmap file of at most
+  :data:`MAX_HEIGHTMAP_BYTES` and :data:`MAX_HEIGHTMAP_PIXELS` pixels (and as many samples of a DEM resampled)
+  (:mod:`polibot_sim.terrain.vineyard`, :mod:`polibot_sim.terrain.heightmap`);
 * **workers**: a ``--workers`` count above the machine's CPUs (``os.cpu_count()``) is cut to them, with a note
   (:func:`cap_workers`); the pools' worker processes end when their parent does, however it ends (:func:`pool`).
 """
