@@ -97,10 +97,13 @@ class Search:
         self.names = list(names)
         self.ex = pool(workers) if workers > 1 else None  # at most one a CPU; they end with this process
         self.workers = workers
-        self.n_sim = 0
+        self.n_sim = 0  # simulations asked of the cache or the pool (one the search already has is not one more)
+        self.n_shared = 0  # simulations the search already had or had in flight (the same physics asked again)
+        self._sims = {}  # job key -> the future of its result, for every simulation of this search
         self._seen = {}  # (names, theta) -> (validations, blocks) of every refit evaluation
         self._inflight = {}  # (names, theta) -> (effects, futures) of evaluations under way
         self._lock = threading.Lock()
+        self._lock_sims = threading.Lock()
         self._spec_stop = None
         # the sensitivity columns at off: of the near-linear effects only (a soil's off is firm ground, another
         # law; its columns are taken at its fit, set_columns)
@@ -114,24 +117,43 @@ class Search:
             self.ex.shutdown()
 
     def _submit(self, job, speculative: bool = False) -> Future:
-        """The job's result: from the simulation cache, or run in the pool (and stored when it ends).  A job whose
-        inputs cannot be keyed exactly (polibot_sim.cache.digest) runs without the cache."""
+        """The job's result: the one this search already has or has in flight (the same key), from the simulation
+        cache, or run in the pool (and stored when it ends).  A job whose inputs cannot be keyed exactly
+        (polibot_sim.cache.digest) runs without the cache."""
         try:
             key = job_key(job)
         except TypeError:
             key = None
-        hit = self.cache.get(key, speculative) if key is not None else MISS
-        if hit is not MISS:
-            return _done(hit)
-        if key is None:
-            return self.ex.submit(_job, job) if self.ex is not None else _done(_job(job))
-        fut = self.ex.submit(_job, job) if self.ex is not None else _done(_job(job))
-        fut.add_done_callback(lambda f: self.cache.put(key, f.result()) if not f.cancelled() and f.exception() is None
-                              else None)
+        with self._lock_sims:
+            if key is not None and key in self._sims:
+                self.n_shared += 1
+                return self._sims[key]
+            self.n_sim += 1
+            hit = self.cache.get(key, speculative) if key is not None else MISS
+            if hit is not MISS:
+                fut = self._sims[key] = _done(hit)
+                return fut
+            if self.ex is not None:
+                fut = self.ex.submit(_job, job)
+                if key is not None:
+                    self._sims[key] = fut
+                    fut.add_done_callback(lambda f: self.cache.put(key, f.result())
+                                          if not f.cancelled() and f.exception() is None else None)
+                return fut
+            fut = Future()  # no pool: run here, outside the lock (another thread's simulation may run beside it)
+            if key is not None:
+                self._sims[key] = fut
+        try:
+            out = _job(job)
+        except BaseException as exc:
+            fut.set_exception(exc)
+            raise
+        fut.set_result(out)
+        if key is not None:
+            self.cache.put(key, out)
         return fut
 
     def _map(self, jobs):
-        self.n_sim += len(jobs)
         return [f.result() for f in [self._submit(j) for j in jobs]]
 
     def _validate(self, i, effs, trace):
@@ -147,15 +169,23 @@ class Search:
             out.append(cls(**vals))
         return out
 
-    def _sim_jobs(self, effs):
-        """The jobs that simulate *effs* on every case (none when they change only what sensors read)."""
-        if not any(e.kind == "physical" and not e.is_off for e in effs):
+    def _sim_jobs(self, effs, base: bool = False):
+        """The jobs that simulate *effs* on every case (none when they change only what sensors read, unless
+        *base*: the model's own run).  A job simulates the physical effects only (the model's and *effs*', in
+        their order): what the sensors read under the measurement effects is applied to its trace afterwards
+        (:meth:`_finish`), to the bit as :func:`simulate_bag` applies it, so that evaluations that differ in a
+        measurement effect only (a scan or a finite-difference column of an antenna offset) share one
+        simulation."""
+        if not base and not any(e.kind == "physical" and not e.is_off for e in effs):
             return []
-        return [("sim", (c.fd, self.cfg, self.base + list(effs), c.terrain, c.name)) for c in self.cases]
+        phys = [e for e in self.base + list(effs) if e.kind == "physical"]
+        return [("sim", (c.fd, self.cfg, phys, c.terrain, c.name)) for c in self.cases]
 
     def _finish(self, effs, traces):
         if not traces:
             traces = [with_measurement(tr, effs) for tr in self.traces]
+        else:  # the physics' runs: what the model's sensors read under every measurement effect
+            traces = [with_measurement(tr, self.base + list(effs)) for tr in traces]
         vals = [self._validate(i, self.base + list(effs), tr) for i, tr in enumerate(traces)]
         return vals, [S.blocks_of(v, self.sig) for v in vals]
 
@@ -187,10 +217,10 @@ class Search:
         order = sorted(range(copies), key=lambda b: STEP_FACTORS[b % len(STEP_FACTORS)])
         null_jobs = [("null", (c.fd, self.cfg, self.base, c.terrain, c.name, b, seed))
                      for b in order for c in self.cases]
-        base_jobs = [("sim", (c.fd, self.cfg, self.base, c.terrain, c.name)) for c in self.cases]
+        base_jobs = self._sim_jobs([], base=True)
         sim_jobs = [self._sim_jobs([e]) for e, _ in probes]
         flat = self._map(null_jobs + base_jobs + [j for js in sim_jobs for j in js])
-        self.traces = flat[len(null_jobs):len(null_jobs) + nc]
+        self.traces = [with_measurement(tr, self.base) for tr in flat[len(null_jobs):len(null_jobs) + nc]]
         self.base_vals = [self._validate(i, self.base, tr) for i, tr in enumerate(self.traces)]
         self.base_blocks = [S.blocks_of(v, self.sig) for v in self.base_vals]
         self.null_blocks = []
@@ -389,7 +419,6 @@ class Search:
         if key not in self._inflight:
             effs = self.effects_at(names, th)
             jobs = self._sim_jobs(effs)
-            self.n_sim += len(jobs)
             futs = [self._submit(j, speculative) for j in jobs]
             self._inflight[key] = (effs, futs)
         return self._inflight[key]
