@@ -111,7 +111,7 @@ def test_colcon_build_installs_ament_python_layout(colcon_ws):
     assert os.access(exe, os.X_OK), f"{exe} is not executable"
     share = prefix / "share" / PKG
     for rel in ("package.xml", "config/polibot.yaml", "config/polibot.rviz", "config/foxglove_layout.json",
-                "launch/simulator.launch.py", "launch/live_validation.launch.py",
+                "config/worlds/vineyard.yaml", "launch/simulator.launch.py", "launch/live_validation.launch.py",
                 "bags/asphalt_turns/metadata.yaml", "bags/asphalt_turns/asphalt_turns.mcap"):
         assert (share / rel).is_file(), f"{share / rel} not installed"
     assert (prefix / "share/ament_index/resource_index/packages" / PKG).is_file()
