@@ -227,15 +227,15 @@ class HeightWindow:
         return self.lattice.height(x, y)
 
 
-def ground_pose(world: World, x: float, y: float, yaw: float) -> tuple[float, float, float, float]:
+def ground_pose(world, x: float, y: float, yaw: float) -> tuple[float, float, float, float]:
     """The plane fitted (least squares) to the ground over the robot's footprint at (x, y, yaw): its height at
     (x, y), its grade along the heading, its rise to the left (tangents), and how far the ground rises above it
-    at most under the footprint (>= 0)."""
+    at most under the footprint (>= 0).  *world*: a World, or any vectorised z(x, y) (a Lattice's ``height``)."""
     front, rear, half_w = FOOTPRINT
     s, t = np.meshgrid(np.linspace(-rear, front, 14), np.linspace(-half_w, half_w, 7))
     c, sn = math.cos(yaw), math.sin(yaw)
     px, py = x + c * s - sn * t, y + sn * s + c * t
-    z = world.z(px, py).ravel()
+    z = np.asarray((world.z if isinstance(world, World) else world)(px, py), dtype=float).ravel()
     A = np.stack([np.ones(z.size), s.ravel(), t.ravel()], axis=1)
     coef, *_ = np.linalg.lstsq(A, z, rcond=None)
     z0, g, cr = (float(v) for v in coef)
