@@ -538,7 +538,8 @@ def _nonlinear_stage(search, st, max_effects: int) -> None:
 
     * **Screen**: one evaluation at the parameters' ``start`` (a loam for the soil).  If the bag is no closer
       to it than to the model without it, the effect is not fitted (on firm ground every soil of the table
-      turns the robot slower than the rubber's friction does).
+      turns the robot slower than the rubber's friction does).  An effect that requires others (the soil's
+      sinkage requires its shear) is not screened: once they are kept it is fitted.
     * **Fit** from the start (Gauss-Newton), then its gain against the null: the null copies projected on the
       fit's own finite-difference columns (the first-order gain a fit of it makes on data it is absent from,
       as for every effect), F(k, k B) at ``ALPHA`` over the stage's effects (Bonferroni).
@@ -561,7 +562,8 @@ def _nonlinear_stage(search, st, max_effects: int) -> None:
         y = vec(st["blocks"], blocks)
         c0 = 0.5 * float(y @ y)
         th0 = np.concatenate([st["theta"], [q.off if q.start is None else q.start for q in cls.params]])
-        start_cost = search.cost_of(names, th0, blocks)
+        # the screen: only for an effect that needs none before it (one that does is fitted once those are in)
+        start_cost = search.cost_of(names, th0, blocks) if not cls.requires else float("-inf")
         if not start_cost < c0:
             why = (f"not fitted: at its start ({', '.join(f'{q.name} {q.start:g} {q.unit}' for q in cls.params)}) "
                    f"it leaves {start_cost:.4g} of the cost, more than the model without it ({c0:.4g})")
@@ -907,8 +909,15 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
     try:
         cat = search.cat
         blocks = _union_blocks(names, cat)
-        th0 = np.array([p.off for n in names for p in cat[n].params], float)
-        th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, search.base_blocks, blocks)
+        # from off; an effect whose off is another law (the soil) from its start, its columns taken there
+        th0 = np.array([p.off if cat[n].linear or p.start is None else p.start for n in names
+                        for p in cat[n].params], float)
+        nonlinear = [n for n in names if not cat[n].linear]
+        if nonlinear:
+            search.jacobian_at(names, th0, blocks)
+            for n in nonlinear:
+                search.set_columns(names, th0, only=n)
+        th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, None if nonlinear else search.base_blocks, blocks)
         n_seen = search.n_evaluations
         th, J, _at = search.converged_fit(names, th, blocks)
         vals, cost = _at[0], search.cost_at(names, th, blocks)

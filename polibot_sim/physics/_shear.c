@@ -147,7 +147,9 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     double mu = c->mu_s + (c->mu_d - c->mu_s) * uu * uu * (3.0 - 2.0 * uu);
     double gain = xmag < 1e-12 * K ? 1.0 / K : -expm1(-xmag / K) / xmag;
     if (c->cohesion && !(c->firm_p && c->firm_p[i])) {
-      double strength = c->cohesion[i] + N * (c->tanphi_p ? c->tanphi_p[i] : c->tan_phi);
+      /* the cohesion is taken up with the load over N_r, as the shear is: continuous in N at contact */
+      double sc = N < c->N_r ? N / c->N_r : 1.0;
+      double strength = c->cohesion[i] * sc + N * (c->tanphi_p ? c->tanphi_p[i] : c->tan_phi);
       for (int q = 0; q < 3; q++) F[q] = -(strength * gain) * x[q];
     } else {
       for (int q = 0; q < 3; q++) F[q] = -(N * mu * gain) * x[q];

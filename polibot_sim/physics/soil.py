@@ -107,16 +107,30 @@ class RutGrid:
         for i, j in zip(*np.nonzero(blocks.max(axis=(1, 3)) > 0.0)):
             self.tiles[(x0 // T + int(i), y0 // T + int(j))] = blocks[i, :, j, :].copy()
 
+    def _stencil(self, x, y):
+        """The 2 x 2 cells around each point (cell centres at (i + 1/2) dx) in the window, and the point's place
+        between their centres (0 .. 1 along x and y)."""
+        u = np.asarray(x, float) / self.dx - 0.5
+        v = np.asarray(y, float) / self.dx - 0.5
+        i0, j0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+        self._ensure(np.concatenate([i0, i0 + 1]), np.concatenate([j0, j0 + 1]))
+        return i0 - self.w0[0], j0 - self.w0[1], u - i0, v - j0
+
     def read(self, x, y) -> np.ndarray:
-        ix, iy = self._cells(x, y)
-        self._ensure(ix, iy)
-        return self.win[ix - self.w0[0], iy - self.w0[1]]
+        """z_u at each point, bilinear between the cell centres: continuous in the point's place (a nearest-cell
+        read jumped as a belt point crossed from a compacted cell to a fresh one)."""
+        i, j, fx, fy = self._stencil(x, y)
+        w = self.win
+        return ((1 - fx) * ((1 - fy) * w[i, j] + fy * w[i, j + 1])
+                + fx * ((1 - fy) * w[i + 1, j] + fy * w[i + 1, j + 1]))
 
     def raise_to(self, x, y, z_u) -> None:
-        """Cells under (x, y) to at least z_u."""
-        ix, iy = self._cells(x, y)
-        self._ensure(ix, iy)
-        np.maximum.at(self.win, (ix - self.w0[0], iy - self.w0[1]), z_u)
+        """The 2 x 2 cells around each point (x, y) to at least z_u, so a read there gives z_u back."""
+        i, j, _fx, _fy = self._stencil(x, y)
+        z = np.asarray(z_u, float)
+        for di in (0, 1):
+            for dj in (0, 1):
+                np.maximum.at(self.win, (i + di, j + dj), z)
 
     @property
     def n_tiles(self) -> int:
@@ -213,6 +227,9 @@ class SoilLaw(GroundLaw):
         self.hull = int(info.hull_body)
         self.b = float(cfg["track.belt_width"])
         self.dx, self.v_r, self.D, self.tau = sc["grid_spacing"], sc["v_resist"], sc["layer_depth"], sc["yield_time"]
+        # a point's share in the side's motion and in the compaction grows with its load up to this (the shear
+        # law's own unload_load): continuous in the load, where "loaded or not" made the run jump with it
+        self.N_ref = float(cfg["track_ground.unload_load"])
         self.l = tr.cell_lengths()  # belt length each point stands for (m)
         # each point's patch: its geom's straight length shared equally among its points (the load spread of
         # ShearTrack.loads is linear over the points with equal shares at uniform load)
@@ -366,10 +383,10 @@ class SoilLaw(GroundLaw):
             jn, jdot = tr.advance_shear(inp.dt, vel, vb, N, nrm, K, self.tau_r_p)
             firm = self.firm_p.astype(bool)
             mu = coulomb_mu(np.linalg.norm(vel, axis=1), *self._mu)
-            strength = np.where(firm, N * mu, np.where(N > 0, self.cohesion, 0.0) + N * self.tanphi_p)
+            strength = np.where(firm, N * mu, self._cohesion_at(N) + N * self.tanphi_p)
             tr.tangential(jn, jdot, strength, N, nrm, axis, P, K, self.tau_d_p)
         else:
-            tr.tangential(jn, jdot, np.where(N > 0, self.cohesion, 0.0) + N * self.tan_phi, N, nrm, axis, P)
+            tr.tangential(jn, jdot, self._cohesion_at(N) + N * self.tan_phi, N, nrm, axis, P)
         self.N_acc += N
         self._n_acc += 1
         return GroundForces(tr.traction.copy(), self.bodies, tr.wrench.copy()[None, :])
@@ -379,6 +396,11 @@ class SoilLaw(GroundLaw):
             return False
         self._n_acc += n_sub
         return True
+
+    def _cohesion_at(self, N):
+        """Each point's cohesive strength c A, taken up with its load over the shear law's N_r (as its shear
+        is): continuous in N where the contact begins (a step of c A there made the run jump with it)."""
+        return self.cohesion * np.clip(N / self.N_ref, 0.0, 1.0)
 
     def _footprints(self, N):
         """The belt's bottom points B, their sub-samples across the belt Q, the surface normals, the horizontal
@@ -395,14 +417,14 @@ class SoilLaw(GroundLaw):
         Q = B[:, None, :] + lat[:, None, :] * self.across[None, :, None]  # sub-samples across the belt
         v = tr.body_velocity(B)
         vh = v - np.einsum("ij,ij->i", v, nrm)[:, None] * nrm
-        loaded = N > 0.0
+        loaded = np.clip(N / self.N_ref, 0.0, 1.0)  # each point's weight: 0 unloaded .. 1 past N_ref
         # each side's motion over the ground, and the cells ahead of its front (untouched by this pass)
         d_side = np.zeros((2, 3))
         orders, ahead = [], []
         for side in (0, 1):
             idx = self._side_pts[side]
-            lo = idx[loaded[idx]]
-            mv = vh[lo].mean(axis=0) if len(lo) else np.zeros(3)
+            w = loaded[idx]
+            mv = (w[:, None] * vh[idx]).sum(axis=0) / w.sum() if w.sum() > 0 else np.zeros(3)
             d_side[side] = mv / max(math.sqrt(float(mv @ mv)), 1e-12)
             order = idx[np.argsort(-(B[idx] @ d_side[side]))]  # front (along the motion) first
             orders.append(order)
@@ -451,7 +473,7 @@ class SoilLaw(GroundLaw):
         # (along the side's motion over the ground) left, or the rut of earlier passes ahead of the side's front
         z_ref = np.empty_like(z_u)
         for side, order in enumerate(orders):
-            zl = np.where(loaded[order], z[order], 0.0)
+            zl = loaded[order] * z[order]
             run = np.maximum.accumulate(np.concatenate([[0.0], zl[:-1]]))  # deepest of the points ahead
             z_ref[order] = np.maximum(run[:, None], prior[side][None, :])
         sp = np.einsum("ij,ij->i", vh, d_side[tr.pt_side])  # each point's speed along its side's motion
@@ -459,7 +481,7 @@ class SoilLaw(GroundLaw):
         W = kp * np.maximum(z[:, None], 0.0) ** n1 / n1
         W_ref = kp * np.maximum(z_ref, 0.0) ** n1 / n1
         dW = np.maximum(0.0, W - W_ref).sum(axis=1) / z_ref.shape[1]
-        R = np.where(loaded & ~firm_g[tr.pt_geom], b * dW * np.tanh(np.maximum(sp, 0.0) / self.v_r), 0.0)
+        R = np.where(firm_g[tr.pt_geom], 0.0, loaded * b * dW * np.tanh(np.maximum(sp, 0.0) / self.v_r))
         if self._zoned:  # the shear law's per-point ground (the C law reads these arrays)
             zp = zone[tr.pt_geom]
             self.firm_p[:] = firm_g[tr.pt_geom]

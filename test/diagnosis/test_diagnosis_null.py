@@ -80,6 +80,7 @@ def test_the_asphalt_bags_three_effects_come_out_each_within_25_percent():
     truth = {"skid_resistance": ("mu_t", 0.12), "track_radius_asymmetry": ("d", 0.006),
              "rolling_resistance": ("c_rr", 0.04)}
     assert set(truth) <= set(res["selected"])
+    assert not any(n.startswith("soil_") for n in res["selected"])  # firm ground: no soil effect (issue 22)
     got = {e["effect"]: e for e in res["ranking"] if e["significant"]}
     for name, (k, v) in truth.items():
         assert abs(got[name]["params"][k] - v) <= 0.25 * abs(v), (name, got[name]["params"][k], v)

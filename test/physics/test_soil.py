@@ -17,6 +17,7 @@ from polibot_sim.effects.catalog import Effect
 from polibot_sim.physics.contracts import EffectAction
 from polibot_sim.physics.core import Twin
 from polibot_sim.physics.soil import SoilLaw
+from polibot_sim.physics.terramechanics import soil_from_config
 from polibot_sim.scenarios.soil import towed_run, wong_own_pressure
 
 CFG = load_config()
@@ -309,3 +310,38 @@ def test_c_build_and_numpy_reference_give_the_same_strip_run():
         pytest.skip("no C build of the shear law here (no compiler); the numpy reference runs")
     ref, rows_ref = _strip_drive(numpy=True)
     assert np.abs(tw.data.qpos - ref.data.qpos).max() < 1e-9
+
+
+def test_a_tiny_change_of_cohesion_moves_a_run_on_soil_in_proportion():
+    """The diagnosis' loop (fieldgen's diag_loop: straights, stops and a pivot each way, 26 s, its teleop and speed
+    loop) on sandy loam with the cohesion c changed by 1e-7 and by 1e-6 of itself: the yaw and the belts'
+    traction over the run move ten times as far for ten times the change (a linear response: within 3x of 10),
+    not by a jump.  A point's cohesive strength c A is taken up with its load (over the shear law's N_r, as its
+    shear is) and its share in the compaction too, and the rut grid is read bilinearly between cell centres.
+    Before, c A came on whole at the first newton, a point counted as loaded or not and read its nearest cell:
+    the 1e-6 change moved this run's yaw 2.3 times as far as the 1e-7 one, and the 1e-5 change its traction 80
+    times as far as the 1e-6 one (the soil_shear effect of the diagnosis fits c by finite differences).  A
+    smaller jump is left between 1e-6 and 1e-5 (0.1 N of traction after the second pivot, where the belts cross
+    the pivot's ruts), docs/design.md, physics.soil."""
+    import dataclasses
+
+    from polibot_sim.physics.drive import DriveController
+    from polibot_sim.tools.fieldgen import RUNS, Teleop
+    base = soil_from_config(CFG, "sandy_loam")
+
+    def run(rel):
+        tw = Twin(CFG, "flat", soil=dataclasses.replace(base, c=base.c * (1 + rel)))
+        drive = DriveController.from_config(CFG, cmd_timeout=1.0, speed_control="servo")
+        teleop = Teleop(tw, RUNS["diag_loop"].segments, CFG["geometry.track_gauge"])
+        out = []
+        while not teleop.done and tw.time < 60.0:
+            drive.set_velocity(*teleop.command(), tw.time)
+            drive.update(tw.time, tw.sprocket_speed(), tw.battery.V_term, tw.control_period).apply(tw)
+            tw.step()
+            out.append([tw.yaw(), *tw.traction])
+        return np.array(out)
+    x0 = run(0.0)
+    d7, d6 = (np.abs(run(rel) - x0).max(axis=0) for rel in (1e-7, 1e-6))
+    print(f"largest change over the run (yaw rad, traction left, right N): {d7} for 1e-7 of c, {d6} for 1e-6 "
+          f"(ratio {d6 / d7})")
+    assert np.all(d7 > 0) and np.all((10 / 3 <= d6 / d7) & (d6 / d7 <= 30))
