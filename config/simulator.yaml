@@ -40,6 +40,6 @@ simulator:
     init_imu_topic: /field/imu/data  # joint_states mode: the replayed IMU; its heading at the first valid fix is the initial heading
     drive_timeout: 0.25  # joint_states mode: s of replayed clock past the newest encoder sample after which the sprockets are stopped rather than waited for [a finite number in [0.01, 3600] s]
     display:
-      spacing: 0.1  # /terrain/markers: the ground mesh's node spacing near the robot, m [a finite number in [0.01, 10] m]
-      fine_half_size: 2.0  # /terrain/markers: half size of the square around the robot meshed at display.spacing, m (beyond, each cell 1.25 times longer than the one before) [a finite number in [0.01, 1000] m]
-      half_size: 50.0  # /terrain/markers: half size of the meshed window around the robot (clipped to the world), m [a finite number in [0.01, 10000] m]
+      spacing: 0.1  # /terrain/markers: the ground mesh's node spacing near the robot, m [a finite number in [0.05, 1] m]
+      fine_half_size: 2.0  # /terrain/markers: half size of the square around the robot meshed at display.spacing, m (beyond, levels of 3 cells each twice as long as the last level's) [a finite number in [1, 5] m]
+      half_size: 50.0  # /terrain/markers: half size of the meshed window around the robot (clipped to the world), m [a finite number in [10, 1000] m]

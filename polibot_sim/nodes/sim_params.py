@@ -85,14 +85,16 @@ def _rates() -> list[Param]:
 
 
 def _display() -> list[Param]:
-    """The ground's window for viewers (polibot_sim.terrain.display.DisplayGrid)."""
+    """The ground's window for viewers (polibot_sim.terrain.display.DisplayGrid).  The ranges never conflict
+    (spacing <= fine half size <= half size) and bound the message: at most 100 fine cells a side, some 100,000
+    triangles (7 MB)."""
     return [Param("display.spacing", 0.1, "/terrain/markers: the ground mesh's node spacing near the robot, m",
-                  (0.01, 10.0), "m"),
+                  (0.05, 1.0), "m"),
             Param("display.fine_half_size", 2.0, "/terrain/markers: half size of the square around the robot "
-                                                  "meshed at display.spacing, m (beyond, each cell 1.25 times "
-                                                  "longer than the one before)", (0.01, 1000.0), "m"),
+                                                  "meshed at display.spacing, m (beyond, levels of 3 cells each "
+                                                  "twice as long as the last level's)", (1.0, 5.0), "m"),
             Param("display.half_size", 50.0, "/terrain/markers: half size of the meshed window around the robot "
-                                             "(clipped to the world), m", (0.01, 10000.0), "m")]
+                                             "(clipped to the world), m", (10.0, 1000.0), "m")]
 
 
 # Ranges: a pose within 10 km of the odom origin and a heading in [-pi, pi]; a geodetic origin on the earth's surface
