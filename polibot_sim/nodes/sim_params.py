@@ -86,8 +86,8 @@ def _rates() -> list[Param]:
 
 def _display() -> list[Param]:
     """The ground's window for viewers (polibot_sim.terrain.display.DisplayGrid).  The ranges never conflict
-    (spacing <= fine half size <= half size) and bound the message: at most 100 fine cells a side, some 100,000
-    triangles (7 MB)."""
+    (spacing <= fine half size <= half size) and bound the message: at most 100 fine cells a side, some 160,000
+    triangles (11 MB)."""
     return [Param("display.spacing", 0.1, "/terrain/markers: the ground mesh's node spacing near the robot, m",
                   (0.05, 1.0), "m"),
             Param("display.fine_half_size", 2.0, "/terrain/markers: half size of the square around the robot "
