@@ -21,6 +21,9 @@ naming the file and the limit (:class:`LimitError`, a :class:`~polibot_sim.error
 * **world files and heightmaps**: at most :data:`MAX_WORLD_POSTS` posts, a heightmap file of at most
   :data:`MAX_HEIGHTMAP_BYTES` and :data:`MAX_HEIGHTMAP_PIXELS` pixels (and as many samples of a DEM resampled)
   (:mod:`polibot_sim.terrain.vineyard`, :mod:`polibot_sim.terrain.heightmap`);
+* **2-D worlds**: a grid spacing in :data:`WORLD_RESOLUTION`, a height-field window of at most
+  :data:`MAX_WINDOW_SAMPLES` a side, at most :data:`MAX_WINDOW_TILES` tiles cached, an ISO 8608 2-D field of at most
+  :data:`MAX_ISO2D_WAVES` waves (:mod:`polibot_sim.terrain.window`, :mod:`polibot_sim.terrain.iso2d`);
 * **workers**: a ``--workers`` count above the machine's CPUs (``os.cpu_count()``) is cut to them, with a note
   (:func:`cap_workers`); the pools' worker processes end when their parent does, however it ends (:func:`pool`).
 """
@@ -61,6 +64,14 @@ MAX_HEIGHTMAP_BYTES = 512 * MiB
 #: pixels of a heightmap, and samples of the grid a GeoTIFF is resampled onto (4097 x 4097: Gazebo's largest
 #: usual heightmap; 16.8 M float64 samples are 134 MB)
 MAX_HEIGHTMAP_PIXELS = 4097 * 4097
+#: samples a side of a 2-D world's height-field window (polibot_sim.terrain.window; 513 x 513 float32: 1 MiB)
+MAX_WINDOW_SAMPLES = 513
+#: lattice tiles (32 x 32 float64, 8 KiB each) a 2-D world keeps cached (polibot_sim.terrain.window.Lattice)
+MAX_WINDOW_TILES = 2048
+#: m: a 2-D world's grid spacing (polibot_sim.terrain.worlds2d), from .. to
+WORLD_RESOLUTION = (0.005, 0.5)
+#: plane waves of an ISO 8608 2-D field (polibot_sim.terrain.iso2d: strata x waves a stratum; the default 3072)
+MAX_ISO2D_WAVES = 65536
 
 
 class LimitError(UserError):
@@ -274,6 +285,7 @@ def path_text(p) -> str:
 
 __all__ = ["LimitError", "MAX_TEXT_BYTES", "MAX_YAML_DEPTH", "MAX_INT_DIGITS", "MAX_STORAGE_BYTES",
            "MAX_MCAP_CHUNK_BYTES", "MAX_MCAP_INFLATION", "MAX_TERRAIN_SAMPLES", "MAX_STRIPS", "MAX_ISO_TERMS",
-           "MAX_TERRAIN_VALUE", "MAX_WORLD_POSTS", "MAX_HEIGHTMAP_BYTES", "MAX_HEIGHTMAP_PIXELS", "special",
+           "MAX_TERRAIN_VALUE", "MAX_WORLD_POSTS", "MAX_HEIGHTMAP_BYTES", "MAX_HEIGHTMAP_PIXELS",
+           "MAX_WINDOW_SAMPLES", "MAX_WINDOW_TILES", "WORLD_RESOLUTION", "MAX_ISO2D_WAVES", "special",
            "regular_file", "read_bytes", "read_text", "limited_loader", "load_yaml", "read_yaml", "cpus",
            "cap_workers", "pool", "path_text"]

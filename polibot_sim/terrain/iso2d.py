@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import TerrainError
+from ..limits import MAX_ISO2D_WAVES
 from .iso8608 import ISO_CLASSES, N0
 
 DEFAULT_BAND = (0.1, 4.0)  # cycles/m: the live 1-D ISO terrain's band (a 10 m profile up to 0.25 m waves)
@@ -183,8 +184,9 @@ def iso_field(iso_class: str = "F", seed: int = 0, band: tuple[float, float] | N
         raise TerrainError(f"ISO band [{n1}, {n2}] cycles/m is invalid; need 0 < n1 < n2 <= 50")
     if not (0.5 <= waviness <= 3.5):
         raise TerrainError(f"ISO waviness {waviness!r} is out of range; allowed 0.5 .. 3.5")
-    if not (1 <= strata <= 512) or not (4 <= waves_per_stratum <= 1024):
-        raise TerrainError(f"ISO 2-D synthesis: {strata} strata x {waves_per_stratum} waves; allowed 1..512 x 4..1024")
+    if not (1 <= strata and 4 <= waves_per_stratum and strata * waves_per_stratum <= MAX_ISO2D_WAVES):
+        raise TerrainError(f"ISO 2-D synthesis: {strata} strata x {waves_per_stratum} waves; allowed >= 1 x >= 4 and "
+                           f"at most {MAX_ISO2D_WAVES} waves (polibot_sim.limits.MAX_ISO2D_WAVES)")
     gd0 = ISO_CLASSES[cls]
     C = gd0 * N0 ** waviness
     rng = np.random.default_rng(seed)

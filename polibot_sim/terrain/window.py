@@ -24,13 +24,14 @@ import mujoco
 import numpy as np
 
 from ..errors import TerrainError
+from ..limits import MAX_WINDOW_SAMPLES, MAX_WINDOW_TILES
 from ..model.world_geoms import refit_world_tree
 from .terrains import Terrain
 from .world import World
 
 TILE = 32  # lattice samples per tile side
-MAX_TILES = 2048  # tiles kept (32 x 32 float64: 8 KiB each, 16 MiB in all)
-MAX_SAMPLES = 513  # window samples per side at most (the field's data: 1 MiB of float32)
+MAX_TILES = MAX_WINDOW_TILES  # tiles kept (32 x 32 float64: 8 KiB each, 16 MiB in all)
+MAX_SAMPLES = MAX_WINDOW_SAMPLES  # window samples per side at most (the field's data: 1 MiB of float32)
 HALF = 4.0  # m: the window's half side (8 m x 8 m)
 RECENTRE = 1.5  # m: the hull's distance from the centre (along x or y) beyond which the window re-centres
 RANGE_PAD = 0.02  # m: the height field's range beyond the window's lowest and highest samples

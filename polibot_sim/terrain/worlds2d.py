@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import TerrainError
+from ..limits import WORLD_RESOLUTION
 from .iso2d import DEFAULT_BAND, iso_field
 from .iso8608 import iso_waves
 from .world import World
@@ -107,8 +108,9 @@ def _plane(grade_deg: float, cross_deg: float) -> Plane:
 
 
 def _resolution(r: float) -> float:
-    if not (math.isfinite(r) and 0.005 <= r <= 0.5):
-        raise TerrainError(f"world resolution {r!r} m is out of range; allowed 0.005 .. 0.5 m")
+    lo, hi = WORLD_RESOLUTION
+    if not (isinstance(r, (int, float)) and math.isfinite(r) and lo <= r <= hi):
+        raise TerrainError(f"world resolution {r!r} m is out of range; allowed {lo:g} .. {hi:g} m")
     return float(r)
 
 
