@@ -48,6 +48,17 @@ class World:
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         return np.asarray(self.height(x, y), dtype=float)
 
+    def grid(self, xs, ys) -> np.ndarray:
+        """``height`` on the lattice xs x ys: an array (len(ys), len(xs)), rows along y.  Through the height
+        function's own ``grid`` when it has one (the ISO 2-D field: one matrix product, ~50x faster than 3072 waves
+        a point), else on a meshgrid."""
+        xs, ys = np.asarray(xs, dtype=float).ravel(), np.asarray(ys, dtype=float).ravel()
+        g = getattr(self.height, "grid", None)
+        if g is not None:
+            return np.asarray(g(xs, ys), dtype=float).reshape(len(ys), len(xs))
+        X, Y = np.meshgrid(xs, ys)
+        return self.z(X, Y)
+
     def inside(self, x, y) -> np.ndarray:
         """Whether (x, y) lies on the world (always, for an unbounded one)."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))

@@ -101,3 +101,10 @@ def test_bad_world_parameters_are_one_line(name, kw, word):
     with pytest.raises(TerrainError, match=word) as e:
         make_world(name, **kw)
     assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("name", ["flat", "slope", "iso_f", "coherent", "profile"])
+def test_world_grid_is_its_height_on_a_meshgrid(name):
+    w = make_world(name)
+    xs, ys = np.linspace(-3.0, 7.0, 23), np.linspace(-2.0, 2.5, 11)
+    assert np.max(np.abs(w.grid(xs, ys) - w.z(*np.meshgrid(xs, ys)))) < 1e-12
