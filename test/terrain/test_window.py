@@ -219,6 +219,21 @@ def test_a_window_that_never_recentres_gives_the_same_loads():
     assert diff[around].max() < 1e-3 * np.median(step)
 
 
+def test_a_reset_twin_runs_as_a_fresh_one():
+    """Twin.reset puts the window back where the model was built: the same run to the bit after re-centrings."""
+    tw = Twin(terrain=make_world("iso_f"))
+    runs = []
+    for _ in range(2):
+        _sprockets(tw, 1.0, 0.05)
+        n0 = tw.window.recentres
+        for _ in range(400):
+            tw.step()
+        runs.append((tw.data.qpos.copy(), tw.window.recentres - n0))
+        tw.reset()
+    assert runs[0][1] >= 2 and runs[1][1] == runs[0][1]
+    assert np.array_equal(runs[0][0], runs[1][0])
+
+
 def test_the_window_surface_is_the_world_s_on_the_lattice():
     world = make_world("iso_f")
     lat = Lattice(world)
