@@ -12,8 +12,8 @@
 * ``/ground_truth/path`` (``nav_msgs/Path``, ``odom``, transient local): ``base_link``'s trail, a pose every
   :data:`TRAIL_STEP` m, the newest :data:`TRAIL_POSES`; ``/gps/path``: the primary antenna's fixes (noise
   included) in the same ENU frame, for RViz, which has no NavSatFix display (Foxglove's map takes ``/gps/fix``).
-  Published with the window check when they changed.  A jump of more than :data:`TRAIL_JUMP` m (``~/reset``,
-  a replay's start) starts a trail afresh.
+  Published with the window check when they changed, at most once every :data:`TRAIL_WALL_PERIOD` s of wall
+  time.  A jump of more than :data:`TRAIL_JUMP` m (``~/reset``, a replay's start) starts a trail afresh.
 
 The mesh has no colours: RViz lights a TRIANGLE_LIST by its face normals only when it has none (with colours it
 turns the lighting off), and Foxglove lights it as well, so the relief shows as shading.
@@ -34,8 +34,9 @@ from .description import LATCHED
 from .marker_cdr import ADD, CYLINDER, LINE_LIST, TRIANGLE_LIST, MarkerSpec, marker_array_cdr
 
 MIN_WALL_PERIOD = 0.5  # s: the most often the terrain is published (at real_time_factor:=0 too)
-TRAIL_STEP = 0.05  # m between two poses of a trail
-TRAIL_POSES = 4000  # poses a trail keeps (200 m of ground truth at TRAIL_STEP)
+TRAIL_STEP = 0.1  # m between two poses of a trail
+TRAIL_POSES = 2000  # poses a trail keeps (200 m at TRAIL_STEP; rclpy serialises a 2000-pose Path in some 20 ms)
+TRAIL_WALL_PERIOD = 1.0  # s: the most often a trail is published (its cost is the node's thread's)
 TRAIL_JUMP = 2.0  # m: a step this long between two samples is a restart, not motion
 GROUND_RGBA = (0.56, 0.47, 0.35, 1.0)
 POST_RGBA = (0.45, 0.30, 0.15, 1.0)
@@ -74,6 +75,7 @@ class Trail:
         self.msg.header.frame_id = frame
         self.last = None
         self.changed = False
+        self.wall = -math.inf  # when it was last published
 
     def add(self, stamp, xyz, quat_wxyz=(1.0, 0.0, 0.0, 0.0)) -> None:
         x, y, z = (float(v) for v in xyz)
@@ -94,10 +96,10 @@ class Trail:
         self.last, self.changed = (x, y, z), True
 
     def publish(self, stamp) -> None:
-        if self.changed:
+        if self.changed and time.monotonic() - self.wall >= TRAIL_WALL_PERIOD:
             self.msg.header.stamp = stamp
             self.pub.publish(self.msg)
-            self.changed = False
+            self.changed, self.wall = False, time.monotonic()
 
 
 class SceneDisplay:

@@ -16,6 +16,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from sim_node import simulator  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
+from polibot_sim.nodes.terrain_display import TRAIL_STEP  # noqa: E402
 from polibot_sim.terrain.display import DisplayGrid, height_on_triangles  # noqa: E402
 
 DOMAIN_ID = ros_domain(120)
@@ -103,8 +104,8 @@ def test_driving_recentres_the_terrain_on_the_robot_and_grows_the_trail(sim, wor
     sim.wait_for(lambda: sim.counts["/ground_truth/path"] and sim.counts["/gps/path"], 20.0, "the paths")
     poses = sim.messages("/ground_truth/path")[-1][1].poses
     pts = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in poses])
-    assert len(pts) > 0.8 * (x - start[0]) / 0.05  # a pose every 5 cm of the drive
-    assert np.all(np.linalg.norm(np.diff(pts, axis=0), axis=1) >= 0.05 - 1e-12)
+    assert len(pts) > 0.8 * (x - start[0]) / TRAIL_STEP  # a pose every TRAIL_STEP of the drive
+    assert np.all(np.linalg.norm(np.diff(pts, axis=0), axis=1) >= TRAIL_STEP - 1e-12)
     odom = {(o.header.stamp.sec, o.header.stamp.nanosec): o.pose.pose.position
             for _, o in sim.messages("/ground_truth/odom")}
     same = [(p, odom[(p.header.stamp.sec, p.header.stamp.nanosec)]) for p in poses
