@@ -517,11 +517,11 @@ def _fit_nonlinear(search, st, n, blocks, th0, c0) -> dict:
     from finite-difference columns at the start, its gain against the null copies projected on fresh columns
     at the fit (which become the effect's columns, :meth:`Search.set_columns`)."""
     names = st["kept"] + [n]
-    search.jacobian_at(names, th0, blocks)
-    search.set_columns(names, th0, only=n)
+    search.set_columns(names, th0, only=n)  # the kept effects' columns stand as they are
     th, _v, _b, _cost, n_eval, _J = search.refit(names, th0, None, blocks)
-    J, (vals, blk) = search.jacobian_at(names, th, blocks)
     search.set_columns(names, th, only=n)
+    J = search.X(names, blocks)
+    vals, blk = search.evaluation(names, th)
     k0 = len(st["theta"])
     Xk, Xn = J[:, :k0], J[:, k0:]
     nulls = np.array([gain(Xk, Xn, e) for e in search.null_vecs(blocks)])
@@ -699,6 +699,16 @@ def _other_entries(search, st, base_cost_all) -> list:
                                 f"(linear prediction), {c['pred']:.3g} against the copies' {nm:.3g}: "
                                 f"F = {c['F']:.3g}, p = {c['p']:.2g}" +
                     (", not significant" if c["effect"] not in dropped else "")})
+    listed = set(st["kept"]) | {e["effect"] for e in out}
+    for d in st["dropped"]:  # the nonlinear effects (the soil's) screened out or not kept: fitted, not predicted
+        if d["effect"] in listed or search.cat[d["effect"]].linear:
+            continue
+        listed.add(d["effect"])
+        cls = search.cat[d["effect"]]
+        out.append({"effect": d["effect"], "params": {}, "ci": {}, "param_sigmas": {}, "fitted": False,
+                    "metric": cls.metric, "improvement": 0.0, "significant": False, "score": 0.0, "metrics": {},
+                    "F": d["F"], "p_value": d["p"], "gain": float("nan"), "null_gain_mean": float("nan"),
+                    "evaluations": 0, "confounded_with": [], "evidence": d["reason"]})
     return out
 
 
@@ -913,10 +923,8 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
         th0 = np.array([p.off if cat[n].linear or p.start is None else p.start for n in names
                         for p in cat[n].params], float)
         nonlinear = [n for n in names if not cat[n].linear]
-        if nonlinear:
-            search.jacobian_at(names, th0, blocks)
-            for n in nonlinear:
-                search.set_columns(names, th0, only=n)
+        for n in nonlinear:
+            search.set_columns(names, th0, only=n)
         th, vals, _blk, cost, n_eval, _J = search.refit(names, th0, None if nonlinear else search.base_blocks, blocks)
         n_seen = search.n_evaluations
         th, J, _at = search.converged_fit(names, th, blocks)

@@ -343,26 +343,38 @@ class Search:
         costs = [self.cost_at(names, th, blocks) for th in [theta, *pts]]
         return [theta, *pts][int(np.argmin(costs))]  # the first of equals: theta
 
+    def evaluation(self, names, theta) -> tuple:
+        """(validations, blocks per case) of *names* at *theta*, evaluated now unless it was before."""
+        key = self._key(names, theta)
+        if key not in self._seen:
+            self._seen[key] = self.evaluate_many([self.effects_at(names, theta)])[0]
+        return self._seen[key]
+
     def cost_of(self, names, theta, blocks) -> float:
         """0.5 |r|^2 on *blocks* of *names* at *theta*, evaluated now unless it was before."""
-        if self._key(names, theta) not in self._seen:
-            self._evaluator(names, blocks)(np.asarray(theta, float))
+        self.evaluation(names, theta)
         return self.cost_at(names, theta, blocks)
 
     def set_columns(self, names, theta, only: str) -> None:
-        """The sensitivity columns of the effect *only* (a nonlinear one, in *names*) taken at *theta*, from
-        its finite-difference evaluations (:meth:`jacobian_at` made them)."""
+        """The sensitivity columns of the effect *only* (a nonlinear one, in *names*) taken at *theta*: its own
+        finite-difference points evaluated (one pool map; those made before reused), the other effects' columns
+        left as they are."""
         points, hs = self._fd_points(names, theta)
-        base = self._seen[self._key(names, theta)][1]
-        j = 0
+        idx, j = [], 0
         for n in names:
-            for i in range(len(self.cat[n].params)):
+            for _i in range(len(self.cat[n].params)):
                 if n == only:
-                    blocks = self._seen[self._key(names, points[j])][1]
-                    self.columns[(n, i)] = [{b: (blk[b] - b0[b]) / hs[j] for b in blk
-                                             if b in b0 and len(blk[b]) == len(b0[b])}
-                                            for blk, b0 in zip(blocks, base)]
+                    idx.append(j)
                 j += 1
+        need = [th for th in [np.asarray(theta, float)] + [points[j] for j in idx]
+                if self._key(names, th) not in self._seen]
+        for th, out in zip(need, self.evaluate_many([self.effects_at(names, th) for th in need])):
+            self._seen[self._key(names, th)] = out
+        base = self._seen[self._key(names, theta)][1]
+        for i, j in enumerate(idx):
+            blocks = self._seen[self._key(names, points[j])][1]
+            self.columns[(only, i)] = [{b: (blk[b] - b0[b]) / hs[j] for b in blk
+                                        if b in b0 and len(blk[b]) == len(b0[b])} for blk, b0 in zip(blocks, base)]
 
     def cost_at(self, names, theta, blocks) -> float:
         """0.5 |r|^2 on *blocks* of the evaluation of *names* at *theta* (one already made)."""

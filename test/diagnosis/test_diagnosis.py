@@ -73,6 +73,8 @@ def test_catalog_has_the_required_effects():
         assert cls.metric in METRIC_KEYS
         for p in cls.params:
             assert p.lo <= p.off <= p.hi and p.unit
+    for cls in cat.values():  # every effect's fit starts inside its box (the soil's from a loam: Param.start)
+        assert all(p.start is None or p.lo <= p.start <= p.hi for p in cls.params), cls.name
 
 
 def test_the_hidden_effect_tests_cover_every_physical_effect_and_two_measurement_effects():
