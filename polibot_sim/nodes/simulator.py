@@ -34,7 +34,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ..config import load_config
-from ..errors import UserError
+from ..errors import TerrainError, UserError
 from ..physics.core import Twin
 from ..sensors import SensorSuite
 from ..terrain.vineyard import node_ground
@@ -85,8 +85,11 @@ class Simulator(Node):
             ground = with_start(ground, *(None if p[k] == BY_NAME[k].default else p[k] for k in START_PARAMS))
             self.twin = Twin(cfg, terrain=ground, suspension=p["suspension"], soil=p["soil"])
         else:
-            self.twin = Twin(cfg, terrain=ground, suspension=p["suspension"],
-                             start=(p["initial_pose.x"], p["initial_pose.yaw"], None), soil=p["soil"])
+            try:
+                self.twin = Twin(cfg, terrain=ground, suspension=p["suspension"],
+                                 start=(p["initial_pose.x"], p["initial_pose.yaw"], None), soil=p["soil"])
+            except TerrainError as exc:  # a 1-D terrain's name it cannot build (an unknown ISO class)
+                raise UserError(f"parameter terrain = {p['terrain']!r}: {exc}") from None
             # The core's start has no y (the terrains are extruded along y): shift the initial state.
             self.twin.info.initial_qpos[1] += p["initial_pose.y"]
             self.twin.reset()
