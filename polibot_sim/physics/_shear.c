@@ -84,6 +84,9 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
   double fsum[3] = {0, 0, 0}, tsum[3] = {0, 0, 0};
   for (int s = 0; s < c->nside; s++) c->traction[s] = 0;
   const double* hc = d->xipos + 3 * c->hull;
+  /* the last expm1 and exp and their arguments: along a belt geom's points the same argument recurs (one sample
+   * spacing, the unloaded points' one decay), and a result reused is the same bits as one computed again */
+  double adv_last = -1.0, phi_last = 0.0, arg_last = 1.0, dec_last = 0.0;
   for (int i = 0; i < c->n; i++) {
     double K = c->K_p ? c->K_p[i] : c->K, lim = c->j_max * K;
     int g = c->gid[i], k = c->geomk[i], sd = c->side[i];
@@ -116,7 +119,12 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     double jdot[3], x[3], F[3];
     /* dj/dt = v - a (j - j_up), integrated exactly over the step for frozen v and j_up */
     double adv = fabs(v_b) / ds;
-    double phi = adv * dt > 1e-9 ? -expm1(-adv * dt) / adv : dt;
+    double phi = phi_last;
+    if (!(adv == adv_last)) {
+      phi = adv * dt > 1e-9 ? -expm1(-adv * dt) / adv : dt;
+      adv_last = adv;
+      phi_last = phi;
+    }
     double sN = N / c->N_r;
     sN = sN < 0 ? 0 : sN > 1 ? 1 : sN;
     for (int q = 0; q < 3; q++) {
@@ -130,7 +138,12 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     if (mag > lim) for (int q = 0; q < 3; q++) jn[q] *= lim / mag;
     double rel_n = 1.0 - N / c->N_r;
     if (rel_n > 0) {
-      double dec = exp(-dt / (c->tau_r_p ? c->tau_r_p[i] : c->tau_r) * rel_n);
+      double arg = -dt / (c->tau_r_p ? c->tau_r_p[i] : c->tau_r) * rel_n, dec = dec_last;
+      if (!(arg == arg_last)) {
+        dec = exp(arg);
+        arg_last = arg;
+        dec_last = dec;
+      }
       for (int q = 0; q < 3; q++) jn[q] *= dec;
     }
     if (!(N > 0)) {

@@ -2,8 +2,10 @@
 
 A Python update before every physics step costs several times the step itself (measured: bench/rtf.py), so
 the control period's loop (belt speeds, shear forces, mj_step) runs in C.  The library is built once per
-source, mujoco release and Python, against the headers the mujoco wheel ships, into
-``$POLIBOT_CACHE`` (default ``~/.cache/polibot_sim``).  Without a C compiler the numpy implementation
+source, mujoco release, Python and CPU, against the headers the mujoco wheel ships, into
+``$POLIBOT_CACHE`` (default ``~/.cache/polibot_sim``), optimised for the CPU it runs on (:data:`FLAGS`; IEEE
+arithmetic kept: no fused multiply-add, no reassociation, so the results are those of a plain ``-O2`` build to the
+bit; a compiler that refuses ``-march=native`` builds without it).  Without a C compiler the numpy implementation
 (:class:`polibot_sim.physics.track.ShearTrack`) runs instead, with the same results; ``POLIBOT_SHEAR=numpy``
 forces it.
 """
@@ -26,6 +28,11 @@ _SRC = Path(__file__).with_name("_shear.c")
 _LIB = None
 _FAILED = False
 
+# -O3 and the CPU's own instructions: the shear law 16-24 % faster than -O2 on this machine's AMD EPYC, the same runs
+# to the bit (bench/shear_flags.py); -ffp-contract=off: no a*b+c fused into one rounding (C99 allows it, -std=c99
+# in GCC already turns it off: said here, not left to the dialect); -fno-math-errno: sqrt as one instruction (errno
+# is not read)
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno")
 _I = C.POINTER(C.c_int)
 _D = C.POINTER(C.c_double)
 
@@ -49,12 +56,26 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("POLIBOT_CACHE") or Path.home() / ".cache" / "polibot_sim")
 
 
+def _cpu() -> bytes:
+    """What a -march=native build depends on: the CPU's model and instruction sets (Linux: the first processor of
+    /proc/cpuinfo), else the platform's words for it."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+        first = text.split("\n\n", 1)[0]
+        keep = [ln for ln in first.splitlines() if ln.split(":")[0].strip() in ("model name", "flags")]
+        return "\n".join(keep).encode()
+    except OSError:
+        import platform
+        return f"{platform.machine()} {platform.processor()}".encode()
+
+
 def _build() -> Path:
     mj = Path(mujoco.__file__).parent
     libs = sorted(mj.glob("libmujoco.so*"))
     if not libs:
         raise OSError(f"no libmujoco.so in {mj}")
-    key = hashlib.sha1(_SRC.read_bytes() + mujoco.__version__.encode() + sys.version.encode()).hexdigest()[:16]
+    key = hashlib.sha1(_SRC.read_bytes() + mujoco.__version__.encode() + sys.version.encode() + " ".join(FLAGS).encode()
+                       + _cpu()).hexdigest()[:16]
     out = _cache_dir() / f"shear-{key}.so"
     if out.exists():
         return out
@@ -64,9 +85,12 @@ def _build() -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         tmp_out = Path(tmp) / out.name
-        cmd = [cc, "-O2", "-shared", "-fPIC", "-std=c99", f"-I{mj / 'include'}", str(_SRC), "-o", str(tmp_out),
-               str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"]
-        r = subprocess.run(cmd, capture_output=True, text=True)
+        for flags in (FLAGS, [f for f in FLAGS if f != "-march=native"]):
+            cmd = [cc, *flags, "-shared", "-fPIC", "-std=c99", f"-I{mj / 'include'}", str(_SRC), "-o", str(tmp_out),
+                   str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"]
+            r = subprocess.run(cmd, capture_output=True, text=True)
+            if r.returncode == 0:
+                break
         if r.returncode != 0:
             why = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit status {r.returncode}"
             raise OSError(f"compiling {_SRC.name} failed: {why}")
