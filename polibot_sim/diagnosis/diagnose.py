@@ -912,7 +912,14 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
     physical effect).  Simulations go through *cache* as in :func:`diagnose` (its counters say what was
     reused)."""
     from ..cache import SimCache
+    from ..errors import UserError
     from .search import Search
+    cat = catalog()
+    for n in names:
+        missing = [r for r in getattr(cat.get(n), "requires", ()) if r not in names]
+        if missing:
+            raise UserError(f"effect '{n}' is fitted only with {', '.join(missing)} (add --effect "
+                            f"{' --effect '.join(missing)})")
     base_effects = model_effects(cfg) if base_effects is None else base_effects
     search = Search(cases, cfg, base_effects, names, SIG, workers=workers, copies=null_copies, seed=seed,
                     cache=SimCache.default() if cache is None else cache)

@@ -84,3 +84,14 @@ def test_after_the_fit_the_errors_are_those_of_the_firm_model_on_firm_ground(bag
         for k in KEYS:
             assert after[k] <= 1.5 * firm[k], (soil, k, after[k], firm[k])
         assert after["E_psi_deg"] < 0.2 * before["E_psi_deg"]
+
+
+def test_fitting_the_sinkage_without_the_shear_is_one_clear_error():
+    """soil_sinkage requires soil_shear (a soil that sinks but shears as the rubber does is none of the table's)."""
+    from pathlib import Path
+
+    from polibot_sim.diagnosis.diagnose import fit_model
+    from polibot_sim.errors import UserError
+    bag = Path(__file__).resolve().parents[2] / "bags" / "asphalt_turns"
+    with pytest.raises(UserError, match=r"effect 'soil_sinkage' is fitted only with soil_shear"):
+        fit_model([BagCase("asphalt_turns", read_field_bag(bag))], load_config(), ["soil_sinkage"], workers=1)
