@@ -81,13 +81,18 @@ def copy_of(fd, trace: SimTrace, cfg, rng):
     return out
 
 
+def copy_config(cfg, index: int):
+    """The config copy *index* is integrated with: the model's at ``STEP_FACTORS[index % 2]`` times its step."""
+    c = cfg.copy()
+    c.set("simulation.timestep", float(cfg["simulation.timestep"]) * STEP_FACTORS[index % len(STEP_FACTORS)],
+          source="diagnosis null copy: numerical perturbation")
+    return c
+
+
 def null_copy(args) -> object:
     """One copy (see the module doc); *args* = (fd, cfg, effects, terrain, name, index, seed), picklable for a
     process pool.  Copy *index* is integrated at ``STEP_FACTORS[index % 2]`` times the model's step."""
     fd, cfg, effects, terrain, name, index, seed = args
     rng = np.random.default_rng([seed, index])
-    c = cfg.copy()
-    c.set("simulation.timestep", float(cfg["simulation.timestep"]) * STEP_FACTORS[index % len(STEP_FACTORS)],
-          source="diagnosis null copy: numerical perturbation")
-    trace = simulate_bag(perturbed_inputs(fd, cfg, rng), c, effects, terrain=terrain, name=name)
+    trace = simulate_bag(perturbed_inputs(fd, cfg, rng), copy_config(cfg, index), effects, terrain=terrain, name=name)
     return copy_of(fd, trace, cfg, rng)

@@ -15,7 +15,7 @@ from ..limits import pool
 from ..validation.replay_sim import SimTrace, model_readings, simulate_bag
 from ..validation.validate import validate_data
 from . import stepwise as S
-from .null import STEP_FACTORS, null_copy
+from .null import STEP_FACTORS, copy_config, null_copy
 
 SENS_STEP = 0.02  # the sensitivity's finite-difference step, as a fraction of the parameter's range
 SCAN = (0.125, 0.375, 0.625, 0.875)  # fractions of each parameter's range a final fit is also tried from
@@ -104,6 +104,7 @@ class Search:
         self._inflight = {}  # (names, theta) -> (effects, futures) of evaluations under way
         self._lock = threading.Lock()
         self._lock_sims = threading.Lock()
+        self._prepared = self.ex is None  # the static analyses the pool's workers inherit (_prepare), made once
         self._spec_stop = None
         # the sensitivity columns at off: of the near-linear effects only (a soil's off is firm ground, another
         # law; its columns are taken at its fit, set_columns)
@@ -134,6 +135,7 @@ class Search:
                 fut = self._sims[key] = _done(hit)
                 return fut
             if self.ex is not None:
+                self._prepare()
                 fut = self.ex.submit(_job, job)
                 if key is not None:
                     self._sims[key] = fut
@@ -152,6 +154,28 @@ class Search:
         if key is not None:
             self.cache.put(key, out)
         return fut
+
+    def _prepare(self) -> None:
+        """Before the pool's first job: the static analyses (polibot_sim.model.builder.static_setup) of the model's
+        config and of the null copies' (their time steps), made here in threads (MuJoCo's stepping releases the
+        GIL), so that the workers, forked after, inherit them instead of each making all three (0.5 s each)."""
+        if self._prepared:
+            return
+        self._prepared = True
+        from ..physics.core import prepare
+        phys = [e for e in self.base if e.kind == "physical"]
+
+        def run(c):
+            try:
+                prepare(c, phys)
+            except Exception:  # noqa: BLE001 - the job that needs it raises it again, where it is reported
+                pass
+        cfgs = [self.cfg] + [copy_config(self.cfg, b) for b in range(len(STEP_FACTORS))]
+        threads = [threading.Thread(target=run, args=(c,), daemon=True) for c in cfgs]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
 
     def _map(self, jobs):
         return [f.result() for f in [self._submit(j) for j in jobs]]
