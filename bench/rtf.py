@@ -4,6 +4,7 @@ side by side, and the cost of one Twin.step against the bare mj_step of the same
     python bench/rtf.py            # every scenario, both suspension states, both track models
     python bench/rtf.py flat iso   # some of them
     python bench/rtf.py --soil sandy_loam [vineyard_loam ...]   # flat ground on soil beside firm ground
+    python bench/rtf.py --worlds   # the 2-D ISO F field and the vineyard beside the 1-D ISO profile
 
 Targets (issue 2): >= 20x on flat ground and >= 10x on the ISO profile on the 2-core reference machine.
 Issue 22: flat ground on soil at >= 10x real time on one core, side by side with firm ground (--soil).
@@ -11,6 +12,12 @@ Issue 10: the shear track (track_ground.model 1) at no more than 1.5x the cost o
 (model 0) per simulated second.  The figure is the physics loop only (Twin.step, as the scenario runner drives
 it), after the model is built; old and new run alternately, each the best of three, so a busy machine moves
 both alike.
+Issue 23 (--worlds): the 2-D worlds' cost beside today's 1-D ISO profile (the ``iso`` scenario: 10 m of class F,
+0.5 m/s for 11.5 m), the shear track (the config's), both suspension states: the ISO F 2-D field
+(``make_world("iso_f")``, a height-field window re-centred on the robot) and the shipped vineyard (what
+``terrain:=vineyard`` loads: ISO C roughness on a 6 % slope, the post pool), each driven straight at the same speed
+for the same simulated time from its own start (the vineyard's: the head of the middle lane, down it).  Best of 3,
+the three grounds alternating.
 """
 import math
 import sys
@@ -96,9 +103,48 @@ def main_soil(soils):
         print(f"{soil:<14} {best[soil]:7.1f}x {best['firm'] / best[soil]:11.2f}x", flush=True)
 
 
+def world_rtf(ground, suspension: str, cfg, speed: float, sim_seconds: float) -> tuple[float, int]:
+    """(RTF, re-centrings of the height-field window) of a straight drive at *speed* on a 2-D world."""
+    tw = Twin(cfg, terrain=ground, suspension=suspension)
+    w = speed / tw.r_s
+    tw.set_sprocket_speed(w, w)
+    r0 = tw.window.recentres if tw.window is not None else 0
+    n = int(math.ceil(sim_seconds / tw.control_period))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        tw.step()
+    wall = time.perf_counter() - t0
+    return n * tw.control_period / wall, (tw.window.recentres - r0) if tw.window is not None else 0
+
+
+def main_worlds():
+    from polibot_sim.terrain.vineyard import node_ground
+    from polibot_sim.terrain.world import make_world
+    cfg = load_config()
+    sc = get_scenario("iso")
+    seconds = sc.distance / sc.speed
+    grounds = {"1-D ISO F 10 m (iso)": None, "2-D ISO F (iso_f)": make_world("iso_f"),
+               "vineyard": node_ground("vineyard")}
+    print(f"timestep {cfg['simulation.timestep']} s, control period {cfg['simulation.control_period']} s, track "
+          f"model {MODELS[int(cfg['track_ground.model'])]}, mujoco {mujoco.__version__}; straight at {sc.speed} m/s "
+          f"for {seconds:.1f} s simulated; best of 3, alternating")
+    print(f"{'ground':<22} {'suspension':<10} {'RTF':>7} {'cost / 1-D':>11} {'re-centrings':>13}")
+    for s in ("unlocked", "locked"):
+        best = {k: (0.0, 0) for k in grounds}
+        for _ in range(3):
+            for k, g in grounds.items():
+                r = (rtf("iso", s, cfg), 0) if g is None else world_rtf(g, s, cfg, sc.speed, seconds)
+                best[k] = max(best[k], r)
+        base = best["1-D ISO F 10 m (iso)"][0]
+        for k, (x, n) in best.items():
+            print(f"{k:<22} {s:<10} {x:6.1f}x {base / x:10.2f}x {n:13d}", flush=True)
+
+
 def main(argv):
     if argv and argv[0] == "--soil":
         return main_soil(argv[1:] or ["sandy_loam"])
+    if argv and argv[0] == "--worlds":
+        return main_worlds()
     cfgs = {k: _cfg(k) for k in MODELS}
     names = argv or list(SCENARIOS)
     c = cfgs[1]
