@@ -8,9 +8,12 @@ The simulator node (``python -m polibot_sim.nodes.simulator``, ``terrain:=<--ter
 ``real_time_factor:=<--rtf>``) runs as a process in its own ROS domain (--domain, default 60; the tests use 40-49
 and 120-229 with their shifts, the other benchmarks 100, 101, 110) on localhost, driven over real DDS by the tests'
 client (test/support/ros_client.py).  The commands on /cmd_vel are piecewise constant, as a person at a keyboard
-or a joystick gives them: a new one every 0.5-3 s of simulated time (so the drive is the same at any pace), linear
-and angular velocity uniform within the robot's limits (drive.max_speed; the angular rate that puts one belt at
-max_speed with the other still), one in --stop-share a stop; seeded (--seed), held at 20 Hz of wall time.  A
+or a joystick gives them: a new one every 0.5-3 s of simulated time (so the drive is the same at any pace), within
+the robot's limits (drive.max_speed; w_max, the angular rate that puts one belt at max_speed with the other still),
+one in --stop-share a stop; seeded (--seed), held at 20 Hz of wall time.  ``--mix forward`` (default) drives
+mostly ahead, 0.3-1 max_speed turning within +-0.3 w_max, a fifth of the moves short back-offs (-0.1 to -0.5
+max_speed); ``--mix uniform`` draws linear and angular velocity uniform over +-max_speed and +-w_max (a random walk
+that stays within metres of the start).  A
 driver keeps to the field: within --fence m of the world's edge and heading out, the command turns the robot back
 towards the field's centre (counted apart: ``fence commands``).  Posts are left in the way: a random command that
 drives into one stops against it until a later one backs off.
@@ -78,8 +81,9 @@ def ground_of(terrain: str):
 class Teleop:
     """Piecewise-constant random commands in simulated time, kept to the field by a fence."""
 
-    def __init__(self, seed: int, bounds, max_speed: float, gauge: float, fence: float, stop_share: float):
-        self.rng = np.random.default_rng(seed)
+    def __init__(self, seed: int, bounds, max_speed: float, gauge: float, fence: float, stop_share: float,
+                 mix: str = "forward"):
+        self.rng, self.mix = np.random.default_rng(seed), mix
         self.bounds, self.fence, self.stop_share = bounds, fence, stop_share
         self.v_max, self.w_max = max_speed, 2.0 * max_speed / gauge
         x0, x1, y0, y1 = bounds
@@ -107,8 +111,13 @@ class Teleop:
             self.n["stop"] += 1
             return 0.0, 0.0, hold
         self.n["random"] += 1
-        return (float(self.rng.uniform(-self.v_max, self.v_max)), float(self.rng.uniform(-self.w_max, self.w_max)),
-                hold)
+        if self.mix == "uniform":
+            return (float(self.rng.uniform(-self.v_max, self.v_max)),
+                    float(self.rng.uniform(-self.w_max, self.w_max)), hold)
+        if self.rng.random() < 0.2:  # a short back-off, turning a little
+            return (float(self.rng.uniform(-0.5, -0.1)) * self.v_max,
+                    float(self.rng.uniform(-0.25, 0.25)) * self.w_max, min(hold, 1.5))
+        return (float(self.rng.uniform(0.3, 1.0)) * self.v_max, float(self.rng.uniform(-0.3, 0.3)) * self.w_max, hold)
 
 
 # -- the probe -------------------------------------------------------------------------------------------------------
@@ -261,8 +270,8 @@ def summary(samples: list[dict], rc, exit_s: float, teleop: Teleop, onw: OnWorld
 
 def report(r: dict, a) -> None:
     print(f"\nsoak: terrain:={a.terrain} real_time_factor:={a.rtf:g}, {r['wall_s'] / 60:.1f} min wall, "
-          f"{r['sim_s']:.0f} s simulated, seed {a.seed}; load average {r['load_start']:.2f} at the start, "
-          f"{r['load_end']:.2f} at the end (1 min, {os.cpu_count()} cores)")
+          f"{r['sim_s']:.0f} s simulated, seed {a.seed}, --mix {a.mix}; load average {r['load_start']:.2f} at the "
+          f"start, {r['load_end']:.2f} at the end (1 min, {os.cpu_count()} cores)")
     print(f"  RSS first {r['rss_first_mib']:.1f} MiB, last {r['rss_last_mib']:.1f}, max {r['rss_max_mib']:.1f}; "
           f"slope over the second half {r['rss_slope_second_half_mib_per_10min']:+.2f} MiB per 10 min")
     print(f"  real-time factor achieved {r['rtf']:.2f}x (simulated / wall), node CPU {r['node_cores']:.2f} cores")
@@ -284,6 +293,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sample", type=float, default=10.0, help="wall seconds between samples")
     ap.add_argument("--fence", type=float, default=3.0, help="m from the world's edge where the driver turns in")
     ap.add_argument("--stop-share", type=float, default=0.15, help="share of the commands that are stops")
+    ap.add_argument("--mix", choices=("forward", "uniform"), default="forward",
+                    help="forward: mostly ahead (0.3-1 of max_speed, turning within 0.3 of the angular limit), "
+                         "a fifth short back-offs; uniform: linear and angular uniform over their whole limits")
     ap.add_argument("--dz", type=float, default=0.1, help="m: base_link's height above the ground may move so much")
     ap.add_argument("--out", help="a JSON of the series")
     a = ap.parse_args(argv)
@@ -291,7 +303,8 @@ def main(argv=None) -> int:
     from polibot_sim.config import load_config
     cfg = load_config()
     height, bounds, _ = ground_of(a.terrain)
-    teleop = Teleop(a.seed, bounds, cfg["drive.max_speed"], cfg["geometry.track_gauge"], a.fence, a.stop_share)
+    teleop = Teleop(a.seed, bounds, cfg["drive.max_speed"], cfg["geometry.track_gauge"], a.fence, a.stop_share,
+                    a.mix)
     onw = OnWorld(height, bounds, a.dz)
     log = Path(tempfile.mkdtemp(prefix="soak_")) / "simulator.log"
     print(f"soak: terrain:={a.terrain} real_time_factor:={a.rtf:g} for {a.minutes:g} min, ROS_DOMAIN_ID={a.domain}, "
