@@ -90,7 +90,7 @@ class Search:
     and every parameter's sensitivity column."""
 
     def __init__(self, cases, cfg, base_effects, names, sig, workers: int = 2, copies: int = 6, seed: int = 0,
-                 cache: SimCache | None = None):
+                 cache: SimCache | None = None, starts: bool = False):
         self.cases, self.cfg, self.base, self.sig = cases, cfg, list(base_effects), sig
         self.cache = cache if cache is not None else SimCache(None)
         self.cat = catalog()
@@ -109,7 +109,7 @@ class Search:
         # the sensitivity columns at off: of the near-linear effects only (a soil's off is firm ground, another
         # law; its columns are taken at its fit, set_columns)
         self.layout = [(n, j) for n in self.names if self.cat[n].linear for j in range(len(self.cat[n].params))]
-        self._columns_and_null(copies, seed)
+        self._columns_and_null(copies, seed, starts)
 
     def close(self):
         with self._lock:  # the speculation submits under the lock: none is left half-way when the pool shuts
@@ -233,8 +233,20 @@ class Search:
         vals[p.name] = p.off + h
         return self.cat[n](**vals), h
 
-    def _columns_and_null(self, copies, seed):
-        """The baseline, the null copies and the sensitivity columns, their simulations in one pool map."""
+    def start_of(self, name) -> np.ndarray:
+        """Where a fit of the effect *name* alone starts: each parameter's ``start``, or its off."""
+        return np.array([q.off if q.start is None else q.start for q in self.cat[name].params], float)
+
+    def _columns_and_null(self, copies, seed, starts: bool = False):
+        """The baseline, the null copies and the sensitivity columns, their simulations in one pool map.  With
+        *starts*: the evaluation of each nonlinear effect that requires none alone at its start (the diagnosis
+        screens each there before any other is kept) submitted first, not waited for: a soil's run is the
+        longest job, and after this map it would run alone."""
+        if starts:
+            for n in self.names:
+                if not self.cat[n].linear and not self.cat[n].requires:
+                    for job in self._sim_jobs(self.effects_at([n], self.start_of(n))):
+                        self._submit(job)
         probes = [self._probe(n, j) for n, j in self.layout]
         nc = len(self.cases)
         # the copies at the finest step cost the most: they go first, so the pool's two workers end together
