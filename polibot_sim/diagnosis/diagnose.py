@@ -732,7 +732,7 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
         (usable.append(n) if ok else skipped.append({"effect": n, "reason": why}))
     reused0, simulated0, spec0 = cache.reused, cache.simulated, cache.speculative  # the constructor simulates
     search = Search(cases, cfg, base_effects, usable, SIG, workers=workers, copies=null_copies, seed=seed,
-                    cache=cache)
+                    cache=cache, starts=True)
     try:
         st = stepwise(search, max_effects)
         blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
