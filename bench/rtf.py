@@ -17,7 +17,8 @@ Issue 23 (--worlds): the 2-D worlds' cost beside today's 1-D ISO profile (the ``
 (``make_world("iso_f")``, a height-field window re-centred on the robot) and the shipped vineyard (what
 ``terrain:=vineyard`` loads: ISO C roughness on a 6 % slope, the post pool), each driven straight at the same speed
 for the same simulated time from its own start (the vineyard's: the head of the middle lane, down it).  Best of 3,
-the three grounds alternating.
+the three grounds alternating; the cost column is per CPU second (time.process_time), which a busy machine
+moves less than the wall clock.
 """
 import math
 import sys
@@ -103,18 +104,20 @@ def main_soil(soils):
         print(f"{soil:<14} {best[soil]:7.1f}x {best['firm'] / best[soil]:11.2f}x", flush=True)
 
 
-def world_rtf(ground, suspension: str, cfg, speed: float, sim_seconds: float) -> tuple[float, int]:
-    """(RTF, re-centrings of the height-field window) of a straight drive at *speed* on a 2-D world."""
+def world_rtf(ground, suspension: str, cfg, speed: float, sim_seconds: float) -> tuple[float, float, int]:
+    """(RTF per wall second, RTF per CPU second of this process, re-centrings of the height-field window) of a
+    straight drive at *speed* on *ground* (a 2-D World, or a 1-D Terrain)."""
     tw = Twin(cfg, terrain=ground, suspension=suspension)
     w = speed / tw.r_s
     tw.set_sprocket_speed(w, w)
     r0 = tw.window.recentres if tw.window is not None else 0
     n = int(math.ceil(sim_seconds / tw.control_period))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         tw.step()
-    wall = time.perf_counter() - t0
-    return n * tw.control_period / wall, (tw.window.recentres - r0) if tw.window is not None else 0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim = n * tw.control_period
+    return sim / wall, sim / cpu, (tw.window.recentres - r0) if tw.window is not None else 0
 
 
 def main_worlds():
@@ -123,21 +126,23 @@ def main_worlds():
     cfg = load_config()
     sc = get_scenario("iso")
     seconds = sc.distance / sc.speed
-    grounds = {"1-D ISO F 10 m (iso)": None, "2-D ISO F (iso_f)": make_world("iso_f"),
-               "vineyard": node_ground("vineyard")}
+    one_d = "1-D ISO F 10 m (iso)"
+    grounds = {one_d: lambda: make_terrain(sc.terrain, mu=cfg["contact.mu_static"], **sc.terrain_params),
+               "2-D ISO F (iso_f)": lambda: make_world("iso_f"), "vineyard": lambda: node_ground("vineyard")}
     print(f"timestep {cfg['simulation.timestep']} s, control period {cfg['simulation.control_period']} s, track "
           f"model {MODELS[int(cfg['track_ground.model'])]}, mujoco {mujoco.__version__}; straight at {sc.speed} m/s "
-          f"for {seconds:.1f} s simulated; best of 3, alternating")
-    print(f"{'ground':<22} {'suspension':<10} {'RTF':>7} {'cost / 1-D':>11} {'re-centrings':>13}")
+          f"for {seconds:.1f} s simulated; best of 3, alternating; RTF per wall second and per CPU second of this "
+          f"process (the latter what a whole core gives, on a shared machine)")
+    print(f"{'ground':<22} {'suspension':<10} {'RTF':>7} {'RTF/CPU':>8} {'cost / 1-D':>11} {'re-centrings':>13}")
     for s in ("unlocked", "locked"):
-        best = {k: (0.0, 0) for k in grounds}
+        best = {k: (0.0, 0.0, 0) for k in grounds}
         for _ in range(3):
             for k, g in grounds.items():
-                r = (rtf("iso", s, cfg), 0) if g is None else world_rtf(g, s, cfg, sc.speed, seconds)
-                best[k] = max(best[k], r)
-        base = best["1-D ISO F 10 m (iso)"][0]
-        for k, (x, n) in best.items():
-            print(f"{k:<22} {s:<10} {x:6.1f}x {base / x:10.2f}x {n:13d}", flush=True)
+                r = world_rtf(g(), s, cfg, sc.speed, seconds)
+                best[k] = (max(best[k][0], r[0]), max(best[k][1], r[1]), r[2])
+        base = best[one_d][1]
+        for k, (x, xc, n) in best.items():
+            print(f"{k:<22} {s:<10} {x:6.1f}x {xc:7.1f}x {base / xc:10.2f}x {n:13d}", flush=True)
 
 
 def main(argv):
