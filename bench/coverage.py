@@ -77,6 +77,7 @@ class Outcome:
     duration_s: float
     unexplained: bool
     misses: list[dict] = field(default_factory=list)  # intervals that missed: {effect, param, truth, ci}
+    error: str | None = None  # the diagnosis failed: its exception, in one line (the case counts as a miss)
 
 
 def _draw_params(cls, rng) -> dict[str, float]:
@@ -181,7 +182,12 @@ def run_case(case: Case, out: Path, workers: int, keep_bags: bool) -> Outcome:
     fd = _bag(case, folder)
     duration = float(fd.joints.t[-1] - fd.joints.t[0])
     t0 = time.perf_counter()
-    res = diagnose([BagCase(f"case_{case.id:02d}", fd)], load_config(), workers=workers, cache=SimCache(None))
+    try:
+        res = diagnose([BagCase(f"case_{case.id:02d}", fd)], load_config(), workers=workers, cache=SimCache(None))
+    except Exception as exc:  # noqa: BLE001 - a failed diagnosis is a result of the benchmark, not its end
+        wall = time.perf_counter() - t0
+        return Outcome(case.id, case.kind, case.effects, [], [], False, [], [], 0, 0, list(case.effects), wall, 0,
+                       duration, False, [], f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
     wall = time.perf_counter() - t0
     if not keep_bags:
         shutil.rmtree(folder, ignore_errors=True)
@@ -196,7 +202,7 @@ def done_ids(results: Path) -> set[int]:
 
 def _line(o: Outcome) -> str:
     truth = ", ".join(f"{n} " + " ".join(f"{v:.3g}" for v in p.values()) for n, p in o.truth.items()) or "nominal"
-    kept = ", ".join(e["effect"] for e in o.kept) or "none"
+    kept = ", ".join(e["effect"] for e in o.kept) or ("FAILED: " + o.error if o.error else "none")
     cov = f"{o.covered}/{o.intervals}" if o.intervals else "-"
     return (f"{o.id:>3} {o.kind:<10} {'hit' if o.top_k_hit else 'MISS':<4} {len(o.spurious):>2} {cov:>5} "
             f"{o.wall_s:6.1f} {o.duration_s:5.1f}  {truth}  ->  {kept}")
@@ -207,7 +213,7 @@ def summary(outs: list[Outcome]) -> dict:
     nom = [o for o in outs if o.kind == "nominal"]
     n_ci, n_cov = sum(o.intervals for o in eff), sum(o.covered for o in eff)
     walls = sorted(o.wall_s for o in outs)
-    return {"cases": len(eff), "top_k_hits": sum(o.top_k_hit for o in eff),
+    return {"cases": len(eff), "top_k_hits": sum(o.top_k_hit for o in eff), "failed": sum(bool(o.error) for o in outs),
             "spurious": sum(len(o.spurious) for o in eff),
             "spurious_alike": sum(len(o.spurious_alike) for o in eff), "intervals": n_ci, "covered": n_cov,
             "nominal": len(nom), "false_discoveries": sum(len(o.spurious) for o in nom),
@@ -231,6 +237,7 @@ def report(outs: list[Outcome], markdown: bool = False) -> str:
                 ("95 % intervals holding the truth", f"{s['covered']} / {s['intervals']} "
                                                      f"({pct(s['covered'], s['intervals'])})"),
                 ("nominal cases: false discoveries", f"{s['false_discoveries']} in {s['nominal']}"),
+                ("diagnoses that failed (counted as misses)", f"{s['failed']}"),
                 ("wall time a bag (median, max)", f"{s['wall_median_s']:.0f} s, {s['wall_max_s']:.0f} s (bags up to "
                                                   f"{s['duration_max_s']:.0f} s long)")]
         return "\n".join(["| | |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])
@@ -242,7 +249,8 @@ def report(outs: list[Outcome], markdown: bool = False) -> str:
     lines.append(f"top-k hits {s['top_k_hits']}/{s['cases']} ({pct(s['top_k_hits'], s['cases'])}); spurious kept "
                  f"{s['spurious']} ({s['spurious_alike']} named alike to a hidden one); intervals holding the truth "
                  f"{s['covered']}/{s['intervals']} ({pct(s['covered'], s['intervals'])}); nominal: "
-                 f"{s['false_discoveries']} false discoveries in {s['nominal']}; wall a bag median "
+                 f"{s['false_discoveries']} false discoveries in {s['nominal']}; {s['failed']} diagnoses failed; "
+                 f"wall a bag median "
                  f"{s['wall_median_s']:.1f} s, max {s['wall_max_s']:.1f} s")
     return "\n".join(lines)
 
