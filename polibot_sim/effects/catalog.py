@@ -19,6 +19,7 @@ import numpy as np
 from ..common import G
 from ..errors import UserError
 from ..physics.contracts import ControlView, EffectAction, GroundModifiers
+from ..physics.terramechanics import uniform_track_pressure
 
 
 @dataclass(frozen=True)
@@ -260,12 +261,6 @@ class SuspensionMismatch(Effect):
 # pressure-sinkage (0.02 mm at the robot's own uniform pressure: the clayey soil's) and, where soil_shear is
 # absent, a cohesionless shear at the firm ground's friction.  Each effect replaces only its own fields.
 SOIL_Z0_MIN = 2e-5  # m: the stiffest sinkage soil_sinkage can name, and its "off"
-PATCH_LENGTH = 1.1  # m: each belt's ground patch, front to rear road wheel (as scenarios/soil.py's Wong forms)
-
-
-def uniform_track_pressure(cfg) -> float:
-    """The robot's weight over its two belts' ground patches, W / (2 b l) (Pa)."""
-    return cfg["inertia.mass"] * G / (2 * cfg["track.belt_width"] * PATCH_LENGTH)
 
 
 def _soil_base(soil, cfg):

@@ -64,13 +64,18 @@ class GroundLaw:
         return self.traction.copy()
 
 
-def shear_config(cfg, mods: GroundModifiers):
+LATERAL_FACTOR = (0.1, 3.0)  # the shear law's range of track_ground.lateral_mu_factor (track.shear_params)
+
+
+def shear_config(cfg, mods: GroundModifiers, mu_ref: float | None = None):
     """The config with the modifiers mapped onto the shear law's parameters (the firm shear and the soil's
     shear share them).
 
     slip_k: Wong-Chiang's straight-line slip at small traction is i = (2 K / (mu l)) F_x / (W/2), so a slip k per
     traction ratio adds k mu_s l / 2 to K.  lateral_mu_add: mu_t adds to the coefficient across the belt, the
-    lateral factor grows by mu_t / mu_s."""
+    lateral factor grows by mu_t / mu_ref, mu_ref the ground's strength per unit load (firm: mu_s; a soil:
+    tan(phi) + c / p0), held in the shear law's range (a skid resistance of more than twice a weak soil's whole
+    strength is held there; on firm ground mu_t <= 0.5 never reaches it)."""
     if mods.is_off:
         return cfg
     from ..model.templates import wheelbase
@@ -79,8 +84,10 @@ def shear_config(cfg, mods: GroundModifiers):
         dK = mods.slip_k * cfg["contact.mu_static"] * wheelbase(cfg) / 2
         new.set("track_ground.shear_modulus_K", cfg["track_ground.shear_modulus_K"] + dK, source="effect track_slip")
     if mods.lateral_mu_add:
-        f = cfg["track_ground.lateral_mu_factor"] + mods.lateral_mu_add / cfg["contact.mu_static"]
-        new.set("track_ground.lateral_mu_factor", f, source="effect skid_resistance")
+        mu = cfg["contact.mu_static"] if mu_ref is None else mu_ref
+        f = cfg["track_ground.lateral_mu_factor"] + mods.lateral_mu_add / max(mu, 1e-9)
+        new.set("track_ground.lateral_mu_factor", min(max(f, LATERAL_FACTOR[0]), LATERAL_FACTOR[1]),
+                source="effect skid_resistance")
     return new
 
 

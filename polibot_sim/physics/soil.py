@@ -222,7 +222,10 @@ class SoilLaw(GroundLaw):
         base.set("contact.mu_static", math.tan(soil.phi), source=f"soil {soil.name}: tan(phi)")
         base.set("track_ground.unload_relaxation", sc["shear_relaxation"],
                  source="soil_contact.shear_relaxation: the belt between the wheels stays on the soil")
-        self.track = tr = ShearTrack(model, data, info, shear_config(base, modifiers), sides)
+        # a skid resistance adds to the soil's strength per unit load at the robot's own pressure, c / p0 + tan(phi)
+        from .terramechanics import uniform_track_pressure
+        mu_ref = math.tan(soil.phi) + soil.c / uniform_track_pressure(cfg)
+        self.track = tr = ShearTrack(model, data, info, shear_config(base, modifiers, mu_ref), sides)
         self.traction = tr.traction
         self.hull = int(info.hull_body)
         self.b = float(cfg["track.belt_width"])

@@ -28,6 +28,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..common import G
 from ..errors import ConfigError
 
 # Allowed range (inclusive) and unit of each soil parameter.  Wong's table spans n 0.11 (heavy clay) .. 1.6 (snow);
@@ -175,6 +176,14 @@ def _development(x):
     safe = np.where(small, 1.0, a)
     f = np.where(small, a / 2.0 - a * a / 6.0 + a ** 3 / 24.0, 1.0 + np.expm1(-safe) / safe)
     return np.sign(x) * f
+
+
+PATCH_LENGTH = 1.1  # m: each belt's ground patch, front to rear road wheel (scenarios/soil.py's Wong forms)
+
+
+def uniform_track_pressure(cfg) -> float:
+    """The robot's weight over its two belts' ground patches, W / (2 b l) (Pa)."""
+    return cfg["inertia.mass"] * G / (2 * cfg["track.belt_width"] * PATCH_LENGTH)
 
 
 def uniform_pressure(b: float, l: float, W):

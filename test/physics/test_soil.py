@@ -345,3 +345,22 @@ def test_a_tiny_change_of_cohesion_moves_a_run_on_soil_in_proportion():
     print(f"largest change over the run (yaw rad, traction left, right N): {d7} for 1e-7 of c, {d6} for 1e-6 "
           f"(ratio {d6 / d7})")
     assert np.all(d7 > 0) and np.all((10 / 3 <= d6 / d7) & (d6 / d7 <= 30))
+
+
+def test_a_skid_resistance_on_soil_adds_to_the_soils_strength_per_unit_load():
+    """skid_resistance's mu_t adds to the ground's strength per unit load across the belt: on a soil that is
+    tan(phi) + c / p0 at the robot's own pressure p0 (so the lateral factor is 1 + mu_t / that); on a soil too weak
+    for it (c 0.5 kPa, phi 3 deg: 0.19 per unit load) the factor is held at the shear law's bound, 3, where it made
+    the diagnosis' refit fail with a ConfigError (bench/coverage.py, case 1)."""
+    from polibot_sim.effects import make_effect
+    from polibot_sim.physics.ground import LATERAL_FACTOR
+    from polibot_sim.physics.terramechanics import uniform_track_pressure
+    s = soil_from_config(CFG, "sandy_loam")
+    tw = Twin(CFG, "flat", soil="sandy_loam", effects=[make_effect("skid_resistance", mu_t=0.2)])
+    mu = math.tan(s.phi) + s.c / uniform_track_pressure(CFG)
+    assert tw.ground.track.p["mu_lat"] == pytest.approx(1 + 0.2 / mu, rel=1e-12)
+    weak = Twin(CFG, "flat", effects=[make_effect("soil_shear", c=0.5, phi=3.0, K=10.0),
+                                      make_effect("skid_resistance", mu_t=0.4)])
+    assert weak.ground.track.p["mu_lat"] == LATERAL_FACTOR[1]
+    weak.advance(0.2)
+    assert weak.is_finite()
