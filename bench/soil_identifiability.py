@@ -26,8 +26,8 @@ from polibot_sim.config import load_config
 from polibot_sim.diagnosis.diagnose import SIG
 from polibot_sim.diagnosis.stepwise import PHYSICAL_BLOCKS, blocks_of, vec
 from polibot_sim.effects import make_effect
-from polibot_sim.effects.catalog import SOIL_Z0_MIN, SoilShear, SoilSinkage, uniform_track_pressure
-from polibot_sim.physics.terramechanics import soil_from_config
+from polibot_sim.effects.catalog import SOIL_Z0_MIN, SoilShear, SoilSinkage
+from polibot_sim.physics.terramechanics import soil_from_config, uniform_track_pressure
 from polibot_sim.tools.fieldgen import RUNS, generate
 from polibot_sim.validation.validate import validate_bag
 
