@@ -103,9 +103,12 @@ def _axis(nodes: np.ndarray, spacing: float, lo: float, hi: float) -> tuple[np.n
 
 
 class MeshCache:
-    """``World.z`` at lattice nodes already evaluated (keys: integer node indices), for one world and spacing."""
+    """``World.z`` at the lattice nodes of the newest window (keys: integer node indices), for one world and spacing.
 
-    MAX_NODES = 1_000_000  # forgotten all at once beyond this (a long drive: 1e6 floats, some 100 MB of dict)
+    Only the newest window's nodes are kept: a re-centred window shares most of its nodes with the window before
+    (the robot has moved half the fine square), so that is what saves the evaluations, and the cache stays one
+    window's size however far the robot drives (keeping every node ever seen grew with the ground covered: some
+    200 bytes a node, 60 MB over the vineyard, the soak's RSS rising by 20 MiB per 10 minutes)."""
 
     def __init__(self, world: World, grid: DisplayGrid):
         self.world, self.grid = world, grid
@@ -114,18 +117,18 @@ class MeshCache:
 
     def heights(self, X: np.ndarray, Y: np.ndarray, exact_x: np.ndarray, exact_y: np.ndarray) -> np.ndarray:
         """z at the nodes (X[i], Y[j]) (m), from the cache where the node is on the lattice on both axes
-        (*exact_x*, *exact_y*: the lattice indices, or None for a bound)."""
-        if len(self.z) > self.MAX_NODES:
-            self.z.clear()
+        (*exact_x*, *exact_y*: the lattice indices, or None for a bound); the cache then holds these nodes only."""
         out = np.empty((len(X), len(Y)))
         todo = []
+        kept: dict[tuple[int, int], float] = {}
+        old = self.z
         for i, kx in enumerate(exact_x):
             for j, ky in enumerate(exact_y):
-                v = self.z.get((kx, ky)) if kx is not None and ky is not None else None
+                v = old.get((kx, ky)) if kx is not None and ky is not None else None
                 if v is None:
                     todo.append((i, j))
                 else:
-                    out[i, j] = v
+                    out[i, j] = kept[(kx, ky)] = v
         if todo:
             ii, jj = np.array(todo).T
             z = self.world.z(X[ii], Y[jj])
@@ -133,7 +136,8 @@ class MeshCache:
             self.evaluated += len(todo)
             for i, j, v in zip(ii.tolist(), jj.tolist(), z.tolist()):
                 if exact_x[i] is not None and exact_y[j] is not None:
-                    self.z[(exact_x[i], exact_y[j])] = v
+                    kept[(exact_x[i], exact_y[j])] = v
+        self.z = kept
         return out
 
     def mesh(self, centre) -> Mesh:

@@ -2,16 +2,16 @@
 
 The world's ground is sampled on one global lattice, (i dx, j dx) with dx the world's ``resolution``, in square
 tiles of :data:`TILE` samples computed on first use from the world's height function alone (a tile is a pure
-function of its index: the same numbers whichever window asks) and kept in a bounded cache (:class:`Lattice`,
-shared by every window over one world).  A :class:`HeightWindow` is one MuJoCo ``hfield`` of n x n samples
-(n = 2 h + 1) centred on a lattice point: its data are the lattice block around the centre, its geom sits at the
-centre.  When the robot's hull is more than ``recentre`` metres from the centre along x or y, the Twin asks the
-window to re-centre between two control periods: the centre moves to the lattice point nearest the hull, the block
-is copied from the tiles into ``model.hfield_data`` and the geom moves with ``model.geom_pos``.  Because the centre
-is a lattice point and the data are the lattice's own samples, the surface under the robot is the same before and
-after: the same heights at the same world points, to the float32 rounding of MuJoCo's samples (each window's height
-range is its own relief plus :data:`RANGE_PAD`, with the field's bounding box set to it, so the box stays below the
-hull: about 1e-8 m).
+function of its index: the same numbers whichever window asks) and kept in a cache of a few windows' worth
+(:class:`Lattice`, shared by every window over one world).  A :class:`HeightWindow` is one MuJoCo ``hfield`` of n x
+n samples (n = 2 h + 1) centred on a lattice point: its data are the lattice block around the centre, its geom sits
+at the centre.  When the robot's hull is more than ``recentre`` metres from the centre along x or y, the Twin asks
+the window to re-centre between two control periods: the centre moves to the lattice point nearest the hull, the
+block is copied from the tiles into ``model.hfield_data`` and the geom moves with ``model.geom_pos``.  Because the
+centre is a lattice point and the data are the lattice's own samples, the surface under the robot is the same before
+and after: the same heights at the same world points, to the float32 rounding of MuJoCo's samples (each window's
+height range is its own relief plus :data:`RANGE_PAD`, with the field's bounding box set to it, so the box stays
+below the hull: about 1e-8 m).
 """
 from __future__ import annotations
 
@@ -30,7 +30,8 @@ from .terrains import Terrain
 from .world import World
 
 TILE = 32  # lattice samples per tile side
-MAX_TILES = MAX_WINDOW_TILES  # tiles kept (32 x 32 float64: 8 KiB each, 16 MiB in all)
+MAX_TILES = MAX_WINDOW_TILES  # tiles kept at most (32 x 32 float64: 8 KiB each, 16 MiB in all)
+WINDOWS_KEPT = 6  # windows' worth of tiles a lattice keeps by default (the robot's neighbourhood, not the world)
 MAX_SAMPLES = MAX_WINDOW_SAMPLES  # window samples per side at most (the field's data: 1 MiB of float32)
 HALF = 4.0  # m: the window's half side (8 m x 8 m)
 RECENTRE = 1.5  # m: the hull's distance from the centre (along x or y) beyond which the window re-centres
@@ -45,15 +46,26 @@ class WindowSpec:
     recentre: float = RECENTRE  # m
 
 
-class Lattice:
-    """The world's heights on the lattice (i dx, j dx), tile by tile, cached; *spec*: the windows' size."""
+def tiles_kept(dx: float, spec: WindowSpec = WindowSpec(), tile: int = TILE) -> int:
+    """The tiles a lattice keeps by default: :data:`WINDOWS_KEPT` windows' worth (a window of n samples a side
+    touches up to ceil(n / tile) + 1 tiles a side), at most :data:`MAX_TILES`.  Bounded by the window, not by the
+    ground covered: a cache as large as MAX_TILES filled for as long as the robot found new ground (16 MiB over the
+    vineyard's 2002 tiles, the soak's RSS rising all the while); a tile evicted costs some 2.4 ms when met again."""
+    n = 2 * int(round(spec.half / dx)) + 1
+    side = -(-n // int(tile)) + 1
+    return max(1, min(MAX_TILES, WINDOWS_KEPT * side * side))
 
-    def __init__(self, world: World, spec: WindowSpec = WindowSpec(), tile: int = TILE, max_tiles: int = MAX_TILES):
+
+class Lattice:
+    """The world's heights on the lattice (i dx, j dx), tile by tile, the newest *max_tiles* cached (default:
+    :func:`tiles_kept`); *spec*: the windows' size."""
+
+    def __init__(self, world: World, spec: WindowSpec = WindowSpec(), tile: int = TILE, max_tiles: int | None = None):
         self.world = world
         self.spec = spec
         self.dx = float(world.resolution)
         self.tile = int(tile)
-        self.max_tiles = int(max_tiles)
+        self.max_tiles = int(max_tiles) if max_tiles is not None else tiles_kept(self.dx, spec, self.tile)
         self._tiles: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
         self._block = getattr(world.height, "block", None)
         self._grid = getattr(world.height, "grid", None)
