@@ -40,6 +40,8 @@ SIGMA_A = 0.1  # m/s^2, vertical acceleration (IMU noise 0.02 plus the unmodelle
 FALLBACKS = 2  # candidates significant by prediction refitted in turn when the best one's fit fails the test
 RUNNER_UP = 0.7  # the runner-up is refitted too when it is predicted to remove this share of what the best does
 RUNNER_UP_EVALS = 4  # its refit's evaluations (it runs beside the best's; the best's refit takes 2-4)
+LINEARITY = 2.0  # a fitted gain off its linear prediction by more than this factor: the prediction is not trusted
+BACKWARD_EVALS = 6  # the evaluations of each refit without one kept effect in the final backward elimination
 PARSIMONY = 0.02  # fit_effects: a fitted parameter must cut its cost by this fraction to leave its start
 METRIC_KEYS = {"E": "E", "E_p": "E_p", "E_psi": "E_psi_deg", "torque": "torque_rms_error_pct",
                "vertical_acceleration": "vertical_acc_rms_error_pct", "attitude": "attitude_rms_error_deg"}
@@ -496,8 +498,118 @@ def stepwise(search, max_effects: int) -> dict:
         if any(c["p"] < bonferroni(len(cands)) for c in cands):
             _forward(search, st, excluded, max_effects)
             _converge(search, st)
+    st["excluded"] = excluded
+    _backward(search, st, excluded)
+    _alike_joint(search, st, excluded)
     st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
     return st
+
+
+def _backward_tests(search, st, J) -> list[dict]:
+    """Each kept effect against the model with all the others refitted without it (from the joint fit, its
+    fresh columns *J* as the first Jacobian): the cost the others leave beyond the joint fit's, against the
+    first-order gain the effect's columns make beyond the others' on each null copy, F(k, k B) at ALPHA over
+    the kept effects.  A refit stops once it can no longer bring the effect's gain below significance (so a
+    real effect costs one evaluation).  An effect another kept one requires is not tested (it goes with it)."""
+    kept, theta = st["kept"], np.asarray(st["theta"], float)
+    blocks = _union_blocks(kept, search.cat)
+    c_with = _half_cost(st["blocks"], blocks)
+    idx_of, nulls_v = _param_index(search, kept), search.null_vecs(blocks)
+    alpha = bonferroni(len(kept))
+    required = {r for n in kept for r in search.cat[n].requires}
+    jobs, stops, meta = [], [], []
+    for n in kept:
+        if n in required:
+            continue
+        idx = idx_of[n]
+        rest = [i for i in range(len(theta)) if i not in idx]
+        nulls = np.array([gain(J[:, rest], J[:, idx], e) for e in nulls_v])
+        m, B = (float(np.mean(nulls)) if len(nulls) else 0.0), len(nulls)
+        need = c_with + m * stats.f.isf(alpha, len(idx), len(idx) * B) if B and m > 0 else float("inf")
+        others = [x for x in kept if x != n]
+        jobs.append((others, theta[rest], None, blocks, BACKWARD_EVALS, J[:, rest]))
+        stops.append(lambda lowest, need=need: lowest >= need)
+        meta.append((n, idx, nulls, others))
+    tests = []
+    for (n, idx, nulls, others), (th, vals, blk, cost, _n, _J) in zip(meta, search.refit_many(jobs, stops=stops)):
+        F, p = p_value(cost - c_with, nulls, len(idx))
+        tests.append({"effect": n, "delta": float(cost - c_with), "null_mean": float(np.mean(nulls)), "F": F,
+                      "p": p, "level": alpha, "others": others, "fit": (th, vals, blk)})
+    return tests
+
+
+def _backward(search, st, excluded: set) -> None:
+    """Backward elimination once the forward search ends: every kept effect is tested against the model with
+    ALL the others refitted (:func:`_backward_tests`, the same null copies), not only at the step it entered;
+    the least significant one that fails is dropped, the rest refitted, and the test made again.  The tests
+    of the effects that stay are kept for the report (why each stayed)."""
+    st["stays"] = {}
+    while len(st["kept"]) > 1:
+        _moved, J = _converge(search, st)
+        tests = _backward_tests(search, st, J)
+        st["stays"] = {t["effect"]: t for t in tests}
+        out = [t for t in tests if not t["p"] < t["level"]]
+        if not out:
+            return
+        _drop_backward(st, max(out, key=lambda t: t["p"]), excluded)
+    st["stays"] = {}
+
+
+def _drop_backward(st, t, excluded: set) -> None:
+    n = t["effect"]
+    excluded.add(n)
+    st["kept"], (st["theta"], st["vals"], st["blocks"]) = list(t["others"]), t["fit"]
+    st["history"] = [h for h in st["history"] if h["effect"] != n]
+    # a look-alike pair stays named while one of it is kept (the data do not tell them apart)
+    st["confounded"] = [c for c in st["confounded"] if n not in (c[0], c[1]) or
+                        (c[1] if n == c[0] else c[0]) in st["kept"]]
+    st["dropped"].append({"effect": n, "F": t["F"], "p": t["p"], "reason": (
+        f"dropped in the final backward elimination: with {', '.join(t['others'])} refitted without it the model "
+        f"leaves {t['delta']:.3g} more of the cost, the nominal model's own copies {t['null_mean']:.3g} on average "
+        f"(F = {t['F']:.3g}, p = {t['p']:.2g}, level {t['level']:.2g})")})
+
+
+def _alike_joint(search, st, excluded: set) -> None:
+    """Honest intervals for look-alikes: each kept effect named alike with a candidate is fitted jointly with
+    it.  The joint fit's marginal intervals (its fresh columns against the null copies) are kept for both; the
+    candidate then enters the model if it beats the kept model against the null (its gain beyond the others'
+    columns on the copies), and the backward elimination decides whether both stay (together they beat each
+    alone) or which one goes.  The one that stays alone reports the joint marginal interval, which allows for
+    the other (an interval conditional on the other being absent is too narrow)."""
+    st.setdefault("joint", {})
+    for best, rival, _c in list(st["confounded"]):
+        if best not in st["kept"] or rival in st["kept"] or best in st["joint"]:
+            continue
+        kept = list(st["kept"])
+        names = kept + [rival]
+        blocks = _union_blocks(names, search.cat)
+        c0 = _half_cost(st["blocks"], blocks)
+        th0 = np.concatenate([st["theta"], [q.off for q in search.cat[rival].params]])
+        th, vals, blk, cost, n_eval, _J = search.refit(names, th0, st["blocks"], blocks)
+        J, (vals, blk) = search.jacobian_at(names, th, blocks)
+        lo, hi, _se = intervals(J, th, search.null_vecs(blocks))
+        idx_of = _param_index(search, names)
+        for n, other in ((best, rival), (rival, best)):
+            st["joint"][n] = {"with": other, "params": {q.name: float(th[i]) for i, q in
+                                                        zip(idx_of[n], search.cat[n].params)},
+                              "ci": {q.name: [float(lo[i]), float(hi[i])] for i, q in
+                                     zip(idx_of[n], search.cat[n].params)}}
+        k0 = len(st["theta"])
+        nulls = np.array([gain(J[:, :k0], J[:, k0:], e) for e in search.null_vecs(blocks)])
+        F, p = p_value(c0 - cost, nulls, len(search.cat[rival].params))
+        alpha = bonferroni(len(names))
+        st["joint"][best]["test"] = {"gain": float(c0 - cost), "null_mean": float(np.mean(nulls)), "F": F, "p": p,
+                                     "level": alpha}
+        if not p < alpha:
+            continue
+        cand = {"effect": rival, "null": nulls, "obs": float(c0 - cost), "F_obs": F, "p_obs": p, "c0": c0,
+                "fit": (th, vals, blk), "n_eval": n_eval}
+        st["history"].append({"effect": rival, "before": st["vals"], "cand": cand, "rivals": [best],
+                              "before_blocks": st["blocks"]})
+        st["kept"], st["theta"], st["vals"], st["blocks"] = names, th, vals, blk
+        _backward(search, st, excluded)
+        if best in st["kept"] and rival in st["kept"]:  # told apart: no run to recommend for them
+            st["confounded"] = [c for c in st["confounded"] if {c[0], c[1]} != {best, rival}]
 
 
 def _nonlinear_order(search) -> list[str]:
@@ -586,48 +698,106 @@ def _nonlinear_stage(search, st, max_effects: int) -> None:
                         "chosen": ", ".join(n for n in order if n in st["kept"]) or None})
 
 
+def _fit_step(search, st, cands, alpha) -> tuple[list, dict, bool]:
+    """The step's refits: the best candidate by prediction (and its look-alike runner-up), then, while none is
+    significant by its fit, the next ones significant by prediction (at most FALLBACKS): (top, best, ok)."""
+    top = _refit_top(search, st["kept"], st["theta"], st["blocks"], cands, alpha)
+    best, ok = _best(top, alpha)
+    for c in [c for c in cands if c not in top and c["p"] < alpha][:FALLBACKS]:
+        if ok:
+            break
+        # the prediction is linear: a strongly nonlinear effect can fit better than predicted, or worse
+        top += _refit_top(search, st["kept"], st["theta"], st["blocks"], [c], alpha)
+        best, ok = _best(top, alpha)
+    return top, best, ok
+
+
+def _disagrees(c) -> bool:
+    """Whether a candidate's fitted gain is off its linear prediction by more than the factor LINEARITY."""
+    pred, obs = c.get("pred"), c.get("obs")
+    if obs is None or not np.isfinite(obs) or obs <= 0:
+        return False
+    return not (pred > 0 and 1.0 / LINEARITY <= obs / pred <= LINEARITY)
+
+
+def _relinearise(search, st) -> bool:
+    """The candidates' columns taken at the model as it is (:meth:`Search.relinearise`), once for each set of
+    kept effects (the nominal model's columns are at off already); whether it did."""
+    key = tuple(st["kept"])
+    if st.get("fresh", ()) == key:
+        return False
+    st["fresh"] = key
+    search.relinearise(st["kept"], st["theta"], search.names)
+    st.setdefault("relinearised", []).append(list(key))
+    return True
+
+
 def _forward(search, st, excluded: set, max_effects: int) -> None:
-    """Forward steps from the model in *st* until no candidate's refit beats the null (or *max_effects*)."""
+    """Forward steps from the model in *st* until no candidate's refit beats the null (or *max_effects*).
+
+    The candidates are ranked by the linear prediction from their columns.  Where it is unreliable -- the chosen
+    effect's fitted gain off its prediction by more than LINEARITY, or none significant while the model leaves
+    more than UNEXPLAINED times the null -- the columns are taken again at the model as it is and the step is
+    made again; where the prediction still disagrees, more candidates are fitted and the best by its *fitted*
+    gain is chosen."""
+    blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
     while len(st["kept"]) < max_effects and len(st["steps"]) < 2 * max_effects + 2:
         cands = _candidates(search, st["kept"] + sorted(excluded), st["blocks"], kept=st["kept"])
         if not cands:
             break
         alpha = bonferroni(len(cands))
-        top = _refit_top(search, st["kept"], st["theta"], st["blocks"], cands, alpha)
-        best, ok = _best(top, alpha)
-        for c in [c for c in cands if c not in top and c["p"] < alpha][:FALLBACKS]:
-            if ok:
-                break
-            # the prediction is linear: a strongly nonlinear effect can fit better than predicted, or worse
-            top += _refit_top(search, st["kept"], st["theta"], st["blocks"], [c], alpha)
+        top, best, ok = _fit_step(search, st, cands, alpha)
+        unreliable = _disagrees(best) if ok else _residual_ratio(search, st, blocks_all) > UNEXPLAINED
+        if unreliable and _relinearise(search, st):
+            continue  # the step again, its predictions from columns at this model
+        if ok and _disagrees(best):
+            more = [c for c in cands if c not in top and c["p"] < alpha][:FALLBACKS]
+            for c in more:
+                top += _refit_top(search, st["kept"], st["theta"], st["blocks"], [c], alpha)
             best, ok = _best(top, alpha)
         fitted = [c for c in top if c["fit"][1] is not None]
         st["steps"].append({"step": len(st["steps"]) + 1, "candidates": [_step_record(c, alpha) for c in cands],
-                            "chosen": best["effect"] if ok else None})
+                            "chosen": best["effect"] if ok else None,
+                            "columns": "at the model" if st.get("fresh", ()) == tuple(st["kept"]) else "at off"})
         if not ok:
             break
-        rivals = [c["effect"] for c in fitted if c is not best and c["p_obs"] < alpha and _alike(best, c, alpha)]
-        if rivals:
-            st["confounded"].append((best["effect"], rivals[0], [c for c in fitted if c["effect"] == rivals[0]][0]))
-        search.stop_speculation()  # the model changes: the columns of the one before are not needed
-        st["history"].append({"effect": best["effect"], "before": st["vals"], "cand": best, "rivals": rivals,
-                              "before_blocks": st["blocks"]})
-        before = (list(st["kept"]), st["theta"], st["vals"], st["blocks"])
-        st["kept"].append(best["effect"])
-        st["theta"], st["vals"], st["blocks"] = best["fit"]
-        blocks = _union_blocks(st["kept"], search.cat)
-        weak = _weakest(search, st["kept"], st["theta"], best["J"], blocks, bonferroni(len(st["kept"])))
-        if weak is not None:
-            excluded.add(weak[0])
-            st["steps"][-1]["dropped"] = weak[0]
-            if weak[0] == best["effect"]:  # not resolved once fitted: back to the model before it
-                st["kept"], st["theta"], st["vals"], st["blocks"] = before
-                st["history"].pop()
-                st["dropped"].append({"effect": weak[0], "F": weak[2], "p": weak[1], "reason": (
-                    f"not kept: fitted jointly with {', '.join(before[0]) or 'nothing'} its parameter is not resolved "
-                    f"from off (Wald F = {weak[2]:.3g} against the null copies, p = {weak[1]:.2g})")})
-            else:
-                _drop(search, st, weak, blocks)
+        _add(search, st, best, fitted, alpha, excluded)
+
+
+def _add(search, st, best, fitted, alpha, excluded: set) -> None:
+    """Add the step's chosen effect, then the backward check: the least resolved kept effect (Wald, against the
+    null copies) is dropped if it is not resolved.  When that is the chosen one, the model goes back to the one
+    before it, at the kept effects' values from the joint refit where those leave less (the refit's gain was
+    theirs: a refit of the model as it was would have found it)."""
+    rivals = [c["effect"] for c in fitted if c is not best and c["p_obs"] < alpha and _alike(best, c, alpha)]
+    if rivals:
+        st["confounded"].append((best["effect"], rivals[0], [c for c in fitted if c["effect"] == rivals[0]][0]))
+    search.stop_speculation()  # the model changes: the columns of the one before are not needed
+    st["history"].append({"effect": best["effect"], "before": st["vals"], "cand": best, "rivals": rivals,
+                          "before_blocks": st["blocks"]})
+    before = (list(st["kept"]), st["theta"], st["vals"], st["blocks"])
+    st["kept"].append(best["effect"])
+    st["theta"], st["vals"], st["blocks"] = best["fit"]
+    blocks = _union_blocks(st["kept"], search.cat)
+    weak = _weakest(search, st["kept"], st["theta"], best["J"], blocks, bonferroni(len(st["kept"])))
+    if weak is None:
+        return
+    excluded.add(weak[0])
+    st["steps"][-1]["dropped"] = weak[0]
+    if weak[0] != best["effect"]:
+        _drop(search, st, weak, blocks)
+        return
+    st["kept"], st["theta"], st["vals"], st["blocks"] = before
+    st["history"].pop()
+    st["dropped"].append({"effect": weak[0], "F": weak[2], "p": weak[1], "reason": (
+        f"not kept: fitted jointly with {', '.join(before[0]) or 'nothing'} its parameter is not resolved "
+        f"from off (Wald F = {weak[2]:.3g} against the null copies, p = {weak[1]:.2g})")})
+    if before[0]:
+        kb = _union_blocks(before[0], search.cat)
+        th = np.asarray(best["fit"][0], float)[:len(before[1])]
+        vals, blk = search.evaluation(before[0], th)
+        if _half_cost(blk, kb) < _half_cost(before[3], kb):
+            st["theta"], st["vals"], st["blocks"] = th, vals, blk
 
 
 def _converge(search, st) -> tuple[bool, np.ndarray | None]:
@@ -670,15 +840,46 @@ def _kept_entries(search, st, base_cost_all, blocks_all) -> tuple[list, dict]:
         nm = float(np.mean(c["null"])) if len(c["null"]) else float("nan")
         ev = (_evidence(cls, h["before"], c["fit"][1], imp) + f"; it removes {c['obs']:.3g} of the cost, the nominal "
               f"model's own copies {nm:.3g} on average (F = {c['F_obs']:.3g}, p = {c['p_obs']:.2g})")
-        if h["rivals"]:
-            ev += f"; {', '.join(h['rivals'])} explains it nearly as well: this data does not tell them apart"
+        ev += _why_kept(st, h, kept)
+        ci, how = _alike_ci(st, h["effect"], ci, kept)
+        ev += f"; {how}" if how else ""
         entries.append({"effect": h["effect"], "params": params, "ci": ci, "param_sigmas": sig, "fitted": True,
                         "metric": cls.metric, "improvement": imp, "significant": True,
                         "score": float((before_all - after_all) / base_cost_all) if base_cost_all > 0 else 0.0,
                         "metrics": vals[0].metrics if len(vals) == 1 else [v.metrics for v in vals],
                         "F": c["F_obs"], "p_value": c["p_obs"], "gain": c["obs"], "null_gain_mean": nm,
-                        "evaluations": c["n_eval"], "confounded_with": h["rivals"], "evidence": ev})
+                        "evaluations": c["n_eval"], "confounded_with": h["rivals"], "evidence": ev,
+                        **({"ci_alike": how} if how else {})})
     return entries, {"vals": vals}
+
+
+def _why_kept(st, h, kept) -> str:
+    """Why a kept effect stayed: its final backward test, and how a look-alike was dealt with."""
+    n, ev = h["effect"], ""
+    t = st.get("stays", {}).get(n)
+    if t is not None:
+        ev += (f"; it stays: with {', '.join(t['others'])} refitted without it the model leaves {t['delta']:.3g} "
+               f"more of the cost, the copies {t['null_mean']:.3g} on average (F = {t['F']:.3g}, p = {t['p']:.2g}, "
+               f"level {t['level']:.2g})")
+    j = st.get("joint", {}).get(n)
+    if h["rivals"] and j is not None and j["with"] in kept:
+        ev += (f"; {j['with']} was named alike, but the two together beat each alone against the null: both "
+               "kept, with their joint intervals")
+    elif h["rivals"]:
+        ev += f"; {', '.join(h['rivals'])} explains it nearly as well: this data does not tell them apart"
+    return ev
+
+
+def _alike_ci(st, n, ci, kept) -> tuple[dict, str | None]:
+    """The interval of an effect named alike with one that is not kept: its joint fit's marginal interval
+    (which allows for the other), widened to hold the effect's own fit; and a sentence saying so."""
+    j = st.get("joint", {}).get(n)
+    if j is None or j["with"] in kept:
+        return ci, None
+    out = {k: [min(v[0], j["ci"][k][0]), max(v[1], j["ci"][k][1])] for k, v in ci.items()}
+    vals = ", ".join(f"{k} {j['params'][k]:.3g}" for k in ci)
+    return out, (f"the interval allows for {j['with']}: the marginal interval of the joint fit of both ({vals}), "
+                 "joined with this fit's own, since the data do not tell the two apart")
 
 
 def _other_entries(search, st, base_cost_all) -> list:
@@ -736,7 +937,7 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
     try:
         st = stepwise(search, max_effects)
         blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
-        _drop_stand_ins(search, st, blocks_all)
+        _drop_stand_ins(search, st, blocks_all, max_effects=max_effects)
         base_all = _half_cost(search.base_blocks, blocks_all)
         kept, final = _kept_entries(search, st, base_all, blocks_all)
         final_vals = final.get("vals", search.base_vals)
@@ -806,18 +1007,36 @@ def _stand_ins(search, st, alpha) -> list[dict]:
     return list(worst.values())
 
 
-def _drop_stand_ins(search, st, blocks_all, rounds: int = 3) -> None:
-    """When the model leaves well above the null, take out the kept effects that are stand-ins (their fit
-    differs between parts of the run: not the effect, only something it resembles on average) and refit the
-    rest, until none is left or the residual is explained."""
+def _catalog_exhausted(search, st, blocks_all, max_effects: int) -> bool:
+    """Whether the model still leaves more than UNEXPLAINED times the null once the candidates are judged on
+    columns at the model as it is (:func:`_relinearise`; the forward search and the backward elimination made
+    again where they were not)."""
+    if not _residual_ratio(search, st, blocks_all) > UNEXPLAINED:
+        return False
+    if st["kept"] and _relinearise(search, st):
+        excluded = st.setdefault("excluded", set())
+        _forward(search, st, excluded, max_effects)
+        _backward(search, st, excluded)
+        st["last_candidates"] = _candidates(search, st["kept"], st["blocks"], kept=st["kept"])
+    return bool(st["kept"]) and _residual_ratio(search, st, blocks_all) > UNEXPLAINED
+
+
+def _drop_stand_ins(search, st, blocks_all, rounds: int = 3, max_effects: int = 4) -> None:
+    """Take out the kept effects that are stand-ins (their fit differs between parts of the run: not the
+    effect, only something it resembles on average) and refit the rest, until none is left or the residual is
+    explained.  A split test says "stand-in" only where no other catalog effect is missing: while a large
+    residual remains, a parameter that differs between the parts is as likely to mean another effect is
+    missing, so the candidates are first judged on columns at the model as it is and any that is significant
+    is added (:func:`_catalog_exhausted`); a model that then explains the bag keeps its effects."""
     st.setdefault("stand_ins", [])
     for _ in range(rounds):
-        if not st["kept"] or not _residual_ratio(search, st, blocks_all) > UNEXPLAINED:
+        if not _catalog_exhausted(search, st, blocks_all, max_effects):
             return
         bad = _stand_ins(search, st, ALPHA)
         if not bad:
             return
         out = {b["effect"] for b in bad}
+        st.setdefault("excluded", set()).update(out)
         idx_of = _param_index(search, st["kept"])
         keep = [i for n in st["kept"] if n not in out for i in idx_of[n]]
         names = [n for n in st["kept"] if n not in out]
@@ -825,7 +1044,8 @@ def _drop_stand_ins(search, st, blocks_all, rounds: int = 3) -> None:
             parts = [", ".join(f"{k} {v:.3g}" for k, v in part.items()) for part in b["parts"]]
             b["reason"] = ("a stand-in, not kept: " + (
                 f"it fits, but not as one constant: on {b['split']} it asks for {parts[0]} and {parts[1]} (stability "
-                f"p = {b['p']:.2g}, level {b['level']:.2g})" if b["split"] else
+                f"p = {b['p']:.2g}, level {b['level']:.2g}), and no other catalog effect, judged on columns at this "
+                "model, removes what is left" if b["split"] else
                 f"its fit ({parts[0]}) is pinned at the bound of {', '.join(b['at_bound'])}: the residual asks for "
                 "more than this effect can give, not for a value of it"))
             st["dropped"].append({"effect": b["effect"], "F": float("nan"), "p": b["p"], "reason": b["reason"]})

@@ -47,6 +47,16 @@ def with_measurement(trace: SimTrace, effs) -> SimTrace:
     return t
 
 
+def _aligned(blocks: dict, base: dict) -> dict:
+    """*blocks* on the nominal model's blocks of the same bag: a block the model's run has and this one lacks
+    (the Eq. (11) torque is compared only where the run's own estimate is defined on enough straight driving)
+    is zeros of its length, one the model's run lacks or of another length is left out, so that every residual
+    vector of a search lines up with the others sample by sample."""
+    out = {b: blocks[b] for b in base if b in blocks and len(blocks[b]) == len(base[b])}
+    out.update({b: np.zeros(len(base[b])) for b in base if b not in out})
+    return out
+
+
 def _done(value) -> Future:
     """A finished future (an evaluation where there is no pool)."""
     f = Future()
@@ -211,7 +221,10 @@ class Search:
         else:  # the physics' runs: what the model's sensors read under every measurement effect
             traces = [with_measurement(tr, self.base + list(effs)) for tr in traces]
         vals = [self._validate(i, self.base + list(effs), tr) for i, tr in enumerate(traces)]
-        return vals, [S.blocks_of(v, self.sig) for v in vals]
+        blocks = [S.blocks_of(v, self.sig) for v in vals]
+        if hasattr(self, "base_blocks"):
+            blocks = [_aligned(b, b0) for b, b0 in zip(blocks, self.base_blocks)]
+        return vals, blocks
 
     def evaluate_many(self, sets) -> list:
         """(validations, blocks) for each list of effects in *sets*, their simulations in one pool map."""
@@ -263,9 +276,9 @@ class Search:
         at = {b: i for i, b in enumerate(order)}
         for b in range(copies):
             bags = flat[at[b] * nc:(at[b] + 1) * nc]
-            self.null_blocks.append([S.blocks_of(validate_data(fd, self.cfg, self.base, name=c.name, terrain=c.terrain,
-                                                               sim=tr), self.sig)
-                                     for fd, c, tr in zip(bags, self.cases, self.traces)])
+            self.null_blocks.append([_aligned(S.blocks_of(validate_data(fd, self.cfg, self.base, name=c.name,
+                                                                        terrain=c.terrain, sim=tr), self.sig), b0)
+                                     for fd, c, tr, b0 in zip(bags, self.cases, self.traces, self.base_blocks)])
         k = len(null_jobs) + nc
         self.columns = {}
         for (key, (eff, h)), js in zip(zip(self.layout, probes), sim_jobs):
@@ -283,12 +296,12 @@ class Search:
         return [S.vec(nb, blocks) for nb in self.null_blocks]
 
     def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None, stop=None, race=None,
-              leads: bool = True):
+              leads: bool = True, J0=None):
         """Joint Gauss-Newton refit of the effects *names* on *blocks*, from theta0 (at most *max_eval*
         evaluations); returns (theta, validations, blocks per case, cost, n_eval, J).  *stop(lowest)* ends it
         once the lowest cost it could still reach (its cost less twice the linear model's gain over the box:
         a margin for the nonlinearity) no longer matters.  With a :class:`Race`, the refit *leads* it (the best
-        candidate's) or follows it (the runner-up's)."""
+        candidate's) or follows it (the runner-up's).  *J0*: the first Jacobian (default the columns, X)."""
         cls = [self.cat[n] for n in names]
         lo, hi = self._bounds(names)
         n_calls = [0]
@@ -307,7 +320,7 @@ class Search:
         cost = None
         try:
             th, r, cost, n_eval, J = S.gauss_newton(
-                evaluate, theta0, self.X(names, blocks), lo, hi,
+                evaluate, theta0, self.X(names, blocks) if J0 is None else J0, lo, hi,
                 r0=S.vec(cur_blocks, blocks) if cur_blocks is not None else None, max_eval=max_eval,
                 min_eval=len(cls[-1].params) if cls else 1,
                 before_eval=lambda n, c, g: _should_stop(n, c - 2.0 * g))
@@ -412,6 +425,24 @@ class Search:
             self.columns[(only, i)] = [{b: (blk[b] - b0[b]) / hs[j] for b in blk
                                         if b in b0 and len(blk[b]) == len(b0[b])} for blk, b0 in zip(blocks, base)]
 
+    def relinearise(self, kept, theta, names) -> None:
+        """The sensitivity columns of the near-linear effects *names* (none of them in *kept*) taken at the model
+        *kept* at *theta* instead of at the nominal model (one pool map; measurement effects need no simulation).
+        A column at "off" is the nominal model's: where the kept effects change what another one does (a track
+        slip pulls little on flat ground and hard up a grade), the linear prediction from it misjudges that
+        effect's fit.  The null's gains and the refits' first Jacobians use the new columns too."""
+        names = [n for n in names if n not in kept and self.cat[n].linear]
+        probes, points = [], []
+        for n in names:
+            for j in range(len(self.cat[n].params)):
+                eff, h = self._probe(n, j)
+                probes.append((n, j, h))
+                points.append(self.effects_at(kept, theta) + [eff])
+        at = self.evaluation(kept, theta)[1] if kept else self.base_blocks
+        for (n, j, h), (_vals, blocks) in zip(probes, self.evaluate_many(points)):
+            self.columns[(n, j)] = [{b: (blk[b] - b0[b]) / h for b in blk if b in b0 and len(blk[b]) == len(b0[b])}
+                                    for blk, b0 in zip(blocks, at)]
+
     def cost_at(self, names, theta, blocks) -> float:
         """0.5 |r|^2 on *blocks* of the evaluation of *names* at *theta* (one already made)."""
         return 0.5 * float(np.sum(S.vec(self._seen[self._key(names, theta)][1], blocks) ** 2))
@@ -433,7 +464,8 @@ class Search:
         race = Race(moot) if moot is not None and len(jobs) > 1 else None
         stops = list(stops) if stops is not None else [None] * len(jobs)
         with ThreadPoolExecutor(max_workers=max(1, len(jobs))) as tp:
-            return list(tp.map(lambda i: self.refit(*jobs[i], stop=stops[i], race=race, leads=i == 0),
+            return list(tp.map(lambda i: self.refit(*jobs[i][:5], stop=stops[i], race=race, leads=i == 0,
+                                                    J0=jobs[i][5] if len(jobs[i]) > 5 else None),
                                range(len(jobs))))
 
     def speculate_jacobian(self, names, theta) -> None:
