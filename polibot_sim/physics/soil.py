@@ -45,6 +45,9 @@ from .friction import coulomb_mu
 from .ground import GroundLaw, c_period, shear_config
 
 TILE = 16  # cells a tile side
+# the soil's under-relaxation against the robot's bounce on it: half the explicit coupling's stability bound
+# (SoilLaw._relaxation)
+G_MAX = 0.5
 
 # soil_contact keys and their allowed ranges (config/polibot.yaml carries the values and their sources)
 LIMITS = {"grid_spacing": (0.002, 0.1), "layer_depth": (0.05, 1.0), "yield_time": (1e-3, 0.5), "v_resist": (1e-4, 0.5),
@@ -55,6 +58,29 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (n, 3) arrays (np.cross costs several times more on small arrays)."""
     return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+def _pencil_eigvals(S, M) -> list[float]:
+    """The eigenvalues of the symmetric pencil S - lambda M (S positive semi-definite, M positive definite; 3 x 3,
+    rows of plain floats): the roots of det(S - lambda M) = det S - lambda tr(adj(S) M) + lambda^2 tr(adj(M) S)
+    - lambda^3 det M, all real, by the trigonometric solution of the cubic (numpy.linalg costs more on a 3 x 3
+    than all the rest of SoilLaw._relaxation)."""
+    (a, b, c), (_, e, f), (_, _, i) = S
+    (A, B, C), (_, E, F), (_, _, II) = M
+    sa, sb, sc, se, sf, si = e * i - f * f, c * f - b * i, b * f - c * e, a * i - c * c, b * c - a * f, a * e - b * b
+    ma, mb, mc, me, mf, mi = E * II - F * F, C * F - B * II, B * F - C * E, A * II - C * C, B * C - A * F, A * E - B * B
+    det_s, det_m = a * sa + b * sb + c * sc, A * ma + B * mb + C * mc
+    c1 = sa * A + se * E + si * II + 2.0 * (sb * B + sc * C + sf * F)  # tr(adj(S) M), both symmetric
+    c2 = ma * a + me * e + mi * i + 2.0 * (mb * b + mc * c + mf * f)
+    # lambda^3 + a3 lambda^2 + b3 lambda + c3 = 0
+    a3, b3, c3 = -c2 / det_m, c1 / det_m, -det_s / det_m
+    p = b3 - a3 * a3 / 3.0
+    q = 2.0 * a3 ** 3 / 27.0 - a3 * b3 / 3.0 + c3
+    if p >= 0.0:  # a triple root (p = q = 0 in exact arithmetic)
+        return [-a3 / 3.0] * 3
+    r = math.sqrt(-p / 3.0)
+    phi = math.acos(max(-1.0, min(1.0, 3.0 * q / (2.0 * p * r))))
+    return [2.0 * r * math.cos((phi - 2.0 * math.pi * kk) / 3.0) - a3 / 3.0 for kk in range(3)]
 
 
 class RutGrid:
@@ -233,7 +259,13 @@ class SoilLaw(GroundLaw):
         # a point's share in the side's motion and in the compaction grows with its load up to this (the shear
         # law's own unload_load): continuous in the load, where "loaded or not" made the run jump with it
         self.N_ref = float(cfg["track_ground.unload_load"])
+        # the contact's own stiffness (N/m), a plate's static load over MuJoCo's static penetration: a plate's
+        # support is its soil in series with it, no stiffer (_relaxation)
+        from ..model.contact import map_contact
+        cm = map_contact(cfg, cfg["simulation.timestep"])
+        self.k_c = cm.load_per_contact / cm.static_penetration_mujoco
         self.l = tr.cell_lengths()  # belt length each point stands for (m)
+        self._w_scale = 1.0 / (self.N_ref * tr.count)  # a geom's load to its loaded share
         # each point's patch: its geom's straight length shared equally among its points (the load spread of
         # ShearTrack.loads is linear over the points with equal shares at uniform load)
         half = model.geom_size[tr.geoms, 1]
@@ -245,6 +277,8 @@ class SoilLaw(GroundLaw):
         self._side_pts = [np.flatnonzero(tr.pt_side == k) for k in (0, 1)]
         self.bodies = np.array([self.hull])
         self._lower_bed()
+        self._mass, self._inertia = self._composite_inertia()
+        self._F = np.ones((3, len(self.track.geoms)))
         # the bed's distance from the surface along the surface's normal, per D: 1 under a plane; cos(slope) under
         # a height field lowered straight down (set from the profile's slope at each belt geom)
         self._bed = np.ones(tr.n_geom)
@@ -439,6 +473,78 @@ class SoilLaw(GroundLaw):
         prior = cells[nq:].reshape(2, -1)
         return B, Q, nrm, vh, loaded, d_side, orders, z_u, prior
 
+    def _depth(self, p_g, k, n, p_u, k_u, zu_g, firm_g):
+        """Each plate's depth at the pressure p_g over soil loaded before to zu_g (p_u = k zu_g^n, k_u the rebound
+        line's stiffness there), and whether it yields: along the virgin curve past p_u, else on the rebound line,
+        never shallower than the virgin curve at the same pressure (Soil.pressure_with_history); 0 on firm ground,
+        at most 0.9 D."""
+        virgin = p_g > p_u
+        z_v = (np.maximum(p_g, 0.0) / k) ** (1.0 / n)  # Soil.static_sinkage
+        z_g = np.where(virgin, z_v, np.maximum(zu_g - (p_u - p_g) / np.where(k_u > 0, k_u, 1.0), z_v))
+        return np.where(firm_g, 0.0, np.minimum(np.maximum(z_g, 0.0), 0.9 * self.D)), virgin & ~firm_g
+
+    def _composite_inertia(self) -> tuple[float, np.ndarray]:
+        """The robot's mass and its rotational inertia about its centre of mass in the hull's frame (all bodies, at
+        the present pose: the suspension moves them little)."""
+        m, d = self.model, self.data
+        b = np.flatnonzero(m.body_mass > 0)
+        mb = m.body_mass[b]
+        r = d.xipos[b] - mb @ d.xipos[b] / mb.sum()  # (subtree_com may not be computed yet)
+        R = d.ximat[b].reshape(-1, 3, 3)
+        I_w = np.einsum("bij,bj,bkj->ik", R, m.body_inertia[b], R)
+        I_w += np.einsum("b,bi,bj->ij", mb, r, r) * -1.0 + np.eye(3) * float(np.einsum("b,bi,bi->", mb, r, r))
+        H = d.xmat[self.hull].reshape(3, 3)
+        return float(mb.sum()), H.T @ I_w @ H
+
+    def _rigid_inertia(self, c) -> tuple:
+        """The robot's generalised mass (3 x 3, plain floats) for a small rigid motion whose vertical displacement
+        is q0 + q1 (x - c_x) + q2 (y - c_y): a heave at c and rotations about the horizontal axes through it.  The
+        composite body (its mass M at its centre, r = its offset from c, its inertia I turned with the hull):
+        [[M, M r_x, M r_y], [M r_x, M r_x^2 + I_yy, M r_x r_y - I_xy], [M r_y, M r_x r_y - I_xy, M r_y^2 + I_xx]]."""
+        d = self.data
+        H = d.xmat[self.hull].reshape(3, 3)
+        I = H @ self._inertia @ H.T
+        M, rx, ry = self._mass, float(d.subtree_com[0, 0] - c[0]), float(d.subtree_com[0, 1] - c[1])
+        ixy = M * rx * ry - float(I[0, 1])
+        return ((M, M * rx, M * ry), (M * rx, M * rx * rx + float(I[1, 1]), ixy),
+                (M * ry, ixy, M * ry * ry + float(I[0, 0])))
+
+    def _relaxation(self, T, N, law) -> float:
+        """The fraction of its load change the soil takes up this period: 1 - exp(-T / tau), but at most
+        G_MAX (omega T)^2, omega the lowest frequency of the robot bouncing on the soil's springs.
+
+        The soil's surface is explicit in the period: a plate's sinkage this period follows the load of the last,
+        and the robot, held on the surface by MuJoCo's stiff contact, must follow it, so the load of this period
+        carries the robot's inertia against the step it took (M dv / T).  In the heave that loop's gain is
+        G = alpha M / (D T^2), D = the loaded plates' soil stiffness sum A k_t (N/m), and it rings period to
+        period, growing, past G = 1/2; on the virgin curve every ring is a sinkage the soil keeps.  The stiff
+        soils are far below it (dry sand about 0.3, the loams 0.2 and less at their sinkage); snow, whose
+        k_t = n p / z is some 80 kPa/m at 80 mm, is at 4.  Per mode: the rigid body's heave, pitch and roll on
+        the plates (generalised mass M_c, soil stiffness F' D F), omega^2 their lowest eigenvalue."""
+        alpha = -math.expm1(-T / self.tau)
+        tr = self.track
+        A = self.area_g
+        N_g = np.bincount(tr.pt_geom, N, tr.n_geom)
+        w = np.minimum(N_g * self._w_scale, 1.0)  # each plate's loaded share
+        ws = float(w.sum())
+        if ws <= 0.0:
+            return alpha
+        # the soil's stiffness under each plate where it yields next (N/m): the virgin curve's slope n k z^(n-1) at
+        # the depth it was loaded to or the one its load now gives, the deeper (the ringing grows on the virgin
+        # curve; on the stiffer rebound line it decays); a firm plate does not sink.  In series with the contact:
+        # no stiffer than k_c
+        k, n, _p_u, _k_u, zu_g, firm_g = law
+        z_y = np.maximum(np.maximum(zu_g, (N_g / (A * k)) ** (1.0 / n)), 1e-6)
+        D = w * np.where(firm_g, self.k_c, np.minimum(A * n * k * z_y ** (n - 1.0), self.k_c))
+        xy = self.data.geom_xpos[tr.geoms, :2]
+        c = (w @ xy) / ws
+        F = self._F  # the rigid modes at the plates: rows 1, x - c_x, y - c_y
+        F[1:] = (xy - c).T
+        S = ((F * D) @ F.T).tolist()
+        lam = _pencil_eigvals(S, self._rigid_inertia(c))
+        lam = [v for v in lam if v > 1e-9 * max(lam)]  # the modes the loaded plates carry
+        return min(alpha, G_MAX * min(lam) * T * T)
+
     def _soil_update(self, T: float):
         tr, b, d = self.track, self.b, self.data
         # the normal loads over the last period's physics steps, spread over the points (their mean: one step's
@@ -447,12 +553,7 @@ class SoilLaw(GroundLaw):
         self.N_acc[:] = 0.0
         self._n_acc = 0
         B, Q, nrm, vh, loaded, d_side, orders, z_u, prior = self._footprints(N)
-        # each geom is a plate of width b (Bekker's law is a plate's): its mean pressure, lagged by tau, against
-        # the soil under its footprint, which yields along the virgin curve past the depth it was loaded to
-        # (z_u) and else unloads and reloads along the rebound line
-        self.p_f += (N / self.area - self.p_f) * -math.expm1(-T / self.tau)
         ng = tr.n_geom
-        p_g = np.bincount(tr.pt_geom, self.p_f * self.area, ng) / self.area_g
         # the soil under a plate: the mean over its inner points' cells (its end points' cells it shares with the
         # neighbouring pads at the wheels)
         zu_g = np.bincount(tr.pt_geom, z_u.sum(axis=1) * self._inner, ng) / (self._n_inner * z_u.shape[1])
@@ -462,14 +563,14 @@ class SoilLaw(GroundLaw):
         self.zone_g[:] = zone
         firm_g = Z["firm"][zone]
         k, n = np.where(firm_g, 1.0, Z["k_eq"][zone]), Z["n"][zone]
-        p_u = k * zu_g ** n  # Soil.pressure
-        k_u = Z["k0"][zone] + Z["A_u"][zone] * zu_g  # Soil.unloading_stiffness
-        virgin = p_g > p_u
-        z_v = (np.maximum(p_g, 0.0) / k) ** (1.0 / n)  # Soil.static_sinkage
-        # on the rebound line, never shallower than the virgin curve at the same pressure (Soil.pressure_with_history)
-        z_g = np.where(virgin, z_v, np.maximum(zu_g - (p_u - p_g) / np.where(k_u > 0, k_u, 1.0), z_v))
-        z_g = np.where(firm_g, 0.0, np.minimum(np.maximum(z_g, 0.0), 0.9 * self.D))
-        virgin &= ~firm_g
+        law = (k, n, k * zu_g ** n, Z["k0"][zone] + Z["A_u"][zone] * zu_g, zu_g, firm_g)  # p_u, k_u: Soil's laws
+        # each geom is a plate of width b (Bekker's law is a plate's): its mean pressure, lagged by tau (no faster
+        # than the robot's bounce on the soil allows, _relaxation), against the soil under its footprint, which
+        # yields along the virgin curve past the depth it was loaded to (z_u) and else unloads and reloads along
+        # the rebound line
+        self.p_f += (N / self.area - self.p_f) * self._relaxation(T, N, law)
+        p_g = np.bincount(tr.pt_geom, self.p_f * self.area, ng) / self.area_g
+        z_g, virgin = self._depth(p_g, *law)
         z = z_g[tr.pt_geom]
         yielding = (virgin & (p_g > 0.0))[tr.pt_geom]  # the whole plate yields, its unloaded end points too
         # compaction resistance: per side, each point compacts the strip from the depth the points ahead of it

@@ -48,17 +48,20 @@ def _weight(tw: Twin) -> float:
 
 
 @pytest.mark.parametrize("soil, grade", [("sandy_loam", 0.0), ("dry_sand", 0.0), ("vineyard_loam", 0.0),
-                                         ("clayey_soil", 0.0), ("sandy_loam", 10.0)])
+                                         ("clayey_soil", 0.0), ("sandy_loam", 10.0), ("snow", 0.0), ("snow", 10.0)])
 def test_static_sinkage_is_bekkers_closed_form_for_each_pads_pressure(soil, grade):
     """At rest the soil carries the robot's weight (to 0.5 %), and each pad, a plate of the belt's width b, sits at
     the closed-form depth for its pressure history: Bekker's z_B = (p / (k_c/b + k_phi))^(1/n) at its peak
     pressure, less Wong's rebound (p_peak - p) / k_u(z_B) since then (the hull pitches a little as the pads
     sink), within 5 %.  Where the load only grew that is Bekker's z_B(p) itself.  On a 10 degree slope the same,
-    along the slope's normal.  Not snow: at its 70-95 mm the belt's runs and the hull reach into it, which this
-    law (the pads and runs as Bekker plates on a level surface each) does not represent."""
+    along the slope's normal.  Snow held 8 s: on it the soil takes up its load no faster than the robot's bounce on
+    its soft springs allows (SoilLaw._relaxation: a time constant of about 1.1 s there, its pressure moving 7 % a
+    second at 4 s and 0.06 % at 9 s, against yield_time's 0.1 s); after 0.5 s the belts carry 1 % (27 % on the
+    slope) more than the weight, still settling.  Before that bound the pads rang on snow and kept each ring as
+    sinkage (one pad 8 % deep)."""
     tw = Twin(CFG, "slope", terrain_params={"grade_deg": grade}, soil=soil) if grade else Twin(CFG, "flat", soil=soil)
     law, s = tw.ground, tw.ground.soil
-    hist = np.array(_settle(tw))
+    hist = np.array(_settle(tw, hold=8.0 if soil == "snow" else 0.5))
     W = _weight(tw)
     assert abs(law.track.load.sum() / (W * math.cos(math.radians(grade))) - 1) < 0.005  # the normal load
     p_now, p_peak = hist[-1], hist.max(axis=0)
@@ -77,7 +80,11 @@ def test_static_sinkage_is_bekkers_closed_form_for_each_pads_pressure(soil, grad
 def test_the_static_sinkage_converges_in_the_step_and_the_grid():
     """Halving the physics step (2.5, 1.25, 0.625 ms) and the rut grid (20, 10 mm) moves the sinkage under each
     loaded pad by less than 1 % (the issue's bound is 5 %), and the step's change shrinks or stays below 0.5 %:
-    the sinkage keeps the peak of the settling's dynamic load, which the step moves at that level."""
+    the sinkage keeps the peak of the settling's dynamic load, which the step moves at that level.  The settle is
+    the static test's (gravity ramped over 1 s, held 0.5 s): over a 0.6 s ramp the soil's uptake is held back in
+    the first periods, where a soil with n > 1 (sandy loam 1.1) is soft at its small sinkage (SoilLaw._relaxation),
+    and quartering the step moves the sinkage by 0.56 % after 0.36 % for halving it (0.25 % and 0.45 % before that
+    bound); over 1 s, 0.33 % after 0.29 %."""
     def sink(dt=None, dx=None):
         cfg = CFG.copy()
         if dt is not None:
@@ -85,7 +92,7 @@ def test_the_static_sinkage_converges_in_the_step_and_the_grid():
         if dx is not None:
             cfg.set("soil_contact.grid_spacing", dx, source="test: grid convergence")
         tw = Twin(cfg, "flat", soil="sandy_loam")
-        _settle(tw, ramp=0.6, hold=0.3)
+        _settle(tw)
         return tw.ground.z_s.copy(), _pad_pressure(tw.ground)
     base, p = sink()
     w = p > 0
