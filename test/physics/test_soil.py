@@ -163,6 +163,31 @@ def test_towed_at_high_slip_the_traction_follows_wong(slip):
     assert abs(r.pull - (r.traction - r.resistance)) < 0.02 * r.traction
 
 
+# the named soils' runs that miss Wong by more than 10 % (issue 22 open): the traction / Wong with the model's own
+# pressure at T = 3 s, and why
+_WONG_MISSES = {
+    ("dry_sand", 0.03): "0.66 of Wong (0.73 at T 5 s, 0.77 at 8 s): dry sand's K of 25 mm develops slowly at low slip",
+    ("dry_sand", 0.1): "0.82 of Wong, the same at T 5 and 8 s: steady, not a transient; cause not found",
+    ("snow", 0.03): "0.80 of Wong: snow is still settling (time constant about 1.1 s): 0.98 at T 5 s, 1.06 at 8 s",
+}
+
+
+@pytest.mark.parametrize("soil, slip", [
+    pytest.param(s, i, marks=[pytest.mark.xfail(strict=True, reason=_WONG_MISSES[(s, i)])] if (s, i) in _WONG_MISSES
+                 else []) for s in ("dry_sand", "clayey_soil", "vineyard_loam", "snow") for i in (0.03, 0.1, 0.3, 0.6)])
+def test_towed_on_each_named_soil_the_traction_follows_wong(soil, slip):
+    """The towed run of the sandy-loam test above on the other named soils: the traction is Wong's closed form with
+    the model's own pressure within 10 %, and the winch's pull is the traction less the compaction resistance (to
+    2 % of the traction).  Measured 2026-12-23 (traction / Wong): clayey soil 0.958 / 1.000 / 1.001 / 1.004 at
+    slips 0.03 / 0.1 / 0.3 / 0.6, vineyard loam 0.979 / 0.975 / 0.998 / 1.002, dry sand 0.656 / 0.824 / 1.002 /
+    0.998, snow 0.796 / 0.911 / 0.985 / 1.000; the misses are marked (strict) with their reasons."""
+    r = towed_run(slip, soil, CFG, T=3.0)
+    print(r)
+    assert 0.01 < r.slip < slip + 0.01  # Wong is taken at the measured slip (the winch gives 1.5-2.7 % for 3 %)
+    assert abs(r.pull - (r.traction - r.resistance)) < 0.02 * r.traction
+    assert abs(r.traction / r.wong_own - 1) < 0.10
+
+
 def test_c_build_and_numpy_reference_give_the_same_soil_run():
     """The soil's shear in the C build and in numpy: the same run (rounding only) through a start and a turn."""
     tw = Twin(CFG, "flat", soil="sandy_loam")
