@@ -512,18 +512,18 @@ def cmd_diagnose(args) -> int:
     res = diagnose(cases, cfg, effects=args.effect or None, workers=args.workers, max_effects=args.max_effects,
                    null_copies=args.null_copies, next_run=not args.no_next_run, cache=cache)
     wall = _time.perf_counter() - t0
-    print(_cache_line(res["cache"]), flush=True)
+    print(_cache_line(res.cache), flush=True)
     from .diagnosis.report import print_diagnosis
     print_diagnosis(res, cases, wall)
     summary = None
     if len(cases) > 1:  # one row a bag plus the totals
-        summary = baseline_summary([c.name for c in cases], res["baseline"])
+        summary = baseline_summary([c.name for c in cases], res.baseline)
         print(summary_table(summary))
     if args.report:
         write_diagnosis_report(Path(args.report), res, cases)
         print(f"wrote {Path(args.report) / 'diagnosis.html'}", file=sys.stderr)
     if args.json:
-        out = {k: v for k, v in res.items() if not k.startswith("_")}
+        out = res.as_dict()
         out["wall_s"] = wall
         if len(cases) > 1:
             out["summary"] = summary
@@ -543,13 +543,14 @@ def cmd_fit(args) -> int:
     base = model_effects(cfg)
     cache = _sim_cache(args)
     r0, s0, p0 = cache.reused, cache.simulated, cache.speculative
-    effs, params, ci, sig, vals, cost, n_eval = fit_model(cases, cfg, args.effect, base, cache=cache)
+    fit = fit_model(cases, cfg, args.effect, base, cache=cache)
+    effs = fit.effects
     print(_cache_line({"reused": cache.reused - r0, "simulated": cache.simulated - s0,
                        "speculative": cache.speculative - p0,
                        "dir": None if cache.root is None else str(cache.root)}), flush=True)
-    for k, v in params.items():
-        print(f"{k} = {v:.5g}  (95 % CI {ci[k][0]:.4g} .. {ci[k][1]:.4g})")
-    for v in vals:
+    for k, v in fit.params.items():
+        print(f"{k} = {v:.5g}  (95 % CI {fit.ci[k][0]:.4g} .. {fit.ci[k][1]:.4g})")
+    for v in fit.validations:
         m = v.metrics
         print(f"{v.name}: E {m['E']:.2f} %, E_p {m['E_p']:.2f} %, E_psi {m['E_psi_deg']:.2f} deg"
               + (f", torque {m['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in m else ""))

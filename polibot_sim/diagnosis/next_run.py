@@ -39,13 +39,14 @@ def _split(search, names, theta) -> dict:
 
 
 def recommend(search, st) -> dict:
-    """The run that best separates the last confounded pair (see the module doc)."""
-    a_name, b_name, cand_b = st["confounded"][-1]
-    a = _split(search, st["kept"][:st["kept"].index(a_name) + 1],
-               st["theta"][:sum(len(search.cat[n].params) for n in st["kept"][:st["kept"].index(a_name) + 1])])
+    """The run that best separates the last confounded pair of the search's state *st* (a
+    :class:`.records.StepState`; see the module doc)."""
+    a_name, b_name, cand_b = st.confounded[-1]
+    a = _split(search, st.kept[:st.kept.index(a_name) + 1],
+               st.theta[:sum(len(search.cat[n].params) for n in st.kept[:st.kept.index(a_name) + 1])])
     a = a[a_name]
-    kept_before = st["kept"][:st["kept"].index(a_name)]
-    b = _split(search, kept_before + [b_name], cand_b["fit"][0])[b_name]
+    kept_before = st.kept[:st.kept.index(a_name)]
+    b = _split(search, kept_before + [b_name], cand_b.fit.theta)[b_name]
     # the blocks the diagnosis judges the two on (a physical effect: every signal of the motion)
     judged = {blk for n in (a_name, b_name) for blk in S.effect_blocks(search.cat[n])}
     with tempfile.TemporaryDirectory(prefix="polibot_next_run_") as tmp:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .records import DiagnosisResult
+
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
@@ -16,10 +18,10 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def signatures_figure(res, cases):
+def signatures_figure(res: DiagnosisResult, cases):
     """Residual signatures of the baseline: error against phase, speed, yaw rate and traction proxy."""
     from matplotlib.figure import Figure
-    v = res["_base_vals"][0]
+    v = res.base_vals[0]
     r = v.residuals
     fig = Figure(figsize=(10, 6.5))
     axs = fig.subplots(2, 2)
@@ -50,37 +52,37 @@ def _ps(e) -> str:
     return ", ".join(one(k, v) for k, v in e["params"].items())
 
 
-def print_diagnosis(res, cases, wall: float) -> None:
+def print_diagnosis(res: DiagnosisResult, cases, wall: float) -> None:
     """The console summary: baseline, the stepwise model, the ranking, what is unexplained, the next run."""
-    base = res["baseline"] if isinstance(res["baseline"], list) else [res["baseline"]]
+    base = res.baseline if isinstance(res.baseline, list) else [res.baseline]
     for c, b in zip(cases, base):
         print(f"baseline {c.name}: E {b['E']:.2f} %, E_p {b['E_p']:.2f} %, E_psi {b['E_psi_deg']:.2f} deg"
               + (f", torque {b['torque_rms_error_pct']:.1f} %" if "torque_rms_error_pct" in b else ""))
-    sel = res["selected"]
+    sel = res.selected
     print(f"model found (stepwise): {' + '.join(sel) if sel else 'the nominal model (no effect beats the null)'}")
     print(f"{'rank':<5}{'effect':<24}{'metric':<22}{'improvement':>12}  {'gain / null':>12}  {'p':>8}  significant  "
           "fitted (95 % CI)")
-    for i, e in enumerate(res["ranking"], 1):
+    for i, e in enumerate(res.ranking, 1):
         print(f"{i:<5}{e['effect']:<24}{e['metric']:<22}{e['improvement'] * 100:>11.0f}%  {e['F']:>12.3g}  "
               f"{e['p_value']:>8.2g}  {'yes' if e['significant'] else 'no ':<11}  {_ps(e)}")
         print(f"     {e['evidence']}")
-    for e in res["not_applicable"]:
+    for e in res.not_applicable:
         print(f"  -  {e['effect']:<24} not applicable: {e['reason']}")
-    u = res.get("unexplained") or {}
+    u = res.unexplained or {}
     if u.get("unexplained"):
         print(f"unexplained: {u['text']}")
-    if res.get("next_run"):
-        print(f"next run: {res['next_run']['text']}")
-    n = res["null"]
+    if res.next_run:
+        print(f"next run: {res.next_run['text']}")
+    n = res.null
     print(f"(significant: the fitted gain beats the gains the same fit makes on {n['copies']} copies of each bag "
           f"recorded from the nominal model itself (time step x {', '.join(f'{f:g}' for f in n['step_factors'])}, "
           f"re-quantised encoders, fresh sensor noise), F test at level {n['level']:g} with Bonferroni over "
           f"each step's candidates; {n['simulations']} simulations, {wall:.0f} s)")
 
 
-def ranking_figure(res):
+def ranking_figure(res: DiagnosisResult):
     from matplotlib.figure import Figure
-    rk = res["ranking"]
+    rk = res.ranking
     fig = Figure(figsize=(8, 0.4 * max(3, len(rk)) + 1))
     ax = fig.subplots()
     names = [e["effect"] for e in rk][::-1]
@@ -95,7 +97,7 @@ def ranking_figure(res):
     return fig
 
 
-def write_diagnosis_report(out_dir: Path, res: dict, cases) -> Path:
+def write_diagnosis_report(out_dir: Path, res: DiagnosisResult, cases) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     figs = {"signatures.png": signatures_figure(res, cases), "ranking.png": ranking_figure(res)}
     parts = ["<html><head><meta charset='utf-8'><title>polibot_sim diagnosis</title></head><body>",
@@ -103,7 +105,7 @@ def write_diagnosis_report(out_dir: Path, res: dict, cases) -> Path:
              f"<p>bags: {html.escape(', '.join(c.name for c in cases))}</p><table border=1 cellpadding=4>",
              "<tr><th>rank</th><th>effect</th><th>metric</th><th>improvement</th><th>significant</th>"
              "<th>fitted (95 % CI)</th><th>evidence</th></tr>"]
-    for i, e in enumerate(res["ranking"], 1):
+    for i, e in enumerate(res.ranking, 1):
         ps = html.escape(_ps(e))
         parts.append(f"<tr><td>{i}</td><td>{e['effect']}</td><td>{e['metric']}</td>"
                      f"<td>{100 * e['improvement']:.0f} %</td><td>{'yes' if e['significant'] else 'no'}</td>"

@@ -156,10 +156,10 @@ def test_fit_recovers_a_heading_bias_from_the_baseline_simulation(tmp_path):
     cfg = load_config()
     trace = simulate_bag(case.fd, cfg, [], name=case.name)
     base = validate_data(case.fd, cfg, [], name=case.name, sim=trace).metrics["E_p"]
-    effs, params, ci, sig, vals, cost, n = fit_effects([case], cfg, ["imu_heading_bias"], [], [trace], max_eval=20)
-    print(params, base, vals[0].metrics["E_p"])
-    assert abs(params["bias_deg"] - 4.0) / 4.0 < 0.20
-    assert vals[0].metrics["E_p"] <= 0.4 * base
+    fit = fit_effects([case], cfg, ["imu_heading_bias"], [], [trace], max_eval=20)
+    print(fit.params, base, fit.validations[0].metrics["E_p"])
+    assert abs(fit.params["bias_deg"] - 4.0) / 4.0 < 0.20
+    assert fit.validations[0].metrics["E_p"] <= 0.4 * base
 
 
 @pytest.mark.slow
@@ -194,8 +194,9 @@ def test_a_fit_on_the_asphalt_bag_lowers_the_error_on_the_circle_bag():
     cfg = load_config()
     asphalt = BagCase("asphalt_turns", read_field_bag(ROOT / "bags" / "asphalt_turns"))
     circle = BagCase("circle_r30", read_field_bag(ROOT / "bags" / "circle_r30"))
-    effs, params, *_ = fit_model([asphalt], cfg, ["rolling_resistance", "skid_resistance",
-                                                  "track_radius_asymmetry"], [])  # what `fit` runs
+    fit = fit_model([asphalt], cfg, ["rolling_resistance", "skid_resistance", "track_radius_asymmetry"],
+                    [])  # what `fit` runs
+    effs, params = fit.effects, fit.params
     before = validate_data(circle.fd, cfg, [], name=circle.name).metrics
     after = validate_data(circle.fd, cfg, effs, name=circle.name).metrics
     print(params, {k: (round(before[k], 2), round(after[k], 2)) for k in ("E", "E_p", "E_psi_deg")})

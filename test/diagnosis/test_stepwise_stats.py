@@ -98,8 +98,9 @@ def test_gauss_newton_stops_where_before_eval_says_and_only_after_the_first_eval
     assert free[3] > 1 and free[2] < c
 
 
-def _rival(c0, null, k=1):
-    return {"c0": c0, "null": np.asarray(null, float), "k": k}
+def _rival(c0, null, k=1, effect="rival"):
+    from polibot_sim.diagnosis.records import Candidate
+    return Candidate(effect, c0=c0, null=np.asarray(null, float), k=k)
 
 
 def test_never_significant_is_the_f_tests_own_bound():
@@ -111,29 +112,31 @@ def test_never_significant_is_the_f_tests_own_bound():
     stop = _never_significant(c, 0.01)
     costs = np.linspace(100.0, 999.0, 2000)
     for x in costs:
-        assert stop(x) == (p_value(c["c0"] - x, c["null"], c["k"])[1] >= 0.01 - 1e-12)
+        assert stop(x) == (p_value(c.c0 - x, c.null, c.k)[1] >= 0.01 - 1e-12)
     assert not stop(costs[0]) and stop(costs[-1])
 
 
 def test_a_moot_runner_up_could_be_neither_chosen_nor_named_alike():
     """_moot says a rival's refit can stop exactly when no cost at or above its lowest reachable one could
     make _best keep it or make it a significant look-alike (_alike) of the lead, over a grid of costs."""
+    from dataclasses import replace
+
     from polibot_sim.diagnosis.diagnose import _alike, _best, _moot
     from polibot_sim.diagnosis.stepwise import p_value
     alpha = 0.01
     for lead_null, rival_null, c0_r in [([20, 30, 25, 15, 22, 28], [40, 35, 50, 45, 38, 42], 1000.0),
                                         ([20, 30, 25, 15, 22, 28], [10, 12, 9, 11, 8, 10], 1000.0),
                                         ([20, 30, 25, 15, 22, 28], [10, 12, 9, 11, 8, 10], 800.0)]:
-        lead, rival = _rival(1000.0, lead_null), _rival(c0_r, rival_null)
+        lead, rival = _rival(1000.0, lead_null, effect="lead"), _rival(c0_r, rival_null)
         moot = _moot(lead, rival, alpha)
         for lead_cost in (300.0, 600.0, 980.0):
             def matters(cost):
-                lc, rc = dict(lead, obs=lead["c0"] - lead_cost, fit=(0, 1, 0)), dict(rival, obs=rival["c0"] - cost,
-                                                                                      fit=(0, 1, 0))
+                lc, rc = replace(lead, obs=lead.c0 - lead_cost, fit=(0, 1, 0)), replace(rival, obs=rival.c0 - cost,
+                                                                                         fit=(0, 1, 0))
                 for c in (lc, rc):
-                    c["F_obs"], c["p_obs"] = p_value(c["obs"], c["null"], c["k"])
+                    c.F_obs, c.p_obs = p_value(c.obs, c.null, c.k)
                 best, ok = _best([lc, rc], alpha)  # not ok: the step keeps nothing, whichever is "best"
-                return (ok and best is rc) or (rc["p_obs"] < alpha and _alike(lc, rc, alpha))
+                return (ok and best is rc) or (rc.p_obs < alpha and _alike(lc, rc, alpha))
             grid = np.linspace(0.0, c0_r, 401)
             last = max([x for x in grid if matters(x)], default=-1.0)  # the highest cost at which it matters
             for lowest in grid:

@@ -1,0 +1,324 @@
+"""The stepwise search itself: the nonlinear effects' stage, the forward steps with a backward check after each
+addition, the final backward elimination and the joint fits of look-alikes (module doc of
+:mod:`polibot_sim.diagnosis.stepwise`).  Its state is a :class:`.records.StepState`."""
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+from .candidates import _alike, _best, _candidates, _disagrees, _fit_step, _refit_top, _step_record, _weakest
+from .costs import half_cost, param_index, residual_ratio, union_blocks
+from .records import Addition, BackwardTest, Candidate, Confounded, Dropped, JointFit, ModelFit, StepState
+from .settings import BACKWARD_EVALS, FALLBACKS, UNEXPLAINED
+from .stepwise import bonferroni, gain, intervals, p_value, vec
+
+
+def stepwise(search, max_effects: int) -> StepState:
+    """Forward selection against the null, with a backward check after each addition (see
+    :mod:`polibot_sim.diagnosis.stepwise`)."""
+    st = StepState(kept=[], theta=np.zeros(0), vals=search.base_vals, blocks=search.base_blocks)
+    excluded = st.excluded
+    _nonlinear_stage(search, st, max_effects)
+    _forward(search, st, excluded, max_effects)
+    if _converge(search, st)[0] and len(st.kept) < max_effects:
+        # the converged fit leaves another residual: a candidate may now be significant
+        cands = _candidates(search, st.kept + sorted(excluded), st.blocks, kept=st.kept)
+        if any(c.p < bonferroni(len(cands)) for c in cands):
+            _forward(search, st, excluded, max_effects)
+            _converge(search, st)
+    _backward(search, st, excluded)
+    _alike_joint(search, st, excluded)
+    st.last_candidates = _candidates(search, st.kept, st.blocks, kept=st.kept)
+    return st
+
+
+def _drop(search, st: StepState, weak, blocks):
+    """Take *weak* out of the model and refit the rest."""
+    n, p, F, idx = weak
+    keep = [i for i in range(len(st.theta)) if i not in idx]
+    names = [x for x in st.kept if x != n]
+    th, vals, blk, _cost, _n, J = search.refit(names, st.theta[keep], None, union_blocks(names, search.cat))
+    st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
+    st.history = [h for h in st.history if h.effect != n]
+    st.dropped.append(Dropped(n, F, p, (
+        f"dropped: with {', '.join(names)} in the model its parameter is not resolved from off "
+        f"(Wald F = {F:.3g} against the null copies, p = {p:.2g})")))
+    return J
+
+
+def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
+    """Each kept effect against the model with all the others refitted without it (from the joint fit, its
+    fresh columns *J* as the first Jacobian): the cost the others leave beyond the joint fit's, against the
+    first-order gain the effect's columns make beyond the others' on each null copy, F(k, k B) at ALPHA over
+    the kept effects.  A refit stops once it can no longer bring the effect's gain below significance (so a
+    real effect costs one evaluation).  An effect another kept one requires is not tested (it goes with it)."""
+    kept, theta = st.kept, np.asarray(st.theta, float)
+    blocks = union_blocks(kept, search.cat)
+    c_with = half_cost(st.blocks, blocks)
+    idx_of, nulls_v = param_index(search, kept), search.null_vecs(blocks)
+    alpha = bonferroni(len(kept))
+    required = {r for n in kept for r in search.cat[n].requires}
+    jobs, stops, meta = [], [], []
+    for n in kept:
+        if n in required:
+            continue
+        idx = idx_of[n]
+        rest = [i for i in range(len(theta)) if i not in idx]
+        nulls = np.array([gain(J[:, rest], J[:, idx], e) for e in nulls_v])
+        m, B = (float(np.mean(nulls)) if len(nulls) else 0.0), len(nulls)
+        need = c_with + m * stats.f.isf(alpha, len(idx), len(idx) * B) if B and m > 0 else float("inf")
+        others = [x for x in kept if x != n]
+        jobs.append((others, theta[rest], None, blocks, BACKWARD_EVALS, J[:, rest]))
+        stops.append(lambda lowest, need=need: lowest >= need)
+        meta.append((n, idx, nulls, others))
+    tests = []
+    for (n, idx, nulls, others), (th, vals, blk, cost, _n, _J) in zip(meta, search.refit_many(jobs, stops=stops)):
+        F, p = p_value(cost - c_with, nulls, len(idx))
+        tests.append(BackwardTest(n, float(cost - c_with), float(np.mean(nulls)), F, p, alpha, others,
+                                  ModelFit(th, vals, blk)))
+    return tests
+
+
+def _backward(search, st: StepState, excluded: set) -> None:
+    """Backward elimination once the forward search ends: every kept effect is tested against the model with
+    ALL the others refitted (:func:`_backward_tests`, the same null copies), not only at the step it entered;
+    the least significant one that fails is dropped, the rest refitted, and the test made again.  The tests
+    of the effects that stay are kept for the report (why each stayed)."""
+    st.stays = {}
+    while len(st.kept) > 1:
+        _moved, J = _converge(search, st)
+        tests = _backward_tests(search, st, J)
+        st.stays = {t.effect: t for t in tests}
+        out = [t for t in tests if not t.p < t.level]
+        if not out:
+            return
+        _drop_backward(st, max(out, key=lambda t: t.p), excluded)
+    st.stays = {}
+
+
+def _drop_backward(st: StepState, t: BackwardTest, excluded: set) -> None:
+    n = t.effect
+    excluded.add(n)
+    st.kept, (st.theta, st.vals, st.blocks) = list(t.others), t.fit
+    st.history = [h for h in st.history if h.effect != n]
+    # a look-alike pair stays named while one of it is kept (the data do not tell them apart)
+    st.confounded = [c for c in st.confounded if n not in (c.kept, c.rival) or
+                     (c.rival if n == c.kept else c.kept) in st.kept]
+    st.dropped.append(Dropped(n, t.F, t.p, (
+        f"dropped in the final backward elimination: with {', '.join(t.others)} refitted without it the model "
+        f"leaves {t.delta:.3g} more of the cost, the nominal model's own copies {t.null_mean:.3g} on average "
+        f"(F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})")))
+
+
+def _alike_joint(search, st: StepState, excluded: set) -> None:
+    """Honest intervals for look-alikes: each kept effect named alike with a candidate is fitted jointly with
+    it.  The joint fit's marginal intervals (its fresh columns against the null copies) are kept for both; the
+    candidate then enters the model if it beats the kept model against the null (its gain beyond the others'
+    columns on the copies), and the backward elimination decides whether both stay (together they beat each
+    alone) or which one goes.  The one that stays alone reports the joint marginal interval, which allows for
+    the other (an interval conditional on the other being absent is too narrow)."""
+    for best, rival, _c in list(st.confounded):
+        if best not in st.kept or rival in st.kept or best in st.joint:
+            continue
+        kept = list(st.kept)
+        names = kept + [rival]
+        blocks = union_blocks(names, search.cat)
+        c0 = half_cost(st.blocks, blocks)
+        th0 = np.concatenate([st.theta, [q.off for q in search.cat[rival].params]])
+        th, vals, blk, cost, n_eval, _J = search.refit(names, th0, st.blocks, blocks)
+        J, (vals, blk) = search.jacobian_at(names, th, blocks)
+        lo, hi, _se = intervals(J, th, search.null_vecs(blocks))
+        idx_of = param_index(search, names)
+        for n, other in ((best, rival), (rival, best)):
+            st.joint[n] = JointFit(other, {q.name: float(th[i]) for i, q in zip(idx_of[n], search.cat[n].params)},
+                                   {q.name: [float(lo[i]), float(hi[i])] for i, q in
+                                    zip(idx_of[n], search.cat[n].params)})
+        k0 = len(st.theta)
+        nulls = np.array([gain(J[:, :k0], J[:, k0:], e) for e in search.null_vecs(blocks)])
+        F, p = p_value(c0 - cost, nulls, len(search.cat[rival].params))
+        alpha = bonferroni(len(names))
+        st.joint[best].test = {"gain": float(c0 - cost), "null_mean": float(np.mean(nulls)), "F": F, "p": p,
+                               "level": alpha}
+        if not p < alpha:
+            continue
+        cand = Candidate(rival, null=nulls, obs=float(c0 - cost), F_obs=F, p_obs=p, c0=c0,
+                         fit=ModelFit(th, vals, blk), n_eval=n_eval)
+        st.history.append(Addition(rival, st.vals, cand, [best], st.blocks))
+        st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
+        _backward(search, st, excluded)
+        if best in st.kept and rival in st.kept:  # told apart: no run to recommend for them
+            st.confounded = [c for c in st.confounded if {c.kept, c.rival} != {best, rival}]
+
+
+def _nonlinear_order(search) -> list[str]:
+    """The effects whose "off" is another law (``Effect.linear`` False, the soil's), those they require first."""
+    names = [n for n in search.names if not search.cat[n].linear]
+    return sorted(names, key=lambda n: len(search.cat[n].requires))
+
+
+def _screen_record(n, c0, cost, why) -> dict:
+    nan = float("nan")
+    return {"effect": n, "gain_predicted": nan, "gain_fitted": c0 - cost, "null_gain_mean": nan, "null_gains": [],
+            "F": nan, "p": nan, "level": nan, "screen": why}
+
+
+def _fit_nonlinear(search, st: StepState, n, blocks, th0, c0) -> Candidate:
+    """The candidate record of the nonlinear effect *n* fitted with the kept effects from *th0*: Gauss-Newton
+    from finite-difference columns at the start, its gain against the null copies projected on fresh columns
+    at the fit (which become the effect's columns, :meth:`Search.set_columns`)."""
+    names = st.kept + [n]
+    search.set_columns(names, th0, only=n)  # the kept effects' columns stand as they are
+    th, _v, _b, _cost, n_eval, _J = search.refit(names, th0, None, blocks)
+    search.set_columns(names, th, only=n)
+    J = search.X(names, blocks)
+    vals, blk = search.evaluation(names, th)
+    k0 = len(st.theta)
+    Xk, Xn = J[:, :k0], J[:, k0:]
+    nulls = np.array([gain(Xk, Xn, e) for e in search.null_vecs(blocks)])
+    cost = 0.5 * float(np.sum(vec(blk, blocks) ** 2))
+    F, p = p_value(c0 - cost, nulls, Xn.shape[1])
+    return Candidate(n, blocks=blocks, pred=c0 - cost, null=nulls, F=F, p=p, k=Xn.shape[1], c0=c0, obs=c0 - cost,
+                     F_obs=F, p_obs=p, fit=ModelFit(th, vals, blk), J=J, n_eval=n_eval,
+                     pred_params={q.name: float(th[k0 + i]) for i, q in enumerate(search.cat[n].params)})
+
+
+def _nonlinear_stage(search, st: StepState, max_effects: int) -> None:
+    """The effects whose residual is not near-linear from "off" (the soil: off is firm ground, another law)
+    enter first or not at all, judged by a fit, never by sensitivity columns at off:
+
+    * **Screen**: one evaluation at the parameters' ``start`` (a loam for the soil).  If the bag is no closer
+      to it than to the model without it, the effect is not fitted (on firm ground every soil of the table
+      turns the robot slower than the rubber's friction does).  An effect that requires others (the soil's
+      sinkage requires its shear) is not screened: once they are kept it is fitted.
+    * **Fit** from the start (Gauss-Newton), then its gain against the null: the null copies projected on the
+      fit's own finite-difference columns (the first-order gain a fit of it makes on data it is absent from,
+      as for every effect), F(k, k B) at ``ALPHA`` over the stage's effects (Bonferroni).
+    * A kept one takes its columns at the fit (:meth:`Search.set_columns`), so the linear search that follows
+      projects it out as it does every kept effect."""
+    order = [n for n in _nonlinear_order(search) if len(st.kept) < max_effects]
+    if not order:
+        return
+    alpha = bonferroni(len(order))
+    records = []
+    for n in order:
+        cls = search.cat[n]
+        missing = [r for r in cls.requires if r not in st.kept]
+        if missing:
+            st.dropped.append(Dropped(n, float("nan"), float("nan"),
+                                      f"not fitted: it needs {', '.join(missing)} in the model first"))
+            continue
+        names = st.kept + [n]
+        blocks = union_blocks(names, search.cat)
+        y = vec(st.blocks, blocks)
+        c0 = 0.5 * float(y @ y)
+        th0 = np.concatenate([st.theta, [q.off if q.start is None else q.start for q in cls.params]])
+        # the screen: only for an effect that needs none before it (one that does is fitted once those are in)
+        start_cost = search.cost_of(names, th0, blocks) if not cls.requires else float("-inf")
+        if not start_cost < c0:
+            why = (f"not fitted: at its start ({', '.join(f'{q.name} {q.start:g} {q.unit}' for q in cls.params)}) "
+                   f"it leaves {start_cost:.4g} of the cost, more than the model without it ({c0:.4g})")
+            records.append(_screen_record(n, c0, start_cost, why))
+            st.dropped.append(Dropped(n, float("nan"), float("nan"), why))
+            continue
+        c = _fit_nonlinear(search, st, n, blocks, th0, c0)
+        records.append(_step_record(c, alpha))
+        if not c.p < alpha:
+            st.dropped.append(Dropped(n, c.F, c.p, (
+                f"not kept: fitted from its start it removes {c.obs:.3g} of the cost, the nominal model's own "
+                f"copies {float(np.mean(c.null)):.3g} on average (F = {c.F:.3g}, p = {c.p:.2g}, "
+                f"level {alpha:.2g})")))
+            continue
+        st.history.append(Addition(n, st.vals, c, [], st.blocks))
+        st.kept = names
+        st.theta, (_th, st.vals, st.blocks) = c.fit[0], c.fit
+    st.steps.append({"step": len(st.steps) + 1, "stage": "nonlinear", "candidates": records,
+                     "chosen": ", ".join(n for n in order if n in st.kept) or None})
+
+
+def _relinearise(search, st: StepState) -> bool:
+    """The candidates' columns taken at the model as it is (:meth:`Search.relinearise`), once for each set of
+    kept effects (the nominal model's columns are at off already); whether it did."""
+    key = tuple(st.kept)
+    if st.fresh == key:
+        return False
+    st.fresh = key
+    search.relinearise(st.kept, st.theta, search.names)
+    st.relinearised.append(list(key))
+    return True
+
+
+def _forward(search, st: StepState, excluded: set, max_effects: int) -> None:
+    """Forward steps from the model in *st* until no candidate's refit beats the null (or *max_effects*).
+
+    The candidates are ranked by the linear prediction from their columns.  Where it is unreliable -- the chosen
+    effect's fitted gain off its prediction by more than LINEARITY, or none significant while the model leaves
+    more than UNEXPLAINED times the null -- the columns are taken again at the model as it is and the step is
+    made again; where the prediction still disagrees, more candidates are fitted and the best by its *fitted*
+    gain is chosen."""
+    blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+    while len(st.kept) < max_effects and len(st.steps) < 2 * max_effects + 2:
+        cands = _candidates(search, st.kept + sorted(excluded), st.blocks, kept=st.kept)
+        if not cands:
+            break
+        alpha = bonferroni(len(cands))
+        top, best, ok = _fit_step(search, st, cands, alpha)
+        unreliable = _disagrees(best) if ok else residual_ratio(search, st, blocks_all) > UNEXPLAINED
+        if unreliable and _relinearise(search, st):
+            continue  # the step again, its predictions from columns at this model
+        if ok and _disagrees(best):
+            more = [c for c in cands if c not in top and c.p < alpha][:FALLBACKS]
+            for c in more:
+                top += _refit_top(search, st.kept, st.theta, st.blocks, [c], alpha)
+            best, ok = _best(top, alpha)
+        fitted = [c for c in top if c.fit[1] is not None]
+        st.steps.append({"step": len(st.steps) + 1, "candidates": [_step_record(c, alpha) for c in cands],
+                         "chosen": best.effect if ok else None,
+                         "columns": "at the model" if st.fresh == tuple(st.kept) else "at off"})
+        if not ok:
+            break
+        _add(search, st, best, fitted, alpha, excluded)
+
+
+def _add(search, st: StepState, best: Candidate, fitted, alpha, excluded: set) -> None:
+    """Add the step's chosen effect, then the backward check: the least resolved kept effect (Wald, against the
+    null copies) is dropped if it is not resolved.  When that is the chosen one, the model goes back to the one
+    before it, at the kept effects' values from the joint refit where those leave less (the refit's gain was
+    theirs: a refit of the model as it was would have found it)."""
+    rivals = [c.effect for c in fitted if c is not best and c.p_obs < alpha and _alike(best, c, alpha)]
+    if rivals:
+        st.confounded.append(Confounded(best.effect, rivals[0], [c for c in fitted if c.effect == rivals[0]][0]))
+    search.stop_speculation()  # the model changes: the columns of the one before are not needed
+    st.history.append(Addition(best.effect, st.vals, best, rivals, st.blocks))
+    before = (list(st.kept), st.theta, st.vals, st.blocks)
+    st.kept.append(best.effect)
+    st.theta, st.vals, st.blocks = best.fit
+    blocks = union_blocks(st.kept, search.cat)
+    weak = _weakest(search, st.kept, st.theta, best.J, blocks, bonferroni(len(st.kept)))
+    if weak is None:
+        return
+    excluded.add(weak[0])
+    st.steps[-1]["dropped"] = weak[0]
+    if weak[0] != best.effect:
+        _drop(search, st, weak, blocks)
+        return
+    st.kept, st.theta, st.vals, st.blocks = before
+    st.history.pop()
+    st.dropped.append(Dropped(weak[0], weak[2], weak[1], (
+        f"not kept: fitted jointly with {', '.join(before[0]) or 'nothing'} its parameter is not resolved "
+        f"from off (Wald F = {weak[2]:.3g} against the null copies, p = {weak[1]:.2g})")))
+    if before[0]:
+        kb = union_blocks(before[0], search.cat)
+        th = np.asarray(best.fit[0], float)[:len(before[1])]
+        vals, blk = search.evaluation(before[0], th)
+        if half_cost(blk, kb) < half_cost(before[3], kb):
+            st.theta, st.vals, st.blocks = th, vals, blk
+
+
+def _converge(search, st: StepState) -> tuple[bool, np.ndarray | None]:
+    """The kept effects' fit made a converged one (:meth:`Search.converged_fit`): whether it moved, and the
+    fresh columns at it (None with nothing kept)."""
+    if not st.kept:
+        return False, None
+    theta = st.theta
+    st.theta, J, (st.vals, st.blocks) = search.converged_fit(st.kept, theta, union_blocks(st.kept, search.cat))
+    return not np.array_equal(theta, st.theta), J
