@@ -25,13 +25,12 @@ import threading
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
 from ..terrain.display import DisplayGrid, MeshCache, post_shapes, rows, terrain_world
 from .description import LATCHED
-from .marker_cdr import ADD, CYLINDER, LINE_LIST, TRIANGLE_LIST, MarkerSpec, marker_array_cdr
+from .marker_cdr import ADD, CYLINDER, LINE_LIST, TRIANGLE_LIST, MarkerSpec, _Writer, marker_array_cdr
 
 MIN_WALL_PERIOD = 0.5  # s: the most often the terrain is published (at real_time_factor:=0 too)
 TRAIL_STEP = 0.1  # m between two poses of a trail
@@ -66,13 +65,50 @@ def scene_markers(world, mesh, stamp=(0, 0), frame: str = "odom") -> list[Marker
     return out
 
 
+def _pose_dtype(frame: bytes, first: int) -> np.dtype:
+    """One ``geometry_msgs/PoseStamped`` of a Path's sequence in CDR, starting at offset *first* (mod 8) after the
+    encapsulation header: stamp (i32 sec, u32 nanosec), frame_id (u32 length, bytes, NUL), the pose's 7 doubles
+    aligned to 8 (position x y z, orientation x y z w)."""
+    name = f"S{len(frame) + 1}"
+    head = 12 + len(frame) + 1
+    pose = head + (-(first + head) % 8)
+    return np.dtype({"names": ["sec", "nsec", "len", "frame", "pose"],
+                     "formats": ["<i4", "<u4", "<u4", name, ("<f8", 7)],
+                     "offsets": [0, 4, 8, 12, pose], "itemsize": pose + 56})
+
+
+def path_cdr(frame_id: str, stamp, stamps: np.ndarray, poses: np.ndarray) -> bytes:
+    """The serialised ``nav_msgs/Path`` (header *frame_id*, *stamp* (sec, nanosec)) of the poses *poses* (n, 7:
+    x y z, qx qy qz qw) stamped *stamps* (n, 2), each in *frame_id*, as rmw publishes it (marker_cdr's CDR)."""
+    w = _Writer()
+    w.i32(int(stamp[0]))
+    w.u32(int(stamp[1]))
+    w.string(frame_id)
+    w.u32(len(poses))
+    frame = frame_id.encode()
+    for lo, hi in ((0, min(1, len(poses))), (1, len(poses))):  # the first from the header's offset, the rest at 0
+        if hi <= lo:
+            continue
+        pad = -w.n % 4
+        arr = np.zeros(hi - lo, dtype=_pose_dtype(frame, (w.n + pad) % 8))
+        arr["sec"], arr["nsec"] = stamps[lo:hi, 0], stamps[lo:hi, 1]
+        arr["len"], arr["frame"], arr["pose"] = len(frame) + 1, frame, poses[lo:hi]
+        w._put(arr.tobytes(), 4)
+    return w.bytes()
+
+
 class Trail:
-    """A ``nav_msgs/Path`` that grows by a pose every TRAIL_STEP m, published when it changed."""
+    """A ``nav_msgs/Path`` that grows by a pose every TRAIL_STEP m, published when it changed.  The poses are kept
+    in two preallocated arrays of TRAIL_POSES rows and published as bytes (:func:`path_cdr`): a PoseStamped
+    message each (its six Python objects, some 840 B) grew the simulator's RSS by ~3.4 MiB over the first 200 m
+    of a drive (two trails; issue 23's soak), and rclpy serialised them one object at a time every publish."""
 
     def __init__(self, node, topic: str, frame: str = "odom"):
         self.pub = node.create_publisher(Path, topic, LATCHED)
-        self.msg = Path()
-        self.msg.header.frame_id = frame
+        self.frame = frame
+        self.stamps = np.zeros((TRAIL_POSES, 2), dtype=np.int64)  # sec, nanosec
+        self.poses = np.zeros((TRAIL_POSES, 7))  # x y z, qx qy qz qw (the message's order)
+        self.count = 0
         self.last = None
         self.changed = False
         self.wall = -math.inf  # when it was last published
@@ -84,21 +120,24 @@ class Trail:
             if d < TRAIL_STEP:
                 return
             if d > TRAIL_JUMP:
-                self.msg.poses = []
-        ps = PoseStamped()
-        ps.header.stamp, ps.header.frame_id = stamp, self.msg.header.frame_id
-        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = x, y, z
-        o = ps.pose.orientation
-        o.w, o.x, o.y, o.z = (float(v) for v in quat_wxyz)
-        self.msg.poses.append(ps)
-        if len(self.msg.poses) > TRAIL_POSES:
-            del self.msg.poses[:len(self.msg.poses) - TRAIL_POSES]
+                self.count = 0
+        if self.count == TRAIL_POSES:  # the newest TRAIL_POSES: drop the oldest
+            self.stamps[:-1], self.poses[:-1] = self.stamps[1:], self.poses[1:]
+            self.count -= 1
+        w, qx, qy, qz = (float(v) for v in quat_wxyz)
+        self.stamps[self.count] = (stamp.sec, stamp.nanosec)
+        self.poses[self.count] = (x, y, z, qx, qy, qz, w)
+        self.count += 1
         self.last, self.changed = (x, y, z), True
+
+    def message(self, stamp) -> bytes:
+        """The Path now, stamped *stamp* (builtin_interfaces/Time), serialised."""
+        n = self.count
+        return path_cdr(self.frame, (stamp.sec, stamp.nanosec), self.stamps[:n], self.poses[:n])
 
     def publish(self, stamp) -> None:
         if self.changed and time.monotonic() - self.wall >= TRAIL_WALL_PERIOD:
-            self.msg.header.stamp = stamp
-            self.pub.publish(self.msg)
+            self.pub.publish(self.message(stamp))
             self.changed, self.wall = False, time.monotonic()
 
 

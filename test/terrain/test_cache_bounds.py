@@ -53,3 +53,61 @@ def test_the_lattice_keeps_a_few_windows_of_tiles_and_an_evicted_tile_comes_back
     assert max(held) <= lattice.max_tiles
     again = lattice.block(-h, -h, n, n)  # the start, its tiles evicted long ago: computed afresh, the same numbers
     np.testing.assert_array_equal(again, start)
+
+
+class _Node:  # what a Trail asks of its node
+    def create_publisher(self, *args):
+        return None
+
+
+def _drive(trail, n, step=0.25):
+    from builtin_interfaces.msg import Time
+    for k in range(n):
+        yaw = 0.01 * k
+        trail.add(Time(sec=k // 10, nanosec=(k % 10) * 100_000_000), (step * k, 0.5 * np.sin(0.1 * k), 0.01 * k),
+                  (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)))
+
+
+def test_a_trail_holds_its_poses_in_fixed_arrays_however_far_the_robot_drives():
+    """The display's paths (/ground_truth/path, /gps/path) kept a PoseStamped message a pose (~840 B of Python
+    objects): 3.4 MiB for the two trails' 2000 poses each, filling over the first 200 m of a soak's drive."""
+    import tracemalloc
+
+    from polibot_sim.nodes.terrain_display import TRAIL_POSES, Trail
+    trail = Trail(_Node(), "/ground_truth/path")
+    tracemalloc.start()
+    try:
+        _drive(trail, 100)
+        before = tracemalloc.get_traced_memory()[0]
+        _drive(trail, 3 * TRAIL_POSES)  # 1500 m
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert trail.count == TRAIL_POSES
+    assert grown < 64 * 1024  # the old trail: 1.04 MB here (a PoseStamped a pose)
+
+
+def test_a_trail_is_published_as_rclpy_serialises_the_same_path():
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from polibot_sim.nodes.terrain_display import TRAIL_POSES, Trail
+    for frame, n in (("odom", 0), ("odom", 1), ("map", 7), ("o", 3), ("gps_enu", 5), ("odom", TRAIL_POSES + 37)):
+        trail = Trail(_Node(), "/p", frame)
+        _drive(trail, n)
+        ref = Path()
+        ref.header.frame_id, ref.header.stamp = frame, Time(sec=12, nanosec=345)
+        for (sec, nsec), p in zip(trail.stamps[:trail.count], trail.poses[:trail.count]):
+            ps = PoseStamped()
+            ps.header.frame_id, ps.header.stamp = frame, Time(sec=int(sec), nanosec=int(nsec))
+            q, o = ps.pose.position, ps.pose.orientation
+            q.x, q.y, q.z, o.x, o.y, o.z, o.w = (float(v) for v in p)
+            ref.poses.append(ps)
+        assert trail.count == min(n, TRAIL_POSES)
+        if n > TRAIL_POSES:  # the newest kept: the last pose added is the last one
+            assert trail.poses[-1, 0] == 0.25 * (n - 1)
+        ours, theirs = trail.message(Time(sec=12, nanosec=345)), serialize_message(ref)
+        assert len(ours) == len(theirs), (frame, n)  # the same layout (rclpy's padding bytes are left as they were)
+        assert deserialize_message(ours, Path) == ref, (frame, n)
