@@ -61,7 +61,14 @@ def test_rates_frames_clock_and_imu_at_rest(sim):
         got = sim.window(topic, t0, t1)
         assert len(got) > 5, f"{topic}: {len(got)} messages"
         stamps = np.array([t for t, _ in got])
-        measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        if frame is None:
+            # no header: t is the newest /clock this client had handled when the message came, so a loaded client
+            # stamps a backlog with one clock and the first-to-last span shrinks (58.7 Hz measured for 50 under a
+            # loaded CI rehearsal); the count over the window is what the node published in it, the lag alike at
+            # both ends
+            measured = len(stamps) / (t1 - t0)
+        else:
+            measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
         assert measured == pytest.approx(rate, rel=0.10), topic
         if frame is not None:
             assert {m.header.frame_id for _, m in got} == {frame}, topic
