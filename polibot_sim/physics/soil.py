@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 
 from .contracts import BeltInput, EffectAction, GroundForces, GroundModifiers
+from ..model.contact import map_contact
 from .friction import coulomb_mu
 from .ground import GroundLaw, c_period, shear_config
 
@@ -261,7 +262,6 @@ class SoilLaw(GroundLaw):
         self.N_ref = float(cfg["track_ground.unload_load"])
         # the contact's own stiffness (N/m), a plate's static load over MuJoCo's static penetration: a plate's
         # support is its soil in series with it, no stiffer (_relaxation)
-        from ..model.contact import map_contact
         cm = map_contact(cfg, cfg["simulation.timestep"])
         self.k_c = cm.load_per_contact / cm.static_penetration_mujoco
         self.l = tr.cell_lengths()  # belt length each point stands for (m)
