@@ -22,6 +22,10 @@ from polibot_sim.physics.terramechanics import soil_from_config
 from polibot_sim.tools.fieldgen import RUNS, generate
 from polibot_sim.validation.validate import validate_bag
 
+# one xdist worker runs the module: its module fixtures (two soil diagnoses, the longest of the suite) are made
+# once, not once on each worker that runs one of its tests
+pytestmark = pytest.mark.xdist_group("soil_diagnosis")
+
 SOILS = ("sandy_loam", "clayey_soil")
 SEED = 3
 KEYS = ("E", "E_p", "E_psi_deg")

@@ -103,8 +103,13 @@ def _diagnosed(tmp_path_factory, name):
     return _FOUND[name]
 
 
+def _same_worker(name, *marks):
+    """The case *name* of the two tests below, on the xdist worker that runs the other test's (one diagnosis)."""
+    return pytest.param(name, marks=[pytest.mark.xdist_group(f"hidden_{name}"), *marks])
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(HIDDEN))
+@pytest.mark.parametrize("name", [_same_worker(n) for n in HIDDEN])
 def test_diagnose_finds_the_hidden_effect(tmp_path_factory, name):
     hidden, _run = HIDDEN[name]
     res = _diagnosed(tmp_path_factory, name)
@@ -123,8 +128,8 @@ _METRIC_MISSES = {"suspension_mismatch": "the metric's baseline error (2.7 %) is
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_METRIC_MISSES[n]))
-                                  if n in _METRIC_MISSES else n for n in HIDDEN])
+@pytest.mark.parametrize("name", [_same_worker(n, pytest.mark.xfail(strict=True, reason=_METRIC_MISSES[n]))
+                                  if n in _METRIC_MISSES else _same_worker(n) for n in HIDDEN])
 def test_the_fitted_hidden_effect_removes_most_of_the_error_on_its_metric(tmp_path_factory, name):
     """With the fitted effect added, the error on the metric it drives falls by at least 60 %."""
     res = _diagnosed(tmp_path_factory, name)

@@ -70,7 +70,13 @@ def test_no_false_discovery_on_bags_of_the_nominal_model(tmp_path, which):
     assert res["unexplained"] is not None and not res["unexplained"]["unexplained"]
 
 
+# the tests that diagnose bags/asphalt_turns run on one xdist worker, one after the other, so that the run's
+# simulation cache (test/conftest.py) gives the second its null copies, baseline and columns
+ASPHALT = pytest.mark.xdist_group("asphalt_diagnosis")
+
+
 @pytest.mark.slow
+@ASPHALT
 def test_the_asphalt_bags_three_effects_come_out_each_within_25_percent():
     """bags/asphalt_turns is made from a field config with skid 0.12, asymmetry 0.006 and rolling 0.04
     (polibot_sim.tools.fieldgen.FIELD_EFFECTS): the stepwise search must keep all three."""
@@ -110,14 +116,16 @@ def _coverage_case(args):
 
 
 @pytest.mark.slow
-def test_the_95_percent_intervals_cover_the_truth_in_at_least_85_percent_of_20_cases(tmp_path):
-    """Coverage: 20 generated bags with known truth (a physical and a measurement effect, ten random
-    magnitudes each, each with its own noise seed); the diagnosis is told which effect to fit and must
-    give an interval that holds the truth in at least 17 of 20 (a correct 95 % interval misses 3 or more
-    of 20 with probability 7.5 %)."""
+def test_the_95_percent_intervals_hold_the_truth_in_at_least_5_of_6_cases(tmp_path):
+    """Coverage, as a guard: 6 generated bags with known truth (a physical and a measurement effect, three random
+    magnitudes each, each with its own noise seed); the diagnosis is told which effect to fit and must give an
+    interval that holds the truth in at least 5 of 6.  A correct 95 % interval misses 2 or more of 6 with
+    probability 3.3 %; one that holds the truth only 70 % of the time passes with probability 42 %.  The share
+    itself is measured by the benchmark (bench/coverage.py: 45 cases, the whole catalog, look-alikes among them;
+    the README's table), not here."""
     rng = np.random.default_rng(2026)
-    cases = [("rolling_resistance", "c_rr", float(rng.uniform(0.02, 0.08))) for _ in range(10)] + \
-            [("gps_latency", "delay", float(rng.uniform(0.05, 0.3))) for _ in range(10)]
+    cases = [("rolling_resistance", "c_rr", float(rng.uniform(0.02, 0.08))) for _ in range(3)] + \
+            [("gps_latency", "delay", float(rng.uniform(0.05, 0.3))) for _ in range(3)]
 
     # the cases are independent (each its own bag, seed and diagnosis): two at a time, each in a process of its
     # own (spawned: a diagnosis forks its pool from a single-threaded process), so that one's serial stretches
@@ -127,7 +135,7 @@ def test_the_95_percent_intervals_cover_the_truth_in_at_least_85_percent_of_20_c
     covered = sum(r[-1] for r in rows)
     for r in rows:
         print(r)
-    assert covered >= 17, rows
+    assert covered >= 5, rows
 
 
 @pytest.mark.slow
@@ -214,6 +222,7 @@ def test_skid_and_slip_are_told_apart_on_a_turning_run(tmp_path, hidden, k, valu
 
 
 @pytest.mark.slow
+@ASPHALT
 def test_diagnose_cli_max_effects_and_json(tmp_path):
     """--max-effects bounds the search; the JSON holds the steps, the null and next_run."""
     out = tmp_path / "d.json"
