@@ -15,8 +15,9 @@ mostly ahead, 0.3-1 max_speed turning within +-0.3 w_max, a fifth of the moves s
 max_speed); ``--mix uniform`` draws linear and angular velocity uniform over +-max_speed and +-w_max (a random walk
 that stays within metres of the start).  A
 driver keeps to the field: within --fence m of the world's edge and heading out, the command turns the robot back
-towards the field's centre (counted apart: ``fence commands``).  Posts are left in the way: a random command that
-drives into one stops against it until a later one backs off.
+towards the field's centre (counted apart: ``fence commands``); held where it is for 4 simulated s of them (its nose
+on a post of the outer row as it turns in), it backs off 2 s, turning at random (``fence_backoff``).  Posts are left
+in the way: a random command that drives into one stops against it until a later one backs off.
 
 Every --sample s of wall time (10) it records the node's RSS (/proc/PID/status VmRSS), its CPU time, the simulated
 time (/clock), the NaN seen in /ground_truth/odom and /imu/data (every message checked) and whether the robot is on
@@ -54,6 +55,9 @@ START_LINE = "simulator: terrain"  # the node's line once it is built, before it
 HOLD_HZ = 20.0  # wall Hz at which the current command is re-sent (a teleop's repeat)
 POLL_S = 0.05  # wall s between looks at the clock and the newest pose
 EXIT_TARGET_S = 2.0
+# the fence's way out: the last this many fence commands in a row (0.5 simulated s each) having moved the robot less
+# than STUCK_M m mean it is held (its nose on a post of the outer row while it turns in), and it backs off
+STUCK_COMMANDS, STUCK_M = 8, 0.3
 
 
 # -- the ground as the soak sees it ----------------------------------------------------------------------------------
@@ -88,7 +92,8 @@ class Teleop:
         self.v_max, self.w_max = max_speed, 2.0 * max_speed / gauge
         x0, x1, y0, y1 = bounds
         self.centre = tuple((lo + hi) / 2 if math.isfinite(lo + hi) else 0.0 for lo, hi in ((x0, x1), (y0, y1)))
-        self.n = {"random": 0, "stop": 0, "fence": 0}
+        self.n = {"random": 0, "stop": 0, "fence": 0, "fence_backoff": 0}
+        self._streak = []  # the positions at the fence commands of the current run of them, the newest last
 
     def near_edge(self, x: float, y: float) -> bool:
         x0, x1, y0, y1 = self.bounds
@@ -99,6 +104,13 @@ class Teleop:
         """(v m/s, w rad/s, how long it holds in simulated s) given the newest pose (x, y, yaw) or None."""
         if pose is not None and self.near_edge(pose[0], pose[1]):
             x, y, yaw = pose
+            self._streak = (self._streak + [(x, y)])[-STUCK_COMMANDS:]
+            x0, y0 = self._streak[0]
+            if len(self._streak) == STUCK_COMMANDS and math.hypot(x - x0, y - y0) < STUCK_M:
+                # held against something (a post of the outer row, heading in past it): back off, turning
+                self._streak = []
+                self.n["fence_backoff"] += 1
+                return -0.4 * self.v_max, float(self.rng.uniform(-0.5, 0.5)) * self.w_max, 2.0
             err = math.atan2(self.centre[1] - y, self.centre[0] - x) - yaw
             err = math.atan2(math.sin(err), math.cos(err))
             if abs(err) < math.pi / 2:  # already heading in: drive on in
@@ -106,6 +118,7 @@ class Teleop:
                 return 0.6 * self.v_max, float(np.clip(1.5 * err, -1.0, 1.0)), 0.5
             self.n["fence"] += 1
             return 0.1 * self.v_max, math.copysign(0.5 * self.w_max, err), 0.5
+        self._streak = []
         hold = float(self.rng.uniform(0.5, 3.0))
         if self.rng.random() < self.stop_share:
             self.n["stop"] += 1
@@ -253,13 +266,32 @@ def drive(proc, probe: Probe, teleop: Teleop, onw: OnWorld, wall_s: float, every
     return samples
 
 
+def _movement(samples: list[dict]) -> tuple[float, float]:
+    """The path length between the samples' poses (m), and the longest simulated time the robot stayed within
+    STUCK_M of one place (s): a driver held at the field's side shows as a long stretch."""
+    pts = [(s["sim_s"], s["pose"][:2]) for s in samples if s["pose"] is not None]
+    if len(pts) < 2:
+        return 0.0, 0.0
+    t = np.array([p[0] for p in pts])
+    xy = np.array([p[1] for p in pts], float)
+    moved = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    still, i = 0.0, 0
+    for j in range(1, len(pts)):
+        while np.hypot(*(xy[j] - xy[i])) >= STUCK_M:
+            i += 1
+        still = max(still, float(t[j] - t[i]))
+    return moved, still
+
+
 def summary(samples: list[dict], rc, exit_s: float, teleop: Teleop, onw: OnWorld) -> dict:
     rss = np.array([s["rss_kib"] for s in samples], dtype=float) / 1024.0
     wall = np.array([s["wall_s"] for s in samples])
     half = wall >= wall[-1] / 2
     slope = float(np.polyfit(wall[half], rss[half], 1)[0]) * 600.0 if half.sum() >= 2 else math.nan
     a, b = samples[0], samples[-1]
-    return {"rss_first_mib": float(rss[0]), "rss_last_mib": float(rss[-1]), "rss_max_mib": float(rss.max()),
+    moved, still = _movement(samples)
+    return {"distance_m": moved, "longest_still_sim_s": still,
+            "rss_first_mib": float(rss[0]), "rss_last_mib": float(rss[-1]), "rss_max_mib": float(rss.max()),
             "rss_slope_second_half_mib_per_10min": slope,
             "rtf": (b["sim_s"] - a["sim_s"]) / (b["wall_s"] - a["wall_s"]), "sim_s": b["sim_s"],
             "wall_s": b["wall_s"], "node_cores": (b["cpu_s"] - a["cpu_s"]) / (b["wall_s"] - a["wall_s"]),
@@ -279,7 +311,8 @@ def report(r: dict, a) -> None:
     dz = r["dz_range"]
     print(f"  off the world: {r['off_world']} of {r['on_world_checks']} checks (base_link above the ground "
           f"{dz[0]:.3f}-{dz[1]:.3f} m, {r['dz0']:.3f} at the start; tolerance {a.dz} m); first off: {r['first_off']}")
-    print(f"  commands: {r['commands']}")
+    print(f"  commands: {r['commands']}; driven {r['distance_m']:.0f} m between the samples, the longest still "
+          f"{r['longest_still_sim_s']:.0f} simulated s")
     print(f"  SIGINT: exit status {r['exit_status']} after {r['exit_s']:.2f} s")
 
 
