@@ -166,8 +166,15 @@ def test_towed_at_high_slip_the_traction_follows_wong(slip):
 # the named soils' runs that miss Wong by more than 10 % (issue 22 open): the traction / Wong with the model's own
 # pressure at T = 3 s, and why
 _WONG_MISSES = {
-    ("dry_sand", 0.03): "0.66 of Wong (0.73 at T 5 s, 0.77 at 8 s): dry sand's K of 25 mm develops slowly at low slip",
-    ("dry_sand", 0.1): "0.82 of Wong, the same at T 5 and 8 s: steady, not a transient; cause not found",
+    ("dry_sand", 0.03): "0.66 of Wong (0.73 at T 5 s, 0.77 at 8 s): dry sand's K of 25 mm develops slowly at low "
+                        "slip, and the belt's shear lags Wong's j = i x (see the 10 % case)",
+    ("dry_sand", 0.1): "0.82 of Wong, the same at T 5 and 8 s: steady. The belt's shear displacement lags Wong's "
+                       "j = i x from the contact's front: the unloaded pad from the front idler's contact to the "
+                       "first road wheel (up to 16 mm above the rut) takes up no slip, so j at the road wheels starts "
+                       "4.5 mm short at 2.5 % slip (3.4 against 7.9 mm), 6 mm at the rear; with dry sand's long K "
+                       "(25 mm) the low-slip traction follows j almost linearly. Letting the bottom run take up the "
+                       "slip behind the front within 5-20 mm of the rut (tried 2026-12-23, reverted) gave 0.73-0.81 "
+                       "at 3 % but 0.84-1.07 at 10 % and 1.18 on snow at 60 %: not robust",
     ("snow", 0.03): "0.80 of Wong: snow is still settling (time constant about 1.1 s): 0.98 at T 5 s, 1.06 at 8 s",
 }
 
