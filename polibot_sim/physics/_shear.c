@@ -22,6 +22,8 @@ typedef struct {
   const double *tanphi_p, *K_p, *tau_r_p, *tau_d_p; /* soil zones: each point's tan(phi), K, tau_r, tau_d; NULL:
                                                        the scalars */
   const int* firm_p;            /* soil zones: 1 where a point stands on firm ground (strength N mu); NULL: none */
+  const double* rut_p; /* soil: each point's share lying in its rut, 0 .. 1 (the belt between the road wheels): it
+                          takes up the belt's slip on the soil and keeps its shear as a loaded point does; NULL: 0 */
 } ShearCtx;
 
 static double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
@@ -95,7 +97,8 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     int up = v_b >= 0 ? c->up_fwd[i] : c->up_rev[i];
     const double* j = c->j + 3 * i;
     double* jn = c->jnew + 3 * i;
-    if (!(N > 0) && j[0] == 0 && j[1] == 0 && j[2] == 0 &&
+    double rut = c->rut_p ? c->rut_p[i] : 0.0;
+    if (!(N > 0) && !(rut > 0) && j[0] == 0 && j[1] == 0 && j[2] == 0 &&
         (up < 0 || (c->j[3 * up] == 0 && c->j[3 * up + 1] == 0 && c->j[3 * up + 2] == 0))) {
       jn[0] = jn[1] = jn[2] = 0;  /* in the air with no shear to carry: stays exactly zero (as the full update) */
       c->force[3 * i] = c->force[3 * i + 1] = c->force[3 * i + 2] = 0;
@@ -127,6 +130,7 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     }
     double sN = N / c->N_r;
     sN = sN < 0 ? 0 : sN > 1 ? 1 : sN;
+    if (rut > sN) sN = rut;
     for (int q = 0; q < 3; q++) {
       double ju = up >= 0 ? c->j[3 * up + q] : 0.0;
       jn[q] = j[q] + phi * (vel[q] * sN - adv * (j[q] - ju));
@@ -136,7 +140,7 @@ void shear_update(const mjModel* m, mjData* d, ShearCtx* c, double dt, const dou
     for (int q = 0; q < 3; q++) jn[q] -= jnn * nv[q];
     double mag = sqrt(dot3(jn, jn));
     if (mag > lim) for (int q = 0; q < 3; q++) jn[q] *= lim / mag;
-    double rel_n = 1.0 - N / c->N_r;
+    double rel_n = c->rut_p ? 1.0 - sN : 1.0 - N / c->N_r;
     if (rel_n > 0) {
       double arg = -dt / (c->tau_r_p ? c->tau_r_p[i] : c->tau_r) * rel_n, dec = dec_last;
       if (!(arg == arg_last)) {

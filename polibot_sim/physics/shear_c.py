@@ -49,7 +49,7 @@ class _Ctx(C.Structure):
                 + [(n, _D) for n in ("j", "jnew", "N", "nrm", "force", "traction", "xfrc_base")]
                 + [("cohesion", _D), ("tan_phi", C.c_double), ("N_acc", _D), ("margin0", _D), ("margin1", _D),
                    ("tanphi_p", _D), ("K_p", _D), ("tau_r_p", _D), ("tau_d_p", _D),
-                   ("firm_p", _I)])
+                   ("firm_p", _I), ("rut_p", _D)])
 
 
 def _cache_dir() -> Path:
@@ -166,10 +166,10 @@ class CShear:
         self._upd, self._per = lib.shear_update, lib.shear_period
 
     def set_soil(self, cohesion: np.ndarray, tan_phi: float, load_sum: np.ndarray, margin0: np.ndarray,
-                 margin1: np.ndarray, zones=None) -> None:
+                 margin1: np.ndarray, zones=None, rut=None) -> None:
         """Soil strength instead of the Coulomb law's: c A_i + N_i tan(phi) per point, each step's loads added
-        into *load_sum*, the belt geoms' margins ramped from *margin0* to *margin1* over a period
-        (polibot_sim.physics.soil; the arrays stay the caller's)."""
+        into *load_sum*, the belt geoms' margins ramped from *margin0* to *margin1* over a period, each point's
+        share lying in its rut *rut* (polibot_sim.physics.soil; the arrays stay the caller's)."""
         a = np.ascontiguousarray(cohesion, dtype=np.float64)
         assert load_sum.dtype == np.float64 and load_sum.flags.c_contiguous
         self._keep["cohesion"], self._keep["N_acc"] = a, load_sum
@@ -184,6 +184,10 @@ class CShear:
                 assert arr.dtype == dt and arr.flags.c_contiguous and len(arr) == self.t.n
                 self._keep[name] = arr
                 setattr(self.ctx, name, arr.ctypes.data_as(_D if dt == np.float64 else _I))
+        if rut is not None:
+            assert rut.dtype == np.float64 and rut.flags.c_contiguous and len(rut) == self.t.n
+            self._keep["rut_p"] = rut
+            self.ctx.rut_p = rut.ctypes.data_as(_D)
         for name, arr in (("margin0", margin0), ("margin1", margin1)):
             assert arr.dtype == np.float64 and arr.flags.c_contiguous and len(arr) == self.t.n_geom
             self._keep[name] = arr

@@ -52,7 +52,7 @@ G_MAX = 0.5
 
 # soil_contact keys and their allowed ranges (config/polibot.yaml carries the values and their sources)
 LIMITS = {"grid_spacing": (0.002, 0.1), "layer_depth": (0.05, 1.0), "yield_time": (1e-3, 0.5), "v_resist": (1e-4, 0.5),
-          "shear_relaxation": (1e-4, 1.0)}
+          "shear_relaxation": (1e-4, 1.0), "rut_height": (1e-4, 0.05)}
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -257,6 +257,7 @@ class SoilLaw(GroundLaw):
         self.hull = int(info.hull_body)
         self.b = float(cfg["track.belt_width"])
         self.dx, self.v_r, self.D, self.tau = sc["grid_spacing"], sc["v_resist"], sc["layer_depth"], sc["yield_time"]
+        self.h_rut = sc["rut_height"]
         # a point's share in the side's motion and in the compaction grows with its load up to this (the shear
         # law's own unload_load): continuous in the load, where "loaded or not" made the run jump with it
         self.N_ref = float(cfg["track_ground.unload_load"])
@@ -347,6 +348,7 @@ class SoilLaw(GroundLaw):
         self.tau_d_p = np.full(tr.n, tr.p["tau_d"])
         self._n_sub = max(1, int(round(cfg["simulation.control_period"] / self.model.opt.timestep)))
         self.N_acc = np.zeros(tr.n)  # each point's load summed over the period's physics steps
+        self.rut = np.zeros(tr.n)  # each point's share lying in its rut this period (_rut_share)
         self._n_acc = 0
         self._m0 = np.full(tr.n_geom, self.D)  # the belt geoms' margins at the period's start and end
         self._m1 = self._m0.copy()
@@ -355,7 +357,7 @@ class SoilLaw(GroundLaw):
             tr.c.ctx.mu_s = self._mu[0]  # a firm zone's Coulomb law (base's mu_static is tan(phi), for tau_d)
             tr.c.set_soil(self.cohesion, self.tan_phi, self.N_acc, self._m0, self._m1,
                           (self.tanphi_p, self.K_p, self.tau_r_p, self.tau_d_p, self.firm_p) if self._zoned
-                          else None)
+                          else None, self.rut)
 
     def reset(self) -> None:
         self.track.reset()
@@ -414,10 +416,10 @@ class SoilLaw(GroundLaw):
         N, nrm = tr.loads()
         P, axis, vel, vb = tr.slip_kinematics(nrm, inp.belt_speed)
         if not self._zoned:
-            jn, jdot = tr.advance_shear(inp.dt, vel, vb, N, nrm)
+            jn, jdot = tr.advance_shear(inp.dt, vel, vb, N, nrm, rut=self.rut)
         if self._zoned:
             K = self.K_p
-            jn, jdot = tr.advance_shear(inp.dt, vel, vb, N, nrm, K, self.tau_r_p)
+            jn, jdot = tr.advance_shear(inp.dt, vel, vb, N, nrm, K, self.tau_r_p, rut=self.rut)
             firm = self.firm_p.astype(bool)
             mu = coulomb_mu(np.linalg.norm(vel, axis=1), *self._mu)
             strength = np.where(firm, N * mu, self._cohesion_at(N) + N * self.tanphi_p)
@@ -447,7 +449,7 @@ class SoilLaw(GroundLaw):
         g = tr.pt_gid
         axis = d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2]
         A = d.geom_xpos[g] + axis * tr.pt_u[:, None]  # points on the belt geoms' axes
-        nrm = self._surface(A[:, 0])[1]
+        h_s, nrm = self._surface(A[:, 0])
         B = A - nrm * tr.pt_radius[:, None]  # the belt's bottom under each point
         lat = _cross(nrm, axis)
         lat /= np.maximum(np.sqrt(np.einsum("ij,ij->i", lat, lat)), 1e-12)[:, None]
@@ -471,7 +473,35 @@ class SoilLaw(GroundLaw):
         cells = self.grid.read(pts[:, 0], pts[:, 1])  # one pass over the tiles
         z_u = cells[:nq].reshape(Q.shape[:2])
         prior = cells[nq:].reshape(2, -1)
-        return B, Q, nrm, vh, loaded, d_side, orders, z_u, prior
+        return B, Q, nrm, vh, loaded, d_side, orders, z_u, prior, h_s
+
+    def _rut_share(self, B, h_s, z_u, firm, loaded, d_side) -> None:
+        """Each point's share lying in its rut (``rut``, 0 .. 1, read by the shear law's steps this period): 1 where
+        the belt's bottom is at or below the rut's floor under it (the surface less the rut depth, the mean across
+        the belt), falling linearly to 0 at rut_height above it; at most the largest loaded share (the load over the
+        period, over unload_load, clipped to 1) of the points ahead of it along its side's motion (by more than half
+        a grid cell; ramped over one), so none ahead of the contact's front; 0 on firm ground.
+
+        Wong's tractive effort takes the shear displacement j = i x from the front of the contact along the whole
+        track, gaps between the road wheels included: the bottom run of a belt lies on the soil it sheared, in the
+        rut the wheel ahead made, and goes on slipping over it although it carries little or no load there.  The
+        model's rigid pads do not sag into the rut as a tensioned belt does (the one from the front idler's contact
+        to the first road wheel stands up to 16 mm above it on dry sand), and a point of the shear law takes up slip
+        in proportion to its load only (on firm ground the belt between the wheels lifts off): its j started 4.5 mm
+        short of i x at the first road wheel at 2.5 % slip, and dry sand's traction (K 25 mm: j well under K) was
+        0.77-0.82 of Wong's at 3-10 % slip.  A point in the rut takes up the slip and keeps its shear as a loaded
+        one; the belt over the idlers and on its return run (tens of cm up) takes none."""
+        gap = B[:, 2] - (h_s - z_u.mean(axis=1))
+        share = np.where(firm, 0.0, np.clip(1.0 - gap / self.h_rut, 0.0, 1.0))
+        for side, idx in enumerate(self._side_pts):
+            # behind the front of the contact as much as a point ahead of it is loaded, "ahead" ramped over one cell
+            # (dx) along the side's motion: continuous in the loads and in the points' places (a front that jumped
+            # from point to point as they loaded, or as two points of neighbouring geoms swapped places in a turn,
+            # made the run jump with it)
+            ahead = B[idx] @ d_side[side]
+            behind = np.clip(0.5 + (ahead[None, :] - ahead[:, None]) / self.dx, 0.0, 1.0)  # [k, j]: j ahead of k
+            share[idx] = np.minimum(share[idx], (behind * loaded[idx][None, :]).max(axis=1))
+        self.rut[:] = share
 
     def _depth(self, p_g, k, n, p_u, k_u, zu_g, firm_g):
         """Each plate's depth at the pressure p_g over soil loaded before to zu_g (p_u = k zu_g^n, k_u the rebound
@@ -552,7 +582,7 @@ class SoilLaw(GroundLaw):
         N = self.N_acc / self._n_acc if self._n_acc else tr.load.copy()
         self.N_acc[:] = 0.0
         self._n_acc = 0
-        B, Q, nrm, vh, loaded, d_side, orders, z_u, prior = self._footprints(N)
+        B, Q, nrm, vh, loaded, d_side, orders, z_u, prior, h_s = self._footprints(N)
         ng = tr.n_geom
         # the soil under a plate: the mean over its inner points' cells (its end points' cells it shares with the
         # neighbouring pads at the wheels)
@@ -594,6 +624,7 @@ class SoilLaw(GroundLaw):
             self.tau_r_p[:] = Z["tau_r"][zp]
             self.tau_d_p[:] = Z["tau_d"][zp]
             self.cohesion[:] = Z["c"][zp] * self.area
+        self._rut_share(B, h_s, z_u, firm_g[tr.pt_geom], loaded, d_side)
         grown = yielding[:, None] & (z[:, None] > z_u)
         if grown.any():
             zc = np.broadcast_to(z[:, None], z_u.shape)

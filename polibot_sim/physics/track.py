@@ -222,9 +222,11 @@ class ShearTrack:
         return v + np.stack([w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1], w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2],
                              w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]], axis=1)
 
-    def advance_shear(self, dt, vel, vb, N, nrm, K=None, tau_r=None):
+    def advance_shear(self, dt, vel, vb, N, nrm, K=None, tau_r=None, rut=None):
         """Wong and Chiang's shear displacement advanced by dt (stored in ``j``); returns it and its rate.  *K*,
-        *tau_r*: a shear modulus and an unloaded release time per point (soil zones), else the law's."""
+        *tau_r*: a shear modulus and an unloaded release time per point (soil zones), else the law's.  *rut*: each
+        point's share lying in its rut (soil: SoilLaw._rut_share), with which it takes up the slip and keeps its
+        shear as a loaded point does."""
         p = self.p
         fwd = vb >= 0
         up = np.where(fwd, self.up_fwd, self.up_rev)
@@ -236,7 +238,10 @@ class ShearTrack:
         a = np.abs(vb) / dsu
         phi = np.where(a * dt > 1e-9, -np.expm1(-a * dt) / np.where(a > 0, a, 1.0), dt)
         # a point accumulates shear in proportion to its load up to N_r (an unloaded point in the air none)
-        src = vel * np.minimum(1.0, N / p["N_r"])[:, None]
+        s_n = np.minimum(1.0, N / p["N_r"])
+        if rut is not None:  # a point in its rut (on the soil it sheared) as a loaded one
+            s_n = np.maximum(s_n, rut)
+        src = vel * s_n[:, None]
         jn = j + phi[:, None] * (src - a[:, None] * (j - j_up))
         jdot = (jn - j) / dt
         jn -= np.einsum("ij,ij->i", jn, nrm)[:, None] * nrm
@@ -247,7 +252,8 @@ class ShearTrack:
         jn[over] *= ((lim[over] if np.ndim(lim) else lim) / mag[over])[:, None]
         # a point that loses its load recovers its shear (the belt element lifts off): j relaxes at the rate
         # 1/tau_r times how far N is below N_r; continuous in N (no reset at N = 0, whose timing would jump)
-        jn *= np.exp(-dt / (p["tau_r"] if tau_r is None else tau_r) * np.maximum(0.0, 1.0 - N / p["N_r"]))[:, None]
+        rel = np.maximum(0.0, 1.0 - N / p["N_r"]) if rut is None else 1.0 - s_n
+        jn *= np.exp(-dt / (p["tau_r"] if tau_r is None else tau_r) * rel)[:, None]
         self.j[:] = jn
         return jn, jdot
 

@@ -62,17 +62,21 @@ class PullSlip:
     rc_uniform: float
 
 
-def wong_own_pressure(law, slip: float) -> float:
+def wong_own_pressure(law, slip: float, N=None, P=None) -> float:
     """Wong's tractive effort with the model's own pressure: the sum over loaded belt points of
-    (c A_i + N_i tan(phi)) (1 - exp(-i x_i / K)), x_i the distance behind the front of its track's contact."""
+    (c A_i + N_i tan(phi)) (1 - exp(-i x_i / K)), x_i the distance behind the front of its track's contact: its
+    foremost point loaded to the shear law's full contact (unload_load, 1 N; a road wheel's points carry 10-100 N,
+    an idler grazing the soil 0.1 N).  *N*, *P*: the points' loads and ground points of one physics step (default:
+    the last one's)."""
     tr, s = law.track, law.soil
-    N = tr.load
-    P = tr.ground_points()
+    N = tr.load if N is None else N
+    P = tr.ground_points() if P is None else P
     x = np.zeros(tr.n)
     for side in (0, 1):
         idx = np.flatnonzero((tr.pt_side == side) & (N > 0))
-        if len(idx):
-            x[idx] = P[idx, 0].max() - P[idx, 0]
+        full = idx[N[idx] >= law.N_ref]
+        if len(full):
+            x[idx] = np.maximum(P[full, 0].max() - P[idx, 0], 0.0)
     strength = np.where(N > 0, s.c * law.area, 0.0) + N * math.tan(s.phi)
     return float((strength * -np.expm1(-slip * x / s.K)).sum())
 
@@ -89,21 +93,25 @@ def towed_run(slip: float, soil: str = "sandy_loam", cfg: RobotConfig | None = N
     tw.effects = [winch]  # hooked on after the settle
     tw.set_sprocket_speed(V / tw.r_s, V / tw.r_s)
     law = tw.ground
-    tr_sum, vx, R = [], [], []
+    tr_sum, vx, R, contact = [], [], [], []
     for _ in range(int(round(T / tw.control_period))):
         tw.step()
         if tw.time > T + 0.5 - avg:
             tr_sum.append(tw.traction.sum())
             vx.append(tw.sensor("base_linvel")[0])
             R.append(law.resistance().sum())
+            contact.append((law.track.load.copy(), law.track.ground_points().copy()))
     i = 1.0 - float(np.mean(vx)) / V
     n = len(tr_sum)
     W = float(sum(tw.model.body_mass)) * abs(tw.model.opt.gravity[2])
     b = law.b
     s = law.soil
     z0 = s.static_sinkage(b, TM.uniform_pressure(b, patch_length, W / 2))
-    return PullSlip(s.name, i, float(np.mean(tr_sum)), float(np.mean(winch.force[-n:])), float(np.mean(R)),
-                    wong_own_pressure(law, i), 2 * float(TM.wong_tractive_effort(s, b, patch_length, W / 2, i)),
+    # Wong with the model's pressure over the same steps as the traction: where the contact begins flickers with
+    # the loads (one step's front can lie 0.15 m from the next's, and at low slip x from the front is all)
+    own = float(np.mean([wong_own_pressure(law, i, N, P) for N, P in contact]))
+    return PullSlip(s.name, i, float(np.mean(tr_sum)), float(np.mean(winch.force[-n:])), float(np.mean(R)), own,
+                    2 * float(TM.wong_tractive_effort(s, b, patch_length, W / 2, i)),
                     2 * float(s.compaction_resistance(b, z0)))
 
 
