@@ -75,7 +75,13 @@ def test_rates_frames_clock_and_imu_at_rest(sim):
     gt = sim.window("/ground_truth/odom", t0, t1)
     assert {m.child_frame_id for _, m in gt} == {"base_link"}
     clock = np.array([t for t, _ in sim.window("/clock", t0, t1)])
-    assert np.all(np.diff(clock) > 0) and (len(clock) - 1) / (clock[-1] - clock[0]) == pytest.approx(100, rel=0.1)
+    # the node's clock steps one control period (10 ms) a message, 100 Hz of simulated time. The client keeps its
+    # /clock queue shallow (depth 100, so that its "now" does not lag) and, loaded, drops some: 86 Hz received in a
+    # CI rehearsal, every gap a whole number of periods. So: each step it saw is a whole number of periods, most
+    # of them one, and it saw most of the window's
+    periods = np.diff(clock) / 0.01
+    assert np.all(periods > 0.5) and np.allclose(periods, np.round(periods), atol=1e-6), periods
+    assert np.median(np.round(periods)) == 1 and len(clock) >= 0.5 * 100 * (t1 - t0), len(clock)
     js = sim.window("/joint_states", t0, t1)[-1][1]
     assert js.name[:2] == ["left_sprocket_joint", "right_sprocket_joint"] and len(js.name) > 2
     assert len(js.position) == len(js.velocity) == len(js.effort) == len(js.name)
