@@ -120,8 +120,9 @@ def _unexplained(search, st: StepState, final_vals, blocks_all) -> dict | None:
     best = max((c.pred / c.c0 for c in st.last_candidates if c.c0 > 0 and c.effect not in stand), default=0.0)
     out["best_remaining_share"] = best
     out["stand_ins"] = [b.as_dict() for b in st.stand_ins]
-    out["text"] = (f"the model leaves {ratio:.1f}x the residual it leaves on copies of itself (worst: {worst}, "
-                   f"{per_block[worst]:.1f}x); {out['signature']['text']}; no catalog effect removes more than "
+    out["text"] = (f"the model leaves {ratio:.1f}x the residual it leaves on the worst of its copies of itself "
+                   f"(worst block: {worst}, {per_block[worst]:.1f}x the copies' mean there); "
+                   f"{out['signature']['text']}; no catalog effect removes more than "
                    f"{100 * best:.0f} % of it" + (f" as one constant ({', '.join(sorted(stand))} fit part of it "
                                                   "only with a parameter that changes over the run or sits at its "
                                                   "bound)" if stand else ""))
