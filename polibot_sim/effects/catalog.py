@@ -19,7 +19,7 @@ import numpy as np
 from ..common import G
 from ..errors import UserError
 from ..physics.contracts import ControlView, EffectAction, GroundModifiers
-from ..physics.terramechanics import uniform_track_pressure
+from ..physics.terramechanics import SOIL_LIMITS, uniform_track_pressure
 
 
 @dataclass(frozen=True)
@@ -312,8 +312,10 @@ class SoilSinkage(Effect):
             return soil
         import dataclasses
         z0, n = 1e-3 * self.values["z0"], self.values["n"]
-        return dataclasses.replace(_soil_base(soil, cfg), n=n, k_c=0.0,
-                                   k_phi=uniform_track_pressure(cfg) / z0 ** n)
+        # held at the soil's own upper bound: the box's stiff corner (z0 0.02 mm at n 1.6: k 1.2e11) is past it,
+        # and a refused soil ended a whole diagnosis there (bench/coverage.py case 1); any k past 1e9 is near-rigid
+        k_phi = min(uniform_track_pressure(cfg) / z0 ** n, SOIL_LIMITS["k_phi"][1])
+        return dataclasses.replace(_soil_base(soil, cfg), n=n, k_c=0.0, k_phi=k_phi)
 
 
 # ---------------------------------------------------------------- measurement effects

@@ -99,3 +99,21 @@ def test_fitting_the_sinkage_without_the_shear_is_one_clear_error():
     bag = Path(__file__).resolve().parents[2] / "bags" / "asphalt_turns"
     with pytest.raises(UserError, match=r"effect 'soil_sinkage' is fitted only with soil_shear"):
         fit_model([BagCase("asphalt_turns", read_field_bag(bag))], load_config(), ["soil_sinkage"], workers=1)
+
+
+def test_every_corner_of_the_sinkage_box_builds_a_valid_soil():
+    """soil_sinkage's box (z0 0.02-30 mm, n 0.3-1.6) maps to k = p0 / z0^n; its stiff corner (z0 0.02 mm at n 1.6,
+    k 1.2e11) was past the soil's own k_phi bound (1e9), so the fitted soil was refused and a whole diagnosis ended
+    there (bench/coverage.py case 1, after 20 min).  Every corner now builds a soil, k held at the bound, and a
+    soft corner keeps its own k."""
+    import itertools
+
+    from polibot_sim.effects import make_effect
+    from polibot_sim.physics.terramechanics import SOIL_LIMITS, uniform_track_pressure
+    cfg = load_config()
+    shear = make_effect("soil_shear", c=3.1, phi=29.8, K=10.0)
+    for z0, n in itertools.product((0.02, 30.0), (0.3, 1.6)):
+        soil = make_effect("soil_sinkage", z0=z0, n=n).modify_soil(shear.modify_soil(None, cfg), cfg)
+        k = uniform_track_pressure(cfg) / (1e-3 * z0) ** n
+        assert soil.k_phi == (min(k, SOIL_LIMITS["k_phi"][1])), (z0, n, soil.k_phi, k)
+    assert make_effect("soil_sinkage", z0=0.02, n=1.6).modify_soil(None, cfg).k_phi == SOIL_LIMITS["k_phi"][1]
