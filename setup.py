@@ -28,7 +28,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(exclude=["test", "test.*"]),
-    package_data={"polibot_sim.physics": ["_shear.c"]},  # the shear law's C source, built on first use
+    package_data={"polibot_sim.physics": ["_shear.c", "_shear.h", "_soil.c"]},  # the C sources, built on first use
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

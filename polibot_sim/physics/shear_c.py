@@ -1,4 +1,5 @@
-"""The C build of the shear law (``_shear.c``): compiled on first use, loaded with ctypes.
+"""The C build of the shear law (``_shear.c``) and of the soil's per-period update (``_soil.c``, both on
+``_shear.h``): compiled on first use into one library, loaded with ctypes.
 
 A Python update before every physics step costs several times the step itself (measured: bench/rtf.py), so
 the control period's loop (belt speeds, shear forces, mj_step) runs in C.  The library is built once per
@@ -25,6 +26,8 @@ import mujoco
 import numpy as np
 
 _SRC = Path(__file__).with_name("_shear.c")
+_SOURCES = (_SRC, _SRC.with_name("_soil.c"))  # compiled together
+_HEADER = _SRC.with_name("_shear.h")
 _LIB = None
 _FAILED = False
 
@@ -52,6 +55,17 @@ class _Ctx(C.Structure):
                    ("firm_p", _I), ("rut_p", _D)])
 
 
+class SoilCtx(C.Structure):
+    """_soil.c's SoilCtx: the soil law's constants and the arrays it updates in place (polibot_sim.physics.soil)."""
+    _fields_ = ([(n, C.c_int) for n in ("nb", "surf", "nprof", "hbed")]
+                + [(n, C.c_double) for n in ("dx", "N_ref", "h_rut", "v_r", "b", "D", "k_c", "tau", "slope", "g_max",
+                                             "mass")]
+                + [(n, _D) for n in ("inertia", "across", "l", "area", "area_g", "inner", "n_inner", "prof_x", "prof_h",
+                                     "w_scale", "k_g", "n_g", "k0_g", "Au_g")]
+                + [("firm_g", _I)]
+                + [(n, _D) for n in ("p_f", "z", "z_s", "resist", "rut", "bed", "m0", "m1")])
+
+
 def _cache_dir() -> Path:
     return Path(os.environ.get("POLIBOT_CACHE") or Path.home() / ".cache" / "polibot_sim")
 
@@ -74,7 +88,8 @@ def _build() -> Path:
     libs = sorted(mj.glob("libmujoco.so*"))
     if not libs:
         raise OSError(f"no libmujoco.so in {mj}")
-    key = hashlib.sha1(_SRC.read_bytes() + mujoco.__version__.encode() + sys.version.encode() + " ".join(FLAGS).encode()
+    src = b"".join(p.read_bytes() for p in (*_SOURCES, _HEADER))
+    key = hashlib.sha1(src + mujoco.__version__.encode() + sys.version.encode() + " ".join(FLAGS).encode()
                        + _cpu()).hexdigest()[:16]
     out = _cache_dir() / f"shear-{key}.so"
     if out.exists():
@@ -86,14 +101,14 @@ def _build() -> Path:
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
         tmp_out = Path(tmp) / out.name
         for flags in (FLAGS, [f for f in FLAGS if f != "-march=native"]):
-            cmd = [cc, *flags, "-shared", "-fPIC", "-std=c99", f"-I{mj / 'include'}", str(_SRC), "-o", str(tmp_out),
-                   str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"]
+            cmd = [cc, *flags, "-shared", "-fPIC", "-std=c99", f"-I{mj / 'include'}", *map(str, _SOURCES), "-o",
+                   str(tmp_out), str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"]
             r = subprocess.run(cmd, capture_output=True, text=True)
             if r.returncode == 0:
                 break
         if r.returncode != 0:
             why = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit status {r.returncode}"
-            raise OSError(f"compiling {_SRC.name} failed: {why}")
+            raise OSError(f"compiling {' and '.join(p.name for p in _SOURCES)} failed: {why}")
         os.replace(tmp_out, out)  # atomic: a concurrent build sees either nothing or the whole library
     return out
 
@@ -112,6 +127,9 @@ def library():
         lib.shear_update.restype = None
         lib.shear_period.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(_Ctx), C.c_int, C.c_int, _D, C.c_double, _I]
         lib.shear_period.restype = None
+        lib.soil_update.argtypes = [C.c_void_p, C.c_void_p, C.POINTER(_Ctx), C.POINTER(SoilCtx), C.c_double, C.c_int,
+                                    _D, C.c_int, C.c_int, C.c_int, _D]
+        lib.soil_update.restype = C.c_int
         _LIB = lib
     except OSError as exc:
         warnings.warn(f"the C shear law is unavailable ({exc}); using the numpy implementation (slower)")
@@ -201,3 +219,35 @@ class CShear:
         self._scale[:] = scale
         self._dof[:] = dof
         self._per(self._m, self._d, self._pctx, nsub, int(voltage), self._scale_p, r, self._dof_p)
+
+
+class CSoil:
+    """Binds a SoilLaw's arrays to the C update (the arrays stay owned by the SoilLaw, which updates some of them in
+    place: the zones' per-geom ground, its state).  *consts*: SoilCtx's ints and doubles by name; *arrays*: its
+    pointer fields by name (float64, or int32 for firm_g)."""
+
+    def __init__(self, shear: CShear, consts: dict, arrays: dict):
+        self.shear = shear
+        self._keep = {}
+        kw = dict(consts)
+        for name, a in arrays.items():
+            dt = np.int32 if name == "firm_g" else np.float64
+            assert a.dtype == dt and a.flags.c_contiguous, name
+            self._keep[name] = a
+            kw[name] = a.ctypes.data_as(_I if dt == np.int32 else _D)
+        self.ctx = SoilCtx(**kw)
+        self._pctx = C.pointer(self.ctx)
+        self.wrench = np.zeros(6)
+        self._w_p = self.wrench.ctypes.data_as(_D)
+        self._win, self._win_p = None, None
+        self._fn = shear.lib.soil_update
+
+    def update(self, T: float, n_acc: int, win: np.ndarray, w0: tuple[int, int]) -> int:
+        """One period's update over the rut window *win* (its first cell *w0*); 1 / 0: a resistance or none (the
+        wrench in ``wrench``), -1: a cell outside the window (nothing changed)."""
+        if win is not self._win:
+            assert win.dtype == np.float64 and win.flags.c_contiguous and win.shape[0] == win.shape[1]
+            self._win, self._win_p = win, win.ctypes.data_as(_D)
+        sh = self.shear
+        return self._fn(sh._m, sh._d, sh._pctx, self._pctx, T, n_acc, self._win_p, win.shape[0], int(w0[0]),
+                        int(w0[1]), self._w_p)

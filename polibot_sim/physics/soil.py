@@ -21,6 +21,9 @@ period, from the loads of the last physics step, every point
   side's front, opposing the motion, on the hull.  Summed over a track on fresh soil under uniform pressure
   this is Wong's R_c = b p0 z0 / (n + 1): it emerges from the sinkage, it is not an added coefficient.
 
+The period's update runs in C (``_soil.c``, built with the shear law's C build) where that is there, the same
+steps in the same order as the numpy methods below, which stay the reference.
+
 The soil keeps its state: the deepest sinkage each grid cell has been loaded to (z_u), on a grid of spacing
 ``soil_contact.grid_spacing`` stored in 16 x 16 tiles that exist only where the soil has deformed (as Chrono's
 SCM moved its deformed nodes into tiles, projectchrono/chrono pull request 817), so memory grows with the
@@ -301,6 +304,8 @@ class SoilLaw(GroundLaw):
                     cfg["contact.v_friction"])
         self._per_point_state(cfg)
         self._set_margins(now=True)
+        self._law_g = self._geom_law()
+        self._c = self._bind_c()
 
     def _lower_bed(self) -> None:
         """The rigid bed D below the soil's surface (each belt geom rests on the surface through its margin): each
@@ -359,6 +364,46 @@ class SoilLaw(GroundLaw):
                           (self.tanphi_p, self.K_p, self.tau_r_p, self.tau_d_p, self.firm_p) if self._zoned
                           else None, self.rut)
 
+    def _geom_law(self) -> dict:
+        """Each belt geom's ground this period (its zone's k_eq, n, k0, A_u, firm), arrays the C update reads,
+        written in place (_set_zone)."""
+        ng = self.track.n_geom
+        law = {k: np.zeros(ng) for k in ("k_g", "n_g", "k0_g", "Au_g")}
+        law["firm_g"] = np.zeros(ng, dtype=np.int32)
+        self._set_zone(self.zone_g, law)
+        return law
+
+    def _set_zone(self, zone, law) -> None:
+        Z = self._zone
+        law["k_g"][:], law["n_g"][:] = Z["k_eq"][zone], Z["n"][zone]
+        law["k0_g"][:], law["Au_g"][:], law["firm_g"][:] = Z["k0"][zone], Z["A_u"][zone], Z["firm"][zone]
+
+    def _bind_c(self):
+        """The C update of the period (shear_c.CSoil) on the shear law's C build, or None (the numpy path)."""
+        tr, t = self.track, self.terrain
+        if tr.c is None:
+            return None
+        from .shear_c import CSoil
+        profile = t is not None and t.profile_x is not None
+        px = np.ascontiguousarray(t.profile_x if profile else np.zeros(1), dtype=float)
+        ph = np.ascontiguousarray(t.profile_h if profile else np.zeros(1), dtype=float)
+        self._inertia_flat = np.ascontiguousarray(self._inertia, dtype=float).reshape(9)
+        consts = {"nb": len(self.across), "surf": int(profile), "nprof": len(px), "hbed": int(self._hfield_bed),
+                  "dx": self.dx, "N_ref": self.N_ref, "h_rut": self.h_rut, "v_r": self.v_r, "b": self.b, "D": self.D,
+                  "k_c": self.k_c, "tau": self.tau,
+                  "slope": float(t.slope) if t is not None and not profile else 0.0, "g_max": G_MAX, "mass": self._mass}
+        f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        arrays = {"inertia": self._inertia_flat, "across": f(self.across), "l": f(self.l), "area": f(self.area),
+                  "area_g": f(self.area_g), "inner": f(self._inner), "n_inner": f(self._n_inner), "prof_x": px,
+                  "prof_h": ph, "w_scale": f(self._w_scale), **self._law_g, "p_f": self.p_f, "z": self.z,
+                  "z_s": self.z_s, "resist": self.resist, "rut": self.rut, "bed": self._bed, "m0": self._m0,
+                  "m1": self._m1}
+        # how far a cell the update reads lies from a belt geom's centre: along the geom, down to the belt's bottom,
+        # across half the belt, ahead of the front by its cell and 1.5 dx; and two cells for the stencil
+        half = self.model.geom_size[tr.geoms, 1]
+        self._reach = float(half.max() + tr.pt_radius.max() + self.b / 2 + self.l.max() / 2 + 3.5 * self.dx)
+        return CSoil(tr.c, consts, arrays)
+
     def reset(self) -> None:
         self.track.reset()
         self.grid.clear()
@@ -397,15 +442,8 @@ class SoilLaw(GroundLaw):
     def begin_period(self, view, voltage: bool, belt_scale) -> EffectAction:
         """The soil's state, once per control period from the last physics step's loads: sinkage (the belt geoms'
         margins), ruts, and the compaction resistance, a wrench on the hull for the period."""
-        R, dirn, B = self._soil_update(view.control_period)
-        if not R.any():
-            return EffectAction()
-        d = self.data
-        Fr = -R[:, None] * dirn
-        w = np.zeros(6)
-        w[0:3] = Fr.sum(axis=0)
-        w[3:6] = _cross(B - d.xipos[self.hull], Fr).sum(axis=0)
-        return EffectAction(wrench=w)
+        w = self._soil_update(view.control_period)
+        return EffectAction() if w is None else EffectAction(wrench=w)
 
     def forces(self, inp: BeltInput) -> GroundForces:
         """The shear forces of one physics step (numpy; the C build in run_period gives the same)."""
@@ -576,6 +614,39 @@ class SoilLaw(GroundLaw):
         return min(alpha, G_MAX * min(lam) * T * T)
 
     def _soil_update(self, T: float):
+        """The period's soil update (C where the shear law's C build runs, else numpy: the same steps); the compaction
+        resistance's wrench on the hull, or None where it is nowhere."""
+        if self._c is not None and self.track.c is not None:  # (track.c None: the numpy reference throughout)
+            if self._zoned:  # each geom's ground and each point's, before the update reads them
+                self._set_zone(self._zone_index(), self._law_g)
+            grid, d = self.grid, self.data
+            xy = d.geom_xpos[self.track.geoms, :2]
+            lo = np.floor((xy.min(axis=0) - self._reach) / self.dx - 0.5).astype(np.int64)
+            hi = np.floor((xy.max(axis=0) + self._reach) / self.dx - 0.5).astype(np.int64) + 1
+            grid._ensure(np.array([lo[0], hi[0]]), np.array([lo[1], hi[1]]))
+            got = self._c.update(T, self._n_acc, grid.win, grid.w0)
+            if got >= 0:
+                self._n_acc = 0
+                self._step = 0
+                return self._c.wrench.copy() if got else None
+            # a cell outside the window (the reach above is a bound, so not expected): the numpy path, unchanged
+        return self._soil_update_numpy(T)
+
+    def _zone_index(self) -> np.ndarray:
+        """Each belt geom's zone (the ground under its centre), and each point's ground for the shear law."""
+        tr, Z = self.track, self._zone
+        zone = self.map.index(self.data.geom_xpos[tr.geoms, 0])
+        self.zone_g[:] = zone
+        zp = zone[tr.pt_geom]
+        self.firm_p[:] = Z["firm"][zone][tr.pt_geom]
+        self.tanphi_p[:] = Z["tan_phi"][zp]
+        self.K_p[:] = Z["K"][zp]
+        self.tau_r_p[:] = Z["tau_r"][zp]
+        self.tau_d_p[:] = Z["tau_d"][zp]
+        self.cohesion[:] = Z["c"][zp] * self.area
+        return zone
+
+    def _soil_update_numpy(self, T: float):
         tr, b, d = self.track, self.b, self.data
         # the normal loads over the last period's physics steps, spread over the points (their mean: one step's
         # load samples the contact's own ringing)
@@ -589,8 +660,7 @@ class SoilLaw(GroundLaw):
         zu_g = np.bincount(tr.pt_geom, z_u.sum(axis=1) * self._inner, ng) / (self._n_inner * z_u.shape[1])
         # the ground under each geom's centre: its zone's parameters (Soil's laws, written on arrays)
         Z = self._zone
-        zone = self.map.index(d.geom_xpos[tr.geoms, 0]) if self._zoned else self.zone_g
-        self.zone_g[:] = zone
+        zone = self._zone_index() if self._zoned else self.zone_g
         firm_g = Z["firm"][zone]
         k, n = np.where(firm_g, 1.0, Z["k_eq"][zone]), Z["n"][zone]
         law = (k, n, k * zu_g ** n, Z["k0"][zone] + Z["A_u"][zone] * zu_g, zu_g, firm_g)  # p_u, k_u: Soil's laws
@@ -616,14 +686,6 @@ class SoilLaw(GroundLaw):
         W_ref = kp * np.maximum(z_ref, 0.0) ** n1 / n1
         dW = np.maximum(0.0, W - W_ref).sum(axis=1) / z_ref.shape[1]
         R = np.where(firm_g[tr.pt_geom], 0.0, loaded * b * dW * np.tanh(np.maximum(sp, 0.0) / self.v_r))
-        if self._zoned:  # the shear law's per-point ground (the C law reads these arrays)
-            zp = zone[tr.pt_geom]
-            self.firm_p[:] = firm_g[tr.pt_geom]
-            self.tanphi_p[:] = Z["tan_phi"][zp]
-            self.K_p[:] = Z["K"][zp]
-            self.tau_r_p[:] = Z["tau_r"][zp]
-            self.tau_d_p[:] = Z["tau_d"][zp]
-            self.cohesion[:] = Z["c"][zp] * self.area
         self._rut_share(B, h_s, z_u, firm_g[tr.pt_geom], loaded, d_side)
         grown = yielding[:, None] & (z[:, None] > z_u)
         if grown.any():
@@ -635,7 +697,13 @@ class SoilLaw(GroundLaw):
         self._set_margins()
         self.z[:] = z
         self.resist[:] = R
-        return R, d_side[tr.pt_side], B
+        if not R.any():
+            return None
+        Fr = -R[:, None] * d_side[tr.pt_side]
+        w = np.zeros(6)
+        w[0:3] = Fr.sum(axis=0)
+        w[3:6] = _cross(B - d.xipos[self.hull], Fr).sum(axis=0)
+        return w
 
     # readouts
     def sinkage(self) -> np.ndarray:

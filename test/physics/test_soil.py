@@ -179,20 +179,48 @@ def test_towed_on_each_named_soil_the_traction_follows_wong(soil, slip):
     assert abs(r.traction / r.wong_own - 1) < 0.10
 
 
-def test_c_build_and_numpy_reference_give_the_same_soil_run():
-    """The soil's shear in the C build and in numpy: the same run (rounding only) through a start and a turn."""
-    tw = Twin(CFG, "flat", soil="sandy_loam")
+# snow while it settles is the most sensitive run: a 1e-13 change of gravity grows to 0.2 mm in 1 s (the C build
+# against numpy: 10 um), so it is compared over 0.2 s, where the soil's stability bound (SoilLaw._relaxation) acts
+@pytest.mark.parametrize("soil, terrain, hold", [("sandy_loam", "flat", 0.5), ("snow", "flat", 0.1),
+                                                 ("vineyard_loam", "iso", 0.5)])
+def test_c_build_and_numpy_reference_give_the_same_soil_run(soil, terrain, hold):
+    """The soil in the C build (the shear law's steps and the soil's per-period update, _soil.c) and in numpy: the
+    same run (rounding only) through a start and a turn, on a plane and on a profile (its surface and bed follow
+    the profile's normal)."""
+    tw = Twin(CFG, terrain, soil=soil)
     if tw.ground.track.c is None:
         pytest.skip("no C build of the shear law here (no compiler); the numpy reference runs")
-    ref = Twin(CFG, "flat", soil="sandy_loam")
+    assert tw.ground._c is not None
+    ref = Twin(CFG, terrain, soil=soil)
     ref.ground.track.c = None
     for tw_ in (tw, ref):
         for vl, vr in ((0.5, 0.5), (0.2, 0.5)):
             tw_.set_sprocket_speed(vl / tw_.r_s, vr / tw_.r_s)
-            tw_.advance(0.5)
-    # as for the firm law: summation order only (1e-15 a step); a real difference moves the pose by millimetres
+            tw_.advance(hold)
+    # as for the firm law: summation order only (1e-15 a step, grown by the run's own sensitivity); a real
+    # difference moves the pose by millimetres
+    a, b = tw.ground, ref.ground
     assert np.abs(tw.data.qpos - ref.data.qpos).max() < 1e-9
-    assert np.abs(tw.ground.z_s - ref.ground.z_s).max() < 1e-9
+    assert np.abs(a.z_s - b.z_s).max() < 1e-9
+    assert np.abs(a.p_f - b.p_f).max() < 1e-6 * np.abs(b.p_f).max()
+    assert np.abs(a.rut - b.rut).max() < 1e-6 and (b.rut > 0).any()
+    assert np.abs(a.resistance() - b.resistance()).max() < 1e-6 * np.abs(b.resistance()).max()
+    assert abs(a.grid.total() - b.grid.total()) < 1e-9 * b.grid.total()
+
+
+def test_the_c_soil_update_changes_nothing_where_its_window_misses_a_cell():
+    """Handed a rut window that does not cover the belt, the C update says so and leaves the state as it was (the
+    numpy path then runs the period)."""
+    tw = Twin(CFG, "flat", soil="sandy_loam")
+    law = tw.ground
+    if law._c is None:
+        pytest.skip("no C build of the shear law here (no compiler); the numpy reference runs")
+    tw.advance(0.3)
+    before = [a.copy() for a in (law.p_f, law.z, law.z_s, law.rut, law._m1, law.N_acc)]
+    small = np.zeros((8, 8))
+    assert law._c.update(tw.control_period, law._n_acc, small, (10 ** 6, 10 ** 6)) == -1
+    after = (law.p_f, law.z, law.z_s, law.rut, law._m1, law.N_acc)
+    assert all(np.array_equal(x, y) for x, y in zip(before, after)) and not small.any()
 
 
 def test_ruts_persist_and_a_second_pass_compacts_less():
