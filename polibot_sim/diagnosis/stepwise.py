@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize, stats
 
+from ..errors import UserError
+
 ALPHA = 0.05  # family-wise level of each step's test (Bonferroni over the candidates)
 BLOCKS = ("world_pos", "world_head", "seg_pos", "seg_head", "attitude", "torque", "vacc")
 
@@ -119,7 +121,9 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
     (the linear model's gain in the bounds; each evaluation is a simulation of every bag), or after
     *max_eval* evaluations.  *before_eval(n_eval, cost, gain)*, when given, is called before each evaluation
     after the first with the linear model's gain over the whole box from the current point; True stops there.
-    Returns (theta, r, cost, n_eval, J)."""
+    A step whose evaluation the model refuses (a UserError: a parameter set that maps onto a config out of its
+    range) costs the step, as one that gains nothing does (it is halved), and not the fit; the start must
+    evaluate.  Returns (theta, r, cost, n_eval, J)."""
     th = np.array(theta0, float)
     J = np.array(J0, float)
     r = evaluate(th) if r0 is None else r0
@@ -137,7 +141,12 @@ def gauss_newton(evaluate, theta0, J0, lo, hi, r0=None, iters: int = 6, rtol: fl
                 return th, r, c, n_eval, J
             if before_eval is not None and n_eval >= 1 and before_eval(n_eval, c, pred):
                 return th, r, c, n_eval, J
-            r_new = evaluate(th_new)
+            try:
+                r_new = evaluate(th_new)
+            except UserError:
+                n_eval += 1
+                step = 0.5 * step
+                continue
             n_eval += 1
             J = J + np.outer((r_new - r) - J @ d, d) / float(d @ d)
             c_new = 0.5 * float(r_new @ r_new)

@@ -98,6 +98,27 @@ def test_gauss_newton_stops_where_before_eval_says_and_only_after_the_first_eval
     assert free[3] > 1 and free[2] < c
 
 
+def test_a_step_the_model_refuses_costs_the_step_not_the_fit():
+    """An evaluation the model refuses (a UserError: the parameters map onto a config out of its range, as the
+    soil sinkage's stiff corner once did) is a step that gains nothing: halved, and the fit goes on to the optimum
+    inside the region the model accepts.  The start itself must evaluate."""
+    from polibot_sim.errors import ConfigError
+    refused = []
+
+    def evaluate(th):
+        if th[0] > 5.0:
+            refused.append(float(th[0]))
+            raise ConfigError(f"k = {th[0]} is out of range; allowed 0 .. 5")
+        return np.array([th[0] - 2.0, 0.1 * (th[0] - 2.0)])
+
+    J0 = np.array([[0.2], [0.02]])  # a linear model 5x too flat: its first step reaches the bound, 10
+    th, r, c, n, _J = gauss_newton(evaluate, np.zeros(1), J0, np.zeros(1), np.full(1, 10.0), iters=20, rtol=1e-9)
+    assert refused and refused[0] == 10.0
+    assert th[0] == pytest.approx(2.0, abs=1e-6) and c == pytest.approx(0.0, abs=1e-9) and n > len(refused)
+    with pytest.raises(ConfigError):
+        gauss_newton(evaluate, np.full(1, 6.0), J0, np.zeros(1), np.full(1, 10.0))
+
+
 def _rival(c0, null, k=1, effect="rival"):
     from polibot_sim.diagnosis.records import Candidate
     return Candidate(effect, c0=c0, null=np.asarray(null, float), k=k)
