@@ -62,13 +62,13 @@ def test_rates_frames_clock_and_imu_at_rest(sim):
         assert len(got) > 5, f"{topic}: {len(got)} messages"
         stamps = np.array([t for t, _ in got])
         if frame is None:
-            # no header: t is the newest /clock this client had handled when the message came, so a loaded client
-            # stamps a backlog with one clock and the first-to-last span shrinks (58.7 Hz measured for 50 under a
-            # loaded CI rehearsal); the count over the window is what the node published in it, the lag alike at
-            # both ends
-            measured = len(stamps) / (t1 - t0)
-        else:
-            measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+            # no header: the client's own clock lags when it is loaded and stamps a backlog with one time (58.7 and
+            # 60.2 Hz measured for 50 by the first-to-last span and by the count, under full load); the time the
+            # node published each one (source_times: its source timestamp between the /clock messages') does not
+            src = sim.source_times(topic)
+            stamps = src[(src >= t0) & (src <= t1)]
+            assert len(stamps) > 5, f"{topic}: {len(stamps)} messages published in the window"
+        measured = (len(stamps) - 1) / (stamps[-1] - stamps[0])
         assert measured == pytest.approx(rate, rel=0.10), topic
         if frame is not None:
             assert {m.header.frame_id for _, m in got} == {frame}, topic

@@ -143,7 +143,8 @@ class RosClient:
     """A client node in its own rclpy context, spun by a thread; usable as a context manager (close() at the end).
 
     Records: ``msgs[topic]`` is a list of ``(t, msg)`` in arrival order (t: the header stamp, or the newest /clock
-    handled for a message without a header); ``counts[topic]``; ``latest[topic]``, the newest t.  All are guarded
+    handled for a message without a header, whose publication times source_times() gives); ``counts[topic]``;
+    ``latest[topic]``, the newest t.  All are guarded
     by ``lock`` (an RLock); ``cond`` (on that lock) is notified at every message and at every turn of the executor.
     """
 
@@ -162,6 +163,7 @@ class RosClient:
         self.latest: dict[str, float] = {}
         self.clock = -1.0  # the newest /clock handled (track_clock), s
         self.clock_walls: list[tuple[int, float]] = []  # (the publisher's source timestamp of a /clock, ns; its t)
+        self.sources: dict[str, list[int]] = defaultdict(list)  # headerless topics: each message's source timestamp
         self.spins = self.idle_spins = self._handled = 0
         self.pubs: dict = {}
         self._held = None  # (publisher, msg, period s, wrap)
@@ -186,13 +188,33 @@ class RosClient:
         """Record every message on *topic*: ``keep`` 'msg' keeps (t, msg), 'stamp' (t, None), 'count' only the
         count and the newest t.  ``on_message(msg)``, if given, runs first, under the lock.  Subscriptions may be
         added while the client spins (a late subscriber).  Returns the subscription."""
-        def cb(msg):
-            t = stamp_s(msg.header.stamp) if hasattr(msg, "header") else self.clock
-            with self.cond:
-                if on_message is not None:
-                    on_message(msg)
-                self._record(topic, t, msg, keep)
+        if "header" in typ.get_fields_and_field_types():
+            def cb(msg):
+                with self.cond:
+                    if on_message is not None:
+                        on_message(msg)
+                    self._record(topic, stamp_s(msg.header.stamp), msg, keep)
+        else:
+            def cb(msg, info):  # no header: the newest /clock handled, and the publisher's source timestamp
+                with self.cond:
+                    if on_message is not None:
+                        on_message(msg)
+                    if keep != "count":
+                        self.sources[topic].append(info["source_timestamp"])
+                    self._record(topic, self.clock, msg, keep)
         return self.node.create_subscription(typ, topic, cb, qos)
+
+    def source_times(self, topic: str):
+        """The simulation time at which each recorded message of a headerless *topic* was published: its source
+        timestamp (the publisher's wall clock) placed between the /clock messages' source timestamps (track_clock),
+        linearly.  A loaded client's own clock lags and stamps a backlog with one time; the publisher's stamps do
+        not, and /clock messages the client dropped only widen the interpolation."""
+        import numpy as np
+        with self.lock:
+            src = np.array(self.sources[topic], dtype=float)
+            walls = np.array(self.clock_walls, dtype=float).reshape(-1, 2)
+        walls = walls[np.argsort(walls[:, 0], kind="stable")]
+        return np.interp(src, walls[:, 0], walls[:, 1])
 
     def track_clock(self, qos=10, keep: str = "msg"):
         """Subscribe to /clock: ``clock`` follows the newest message handled, recorded as a topic (see subscribe())
