@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run the test suite in the repository's .venv (from requirements.lock); extra arguments go to pytest.
 #   bash scripts/test.sh            # the whole suite (CI runs this through .ci/run)
-#   bash scripts/test.sh --fast     # the inner loop: the tests not marked slow (under 3 minutes here)
+#   bash scripts/test.sh --fast     # the inner loop: the tests not marked slow (about 5 minutes here)
 #   bash scripts/test.sh test/diagnosis -k slip     # any pytest selection
 # The house rules first: ruff check (ruff.toml) must be clean.
 # The tests run in POLIBOT_TEST_WORKERS pytest-xdist processes (default 2, this machine's cores; 0: in this
