@@ -137,13 +137,6 @@ class RutGrid:
         for i, j in zip(*np.nonzero(blocks.max(axis=(1, 3)) > 0.0)):
             self.tiles[(x0 // T + int(i), y0 // T + int(j))] = blocks[i, :, j, :].copy()
 
-    def cover(self, lo, hi) -> None:
-        """The window made to hold every cell a read or a raise anywhere in the box lo .. hi (x, y, m) touches (the
-        C update's cells, which it cannot re-centre itself)."""
-        i0 = np.floor(np.asarray(lo, float) / self.dx - 0.5).astype(np.int64)
-        i1 = np.floor(np.asarray(hi, float) / self.dx - 0.5).astype(np.int64) + 1
-        self._ensure(np.array([i0[0], i1[0]]), np.array([i0[1], i1[1]]))
-
     def _stencil(self, x, y):
         """The 2 x 2 cells around each point (cell centres at (i + 1/2) dx) in the window, and the point's place
         between their centres (0 .. 1 along x and y)."""
@@ -394,16 +387,17 @@ class SoilLaw(GroundLaw):
         profile = t is not None and t.profile_x is not None
         px = np.ascontiguousarray(t.profile_x if profile else np.zeros(1), dtype=float)
         ph = np.ascontiguousarray(t.profile_h if profile else np.zeros(1), dtype=float)
+        self._inertia_flat = np.ascontiguousarray(self._inertia, dtype=float).reshape(9)
         consts = {"nb": len(self.across), "surf": int(profile), "nprof": len(px), "hbed": int(self._hfield_bed),
                   "dx": self.dx, "N_ref": self.N_ref, "h_rut": self.h_rut, "v_r": self.v_r, "b": self.b, "D": self.D,
                   "k_c": self.k_c, "tau": self.tau,
                   "slope": float(t.slope) if t is not None and not profile else 0.0, "g_max": G_MAX, "mass": self._mass}
         f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-        arrays = {"inertia": f(self._inertia).reshape(9), "across": f(self.across), "l": f(self.l),
-                  "area": f(self.area), "area_g": f(self.area_g), "inner": f(self._inner),
-                  "n_inner": f(self._n_inner), "prof_x": px, "prof_h": ph, "w_scale": f(self._w_scale),
-                  **self._law_g, "p_f": self.p_f, "z": self.z, "z_s": self.z_s, "resist": self.resist,
-                  "rut": self.rut, "bed": self._bed, "m0": self._m0, "m1": self._m1}
+        arrays = {"inertia": self._inertia_flat, "across": f(self.across), "l": f(self.l), "area": f(self.area),
+                  "area_g": f(self.area_g), "inner": f(self._inner), "n_inner": f(self._n_inner), "prof_x": px,
+                  "prof_h": ph, "w_scale": f(self._w_scale), **self._law_g, "p_f": self.p_f, "z": self.z,
+                  "z_s": self.z_s, "resist": self.resist, "rut": self.rut, "bed": self._bed, "m0": self._m0,
+                  "m1": self._m1}
         # how far a cell the update reads lies from a belt geom's centre: along the geom, down to the belt's bottom,
         # across half the belt, ahead of the front by its cell and 1.5 dx; and two cells for the stencil
         half = self.model.geom_size[tr.geoms, 1]
@@ -625,9 +619,11 @@ class SoilLaw(GroundLaw):
         if self._c is not None and self.track.c is not None:  # (track.c None: the numpy reference throughout)
             if self._zoned:  # each geom's ground and each point's, before the update reads them
                 self._set_zone(self._zone_index(), self._law_g)
-            grid = self.grid
-            xy = self.data.geom_xpos[self.track.geoms, :2]
-            grid.cover(xy.min(axis=0) - self._reach, xy.max(axis=0) + self._reach)
+            grid, d = self.grid, self.data
+            xy = d.geom_xpos[self.track.geoms, :2]
+            lo = np.floor((xy.min(axis=0) - self._reach) / self.dx - 0.5).astype(np.int64)
+            hi = np.floor((xy.max(axis=0) + self._reach) / self.dx - 0.5).astype(np.int64) + 1
+            grid._ensure(np.array([lo[0], hi[0]]), np.array([lo[1], hi[1]]))
             got = self._c.update(T, self._n_acc, grid.win, grid.w0)
             if got >= 0:
                 self._n_acc = 0
