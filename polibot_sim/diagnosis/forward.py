@@ -18,6 +18,7 @@ def stepwise(search, max_effects: int) -> StepState:
     :mod:`polibot_sim.diagnosis.stepwise`)."""
     st = StepState(kept=[], theta=np.zeros(0), vals=search.base_vals, blocks=search.base_blocks)
     excluded = st.excluded
+    columns_off = dict(search.columns)  # the candidates' columns at the nominal model (the alternative's start)
     _nonlinear_stage(search, st, max_effects)
     _forward(search, st, excluded, max_effects)
     if _converge(search, st)[0] and len(st.kept) < max_effects:
@@ -26,6 +27,7 @@ def stepwise(search, max_effects: int) -> StepState:
         if any(c.p < bonferroni(len(cands)) for c in cands):
             _forward(search, st, excluded, max_effects)
             _converge(search, st)
+    _linear_alternative(search, st, columns_off, max_effects)
     _backward(search, st, excluded)
     _alike_joint(search, st, excluded)
     st.last_candidates = _candidates(search, st.kept, st.blocks, kept=st.kept)
@@ -233,6 +235,55 @@ def _nonlinear_stage(search, st: StepState, max_effects: int) -> None:
         st.theta, (_th, st.vals, st.blocks) = c.fit[0], c.fit
     st.steps.append({"step": len(st.steps) + 1, "stage": "nonlinear", "candidates": records,
                      "chosen": ", ".join(n for n in order if n in st.kept) or None})
+
+
+def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: int) -> None:
+    """The model without its nonlinear effects, searched again with the linear ones alone (a swap test).
+
+    The nonlinear stage runs first, before any near-linear effect has taken up what it can; on firm ground a
+    soil then stands in for what a linear effect does better (a grade slows the robot up the hill as a soil
+    does everywhere), and the backward elimination cannot see it: without the soil, the model the soil entered
+    is missing the grade.  So the kept linear effects are refitted without the nonlinear ones, the forward
+    search made again from there (columns at the nominal model, *columns_off*; no nonlinear candidate), and the
+    model that leaves less of the cost on the blocks of both is kept.  A soil stays where it is the better
+    explanation (on a soil bag no firm-ground effect takes up the sinkage and the soil's shear)."""
+    nonlinear = [n for n in st.kept if not search.cat[n].linear]
+    if not nonlinear:
+        return
+    rest = [n for n in st.kept if search.cat[n].linear]
+    idx = param_index(search, st.kept)
+    columns_model, search.columns = search.columns, dict(columns_off)
+    alt = StepState(kept=list(rest), theta=np.zeros(0), vals=search.base_vals, blocks=search.base_blocks)
+    if rest:
+        th0 = np.concatenate([np.asarray(st.theta, float)[idx[n]] for n in rest])
+        alt.theta, alt.vals, alt.blocks, *_ = search.refit(rest, th0, None, union_blocks(rest, search.cat))
+    _forward(search, alt, alt.excluded, max_effects)
+    _converge(search, alt)
+    blocks = union_blocks(st.kept + alt.kept, search.cat)
+    c_with, c_alt = half_cost(st.blocks, blocks), half_cost(alt.blocks, blocks)
+    swap = c_alt < c_with
+    names = ", ".join(alt.kept) or "nothing"
+    record = {"step": len(st.steps) + 1, "stage": "linear alternative", "candidates": [],
+              "chosen": names if swap else None, "without": nonlinear, "kept_without": list(alt.kept),
+              "cost_with": c_with, "cost_without": c_alt}
+    if not swap:
+        search.columns = columns_model
+        st.steps.append(record)
+        return
+    for s in alt.steps:
+        s["step"] += len(st.steps)
+        s.setdefault("stage", "linear alternative")
+    st.steps += alt.steps + [dict(record, step=len(st.steps) + len(alt.steps) + 1)]
+    for n in nonlinear:
+        st.dropped.append(Dropped(n, float("nan"), float("nan"), (
+            f"dropped for the linear alternative: without {', '.join(nonlinear)} the search keeps {names}, which "
+            f"leaves {c_alt:.4g} of the cost, less than {c_with:.4g} with it")))
+    st.excluded |= set(nonlinear) | alt.excluded
+    st.dropped += alt.dropped
+    st.history = [h for h in st.history if h.effect in rest] + alt.history
+    st.confounded = alt.confounded
+    st.kept, st.theta, st.vals, st.blocks = alt.kept, alt.theta, alt.vals, alt.blocks
+    st.fresh, st.relinearised = alt.fresh, st.relinearised + alt.relinearised
 
 
 def _relinearise(search, st: StepState) -> bool:
