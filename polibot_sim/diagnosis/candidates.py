@@ -108,13 +108,17 @@ def _best(top: list[Candidate], alpha) -> tuple[Candidate, bool]:
 
 def _weakest(search, kept, theta, J, blocks, alpha):
     """The kept effect whose parameters, given the others, are least resolved from "off", if it is not
-    resolved at *alpha*: the Wald statistic of its deviation against the same on the null copies."""
+    resolved at *alpha*: the Wald statistic of its deviation against the same on the null copies.  An effect
+    another kept one requires (the soil's shear, for its sinkage) is not tested: it goes with that one."""
     offs = np.array([q.off for n in kept for q in search.cat[n].params])
     nulls = search.null_vecs(blocks)
+    required = {r for n in kept for r in search.cat[n].requires}  # goes with what requires it, not alone
     worst, k = None, 0
     for n in kept:
         idx = list(range(k, k + len(search.cat[n].params)))
         k += len(idx)
+        if n in required:
+            continue
         obs, null = wald(J, theta, offs, idx, nulls)
         F, p = p_value(obs, null, len(idx))
         if worst is None or p > worst[1]:

@@ -82,6 +82,8 @@ def _drop_stand_ins(search, st: StepState, blocks_all, rounds: int = 3, max_effe
         if not bad:
             return
         out = {b.effect for b in bad}
+        # an effect that requires one taken out goes with it (the soil's sinkage without its shear is no soil)
+        out |= {n for n in st.kept if set(search.cat[n].requires) & out}
         st.excluded.update(out)
         idx_of = param_index(search, st.kept)
         keep = [i for n in st.kept if n not in out for i in idx_of[n]]
@@ -89,6 +91,9 @@ def _drop_stand_ins(search, st: StepState, blocks_all, rounds: int = 3, max_effe
         for b in bad:
             b.reason = _stand_in_reason(b)
             st.dropped.append(Dropped(b.effect, float("nan"), b.p, b.reason))
+        for n in sorted(out - {b.effect for b in bad}):
+            st.dropped.append(Dropped(n, float("nan"), float("nan"), (
+                f"taken out with {', '.join(search.cat[n].requires)}, which it requires")))
         st.stand_ins += bad
         st.history = [h for h in st.history if h.effect not in out]
         st.confounded = [c for c in st.confounded if c.kept in names and c.rival not in out]

@@ -280,7 +280,8 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
             f"leaves {c_alt:.4g} of the cost, less than {c_with:.4g} with it")))
     st.excluded |= set(nonlinear) | alt.excluded
     st.dropped += alt.dropped
-    st.history = [h for h in st.history if h.effect in rest] + alt.history
+    # the alternative's backward checks may drop a kept linear effect: its addition goes with it
+    st.history = [h for h in st.history if h.effect in alt.kept and h.effect in rest] + alt.history
     st.confounded = alt.confounded
     st.kept, st.theta, st.vals, st.blocks = alt.kept, alt.theta, alt.vals, alt.blocks
     st.fresh, st.relinearised = alt.fresh, st.relinearised + alt.relinearised

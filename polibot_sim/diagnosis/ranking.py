@@ -97,6 +97,10 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
         ev += (f"; it stays: with {', '.join(t.others)} refitted without it the model leaves {t.delta:.3g} "
                f"more of the cost, the copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, "
                f"level {t.level:.2g})")
+    alt = next((s for s in st.steps if s.get("stage") == "linear alternative" and n in s.get("without", ())), None)
+    if alt is not None:  # a nonlinear effect (the soil's) against the search made again without it
+        ev += (f"; without it the linear effects alone ({', '.join(alt['kept_without']) or 'none'}) leave "
+               f"{alt['cost_without']:.4g} of the cost, more than {alt['cost_with']:.4g} with it")
     j = st.joint.get(n)
     if h.rivals and j is not None and j.partner in kept:
         ev += (f"; {j.partner} was named alike, but the two together beat each alone against the null: both "
