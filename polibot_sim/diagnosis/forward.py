@@ -257,7 +257,8 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
     if rest:
         th0 = np.concatenate([np.asarray(st.theta, float)[idx[n]] for n in rest])
         alt.theta, alt.vals, alt.blocks, *_ = search.refit(rest, th0, None, union_blocks(rest, search.cat))
-    _forward(search, alt, alt.excluded, max_effects)
+    enough = _out_of_reach(search, st)
+    _forward(search, alt, alt.excluded, max_effects, enough=enough)
     _converge(search, alt)
     blocks = union_blocks(st.kept + alt.kept, search.cat)
     c_with, c_alt = half_cost(st.blocks, blocks), half_cost(alt.blocks, blocks)
@@ -265,7 +266,7 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
     names = ", ".join(alt.kept) or "nothing"
     record = {"step": len(st.steps) + 1, "stage": "linear alternative", "candidates": [],
               "chosen": names if swap else None, "without": nonlinear, "kept_without": list(alt.kept),
-              "cost_with": c_with, "cost_without": c_alt}
+              "cost_with": c_with, "cost_without": c_alt, "out_of_reach": bool(enough(alt))}
     if not swap:
         search.columns = columns_model
         st.steps.append(record)
@@ -287,6 +288,23 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
     st.fresh, st.relinearised = alt.fresh, st.relinearised + alt.relinearised
 
 
+def _out_of_reach(search, st: StepState):
+    """enough(alt) for the linear alternative's forward search: whether the model *st* (with its nonlinear
+    effects) is out of the alternative's reach, its cost on every block below what the alternative would leave
+    with every linear effect not yet in it fitted at once at twice their joint linear gain (the margin the
+    refits' stop rule allows the nonlinearity, :meth:`Search.refit`).  On a soil bag this ends the alternative
+    once its stand-ins cannot take up what the soil does; a grade the soil stood in for stays within reach."""
+    blocks = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+    c_with = half_cost(st.blocks, blocks)
+
+    def enough(alt: StepState) -> bool:
+        rest = [n for n in search.names if search.cat[n].linear and n not in alt.kept and n not in alt.excluded]
+        y = vec(alt.blocks, blocks)
+        g = gain(search.X(alt.kept, blocks), search.X(rest, blocks), y) if rest else 0.0
+        return 0.5 * float(y @ y) - 2.0 * g >= c_with
+    return enough
+
+
 def _relinearise(search, st: StepState) -> bool:
     """The candidates' columns taken at the model as it is (:meth:`Search.relinearise`), once for each set of
     kept effects (the nominal model's columns are at off already); whether it did."""
@@ -299,7 +317,7 @@ def _relinearise(search, st: StepState) -> bool:
     return True
 
 
-def _forward(search, st: StepState, excluded: set, max_effects: int) -> None:
+def _forward(search, st: StepState, excluded: set, max_effects: int, enough=None) -> None:
     """Forward steps from the model in *st* until no candidate's refit beats the null (or *max_effects*).
 
     The candidates are ranked by the linear prediction from their columns.  Where it is unreliable -- the chosen
@@ -309,6 +327,8 @@ def _forward(search, st: StepState, excluded: set, max_effects: int) -> None:
     gain is chosen."""
     blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
     while len(st.kept) < max_effects and len(st.steps) < 2 * max_effects + 2:
+        if enough is not None and enough(st):
+            break
         cands = _candidates(search, st.kept + sorted(excluded), st.blocks, kept=st.kept)
         if not cands:
             break

@@ -100,7 +100,9 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
     alt = next((s for s in st.steps if s.get("stage") == "linear alternative" and n in s.get("without", ())), None)
     if alt is not None:  # a nonlinear effect (the soil's) against the search made again without it
         ev += (f"; without it the linear effects alone ({', '.join(alt['kept_without']) or 'none'}) leave "
-               f"{alt['cost_without']:.4g} of the cost, more than {alt['cost_with']:.4g} with it")
+               f"{alt['cost_without']:.4g} of the cost, more than {alt['cost_with']:.4g} with it" +
+               (" (their search ended where the rest, at twice their linear gain, could not reach it)"
+                if alt.get("out_of_reach") else ""))
     j = st.joint.get(n)
     if h.rivals and j is not None and j.partner in kept:
         ev += (f"; {j.partner} was named alike, but the two together beat each alone against the null: both "
