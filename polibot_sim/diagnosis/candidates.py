@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from .costs import union_blocks
+from .costs import required_by, union_blocks
 from .records import Candidate, ModelFit
 from .settings import FALLBACKS, LINEARITY, RUNNER_UP, RUNNER_UP_EVALS
 from .stepwise import bounded_gain, gain, p_value, vec, wald
@@ -112,7 +112,7 @@ def _weakest(search, kept, theta, J, blocks, alpha):
     another kept one requires (the soil's shear, for its sinkage) is not tested: it goes with that one."""
     offs = np.array([q.off for n in kept for q in search.cat[n].params])
     nulls = search.null_vecs(blocks)
-    required = {r for n in kept for r in search.cat[n].requires}  # goes with what requires it, not alone
+    required = required_by(search, kept)  # goes with what requires it, not alone
     worst, k = None, 0
     for n in kept:
         idx = list(range(k, k + len(search.cat[n].params)))

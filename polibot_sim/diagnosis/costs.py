@@ -10,6 +10,16 @@ def union_blocks(names, cat) -> tuple[str, ...]:
     return tuple(sorted({b for n in names for b in effect_blocks(cat[n])}))
 
 
+def all_blocks(search) -> tuple[str, ...]:
+    """Every block of the nominal model's residuals (of every case)."""
+    return tuple(sorted({b for bb in search.base_blocks for b in bb}))
+
+
+def required_by(search, names) -> set[str]:
+    """The effects that one of *names* requires (they go with it, never alone)."""
+    return {r for n in names for r in search.cat[n].requires}
+
+
 def half_cost(blocks_per_case, blocks) -> float:
     """0.5 |r|^2 of the named blocks of every case."""
     r = vec(blocks_per_case, blocks)

@@ -30,7 +30,7 @@ from ..validation.replay_sim import terrain_of
 from ..validation.validate import model_effects, on_obstacles
 from .candidates import _alike, _best, _candidates, _excess, _moot, _never_significant
 from .checks import _drop_stand_ins, _unexplained, growth_by_phase, signature
-from .costs import half_cost
+from .costs import all_blocks, half_cost
 from .fitting import _search_1d, fit_effects, fit_model, residual_vector
 from .forward import stepwise
 from .null import STEP_FACTORS
@@ -82,7 +82,7 @@ def diagnose(cases: list[BagCase], cfg, effects: list[str] | None = None, worker
                     cache=cache, starts=True)
     try:
         st = stepwise(search, max_effects)
-        blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+        blocks_all = all_blocks(search)
         _drop_stand_ins(search, st, blocks_all, max_effects=max_effects)
         base_all = half_cost(search.base_blocks, blocks_all)
         kept, final_vals = _kept_entries(search, st, base_all, blocks_all)

@@ -7,7 +7,7 @@ import numpy as np
 from scipy import stats
 
 from .candidates import _alike, _best, _candidates, _disagrees, _fit_step, _refit_top, _step_record, _weakest
-from .costs import half_cost, param_index, residual_ratio, union_blocks
+from .costs import all_blocks, half_cost, param_index, required_by, residual_ratio, union_blocks
 from .records import Addition, BackwardTest, Candidate, Confounded, Dropped, JointFit, ModelFit, StepState
 from .settings import BACKWARD_EVALS, FALLBACKS, UNEXPLAINED
 from .stepwise import bonferroni, gain, intervals, p_value, vec
@@ -59,7 +59,7 @@ def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
     c_with = half_cost(st.blocks, blocks)
     idx_of, nulls_v = param_index(search, kept), search.null_vecs(blocks)
     alpha = bonferroni(len(kept))
-    required = {r for n in kept for r in search.cat[n].requires}
+    required = required_by(search, kept)
     jobs, stops, meta = [], [], []
     for n in kept:
         if n in required:
@@ -282,7 +282,7 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
     st.excluded |= set(nonlinear) | alt.excluded
     st.dropped += alt.dropped
     # the alternative's backward checks may drop a kept linear effect: its addition goes with it
-    st.history = [h for h in st.history if h.effect in alt.kept and h.effect in rest] + alt.history
+    st.history = [h for h in st.history if h.effect in alt.kept] + alt.history
     st.confounded = alt.confounded
     st.kept, st.theta, st.vals, st.blocks = alt.kept, alt.theta, alt.vals, alt.blocks
     st.fresh, st.relinearised = alt.fresh, st.relinearised + alt.relinearised
@@ -294,7 +294,7 @@ def _out_of_reach(search, st: StepState):
     with every linear effect not yet in it fitted at once at twice their joint linear gain (the margin the
     refits' stop rule allows the nonlinearity, :meth:`Search.refit`).  On a soil bag this ends the alternative
     once its stand-ins cannot take up what the soil does; a grade the soil stood in for stays within reach."""
-    blocks = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+    blocks = all_blocks(search)
     c_with = half_cost(st.blocks, blocks)
 
     def enough(alt: StepState) -> bool:
@@ -325,7 +325,7 @@ def _forward(search, st: StepState, excluded: set, max_effects: int, enough=None
     more than UNEXPLAINED times the null -- the columns are taken again at the model as it is and the step is
     made again; where the prediction still disagrees, more candidates are fitted and the best by its *fitted*
     gain is chosen."""
-    blocks_all = tuple(sorted({b for bb in search.base_blocks for b in bb}))
+    blocks_all = all_blocks(search)
     while len(st.kept) < max_effects and len(st.steps) < 2 * max_effects + 2:
         if enough is not None and enough(st):
             break
