@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from .costs import required_by, union_blocks
+from .costs import all_blocks, required_by, residual_ratio, union_blocks
 from .records import Candidate, ModelFit
 from .settings import FALLBACKS, LINEARITY, RUNNER_UP, RUNNER_UP_EVALS
 from .stepwise import bounded_gain, gain, p_value, vec, wald
@@ -100,7 +100,7 @@ def _alike(best: Candidate, rival: Candidate, alpha) -> bool:
 
 
 def _best(top: list[Candidate], alpha) -> tuple[Candidate, bool]:
-    fitted = [c for c in top if c.fit[1] is not None]
+    fitted = [c for c in top if c.fit is not None and c.fit[1] is not None]
     sig = [c for c in fitted if c.p_obs < alpha]
     best = max(sig or fitted, key=lambda c: _excess(c, "obs")) if fitted else top[0]
     return best, bool(sig)
@@ -135,7 +135,11 @@ def _step_record(c: Candidate, alpha) -> dict:
 
 def _fit_step(search, st, cands, alpha) -> tuple[list[Candidate], Candidate, bool]:
     """The step's refits: the best candidate by prediction (and its look-alike runner-up), then, while none is
-    significant by its fit, the next ones significant by prediction (at most FALLBACKS): (top, best, ok)."""
+    significant by its fit, the next ones significant by prediction (at most FALLBACKS): (top, best, ok).  None
+    is refitted once the model is within the null copies' range and no candidate could be significant at
+    LINEARITY times its prediction (:func:`_settled`): then the best is returned unfitted, and not ok."""
+    if _settled(search, st, cands, alpha):
+        return cands[:1], cands[0], False
     top = _refit_top(search, st.kept, st.theta, st.blocks, cands, alpha)
     best, ok = _best(top, alpha)
     for c in [c for c in cands if c not in top and c.p < alpha][:FALLBACKS]:
@@ -145,6 +149,18 @@ def _fit_step(search, st, cands, alpha) -> tuple[list[Candidate], Candidate, boo
         top += _refit_top(search, st.kept, st.theta, st.blocks, [c], alpha)
         best, ok = _best(top, alpha)
     return top, best, ok
+
+
+def _settled(search, st, cands, alpha) -> bool:
+    """Whether the search can end without a refit: the model's cost on every block is within the null copies'
+    (at most the largest copy's: what the nominal model leaves against bags of itself), and no candidate's
+    gain, at LINEARITY times its linear prediction (the factor within which a prediction is trusted,
+    :func:`_disagrees`), would be significant against its null copies at *alpha*.  A nonlinear effect whose
+    prediction misjudges it by more leaves a residual beyond the copies' (a slip of k 0.3 on a 4 deg grade:
+    issue 25), where the top candidates are refitted as before."""
+    if residual_ratio(search, st, all_blocks(search)) > 1.0:
+        return False
+    return all(_never_significant(c, alpha)(c.c0 - LINEARITY * max(c.pred or 0.0, 0.0)) for c in cands)
 
 
 def _disagrees(c: Candidate) -> bool:

@@ -3,14 +3,16 @@ addition, the final backward elimination and the joint fits of look-alikes (modu
 :mod:`polibot_sim.diagnosis.stepwise`).  Its state is a :class:`.records.StepState`."""
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 from .candidates import _alike, _best, _candidates, _disagrees, _fit_step, _refit_top, _step_record, _weakest
 from .costs import all_blocks, half_cost, param_index, required_by, residual_ratio, union_blocks
 from .records import Addition, BackwardTest, Candidate, Confounded, Dropped, JointFit, ModelFit, StepState
-from .settings import BACKWARD_EVALS, FALLBACKS, UNEXPLAINED
-from .stepwise import bonferroni, gain, intervals, p_value, vec
+from .settings import BACKWARD_EVALS, FALLBACKS, LINEARITY, UNEXPLAINED
+from .stepwise import bonferroni, gain, intervals, p_value, predicted_gain, vec
 
 
 def stepwise(search, max_effects: int) -> StepState:
@@ -53,14 +55,16 @@ def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
     fresh columns *J* as the first Jacobian): the cost the others leave beyond the joint fit's, against the
     first-order gain the effect's columns make beyond the others' on each null copy, F(k, k B) at ALPHA over
     the kept effects.  A refit stops once it can no longer bring the effect's gain below significance (so a
-    real effect costs one evaluation).  An effect another kept one requires is not tested (it goes with it)."""
+    real effect costs one evaluation), and none is made where the first order already says so with room to
+    spare (:func:`_first_order_stays`).  An effect another kept one requires is not tested (it goes with it)."""
     kept, theta = st.kept, np.asarray(st.theta, float)
     blocks = union_blocks(kept, search.cat)
     c_with = half_cost(st.blocks, blocks)
     idx_of, nulls_v = param_index(search, kept), search.null_vecs(blocks)
     alpha = bonferroni(len(kept))
     required = required_by(search, kept)
-    jobs, stops, meta = [], [], []
+    r_with = vec(st.blocks, blocks)
+    tests, jobs, stops, meta = [], [], [], []
     for n in kept:
         if n in required:
             continue
@@ -70,15 +74,41 @@ def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
         m, B = (float(np.mean(nulls)) if len(nulls) else 0.0), len(nulls)
         need = c_with + m * stats.f.isf(alpha, len(idx), len(idx) * B) if B and m > 0 else float("inf")
         others = [x for x in kept if x != n]
+        low = _first_order_stays(search, st, n, idx, rest, J, r_with, c_with, need)
+        if low is not None:
+            F, p = p_value(low, nulls, len(idx))
+            tests.append(BackwardTest(n, float(low), float(np.mean(nulls)), F, p, alpha, others, None,
+                                      first_order=True))
+            continue
         jobs.append((others, theta[rest], None, blocks, BACKWARD_EVALS, J[:, rest]))
         stops.append(lambda lowest, need=need: lowest >= need)
         meta.append((n, idx, nulls, others))
-    tests = []
     for (n, idx, nulls, others), (th, vals, blk, cost, _n, _J) in zip(meta, search.refit_many(jobs, stops=stops)):
         F, p = p_value(cost - c_with, nulls, len(idx))
         tests.append(BackwardTest(n, float(cost - c_with), float(np.mean(nulls)), F, p, alpha, others,
                                   ModelFit(th, vals, blk)))
-    return tests
+    return sorted(tests, key=lambda t: kept.index(t.effect))
+
+
+def _first_order_stays(search, st: StepState, n, idx, rest, J, r_with, c_with, need) -> float | None:
+    """The backward test of *n* without a simulation, where the first order decides it with room to spare: the
+    lowest cost the others could leave beyond the joint fit's without *n*, its share predicted from the fresh
+    columns *J* at the joint fit (r + J (off - theta) on its parameters) and trusted to within the factor
+    LINEARITY, less twice the others' bounded linear gain from there (the refit's own stop rule: a margin for
+    their nonlinearity).  Only for a model of near-linear effects whose fit agreed with its prediction when it
+    entered (:func:`.candidates._disagrees`); None where that bound is not above *need* (the refit decides)."""
+    h = next((a for a in st.history if a.effect == n), None)
+    if (h is None or h.cand.obs is None or not h.cand.pred or _disagrees(h.cand)
+            or not all(search.cat[x].linear for x in st.kept)):
+        return None
+    theta = np.asarray(st.theta, float)
+    offs = np.array([q.off for x in st.kept for q in search.cat[x].params])
+    r0 = r_with + J[:, idx] @ (offs[idx] - theta[idx])
+    share = 0.5 * float(r0 @ r0) - c_with
+    lo, hi = search._bounds(st.kept)
+    step = optimize.lsq_linear(J[:, rest], -r0, bounds=(lo[rest] - theta[rest], hi[rest] - theta[rest])).x
+    low = share / LINEARITY - 2.0 * predicted_gain(J[:, rest], r0, step)
+    return float(low) if c_with + low > need else None
 
 
 def _backward(search, st: StepState, excluded: set) -> None:
@@ -126,15 +156,14 @@ def _alike_joint(search, st: StepState, excluded: set) -> None:
         names = kept + [rival]
         blocks = union_blocks(names, search.cat)
         c0 = half_cost(st.blocks, blocks)
-        th0 = np.concatenate([st.theta, [q.off for q in search.cat[rival].params]])
-        th, vals, blk, cost, n_eval, _J = search.refit(names, th0, st.blocks, blocks)
+        th, cost, n_eval, start = _joint_fit(search, st, best, rival, _c, names, blocks)
         J, (vals, blk) = search.jacobian_at(names, th, blocks)
         lo, hi, _se = intervals(J, th, search.null_vecs(blocks))
         idx_of = param_index(search, names)
         for n, other in ((best, rival), (rival, best)):
             st.joint[n] = JointFit(other, {q.name: float(th[i]) for i, q in zip(idx_of[n], search.cat[n].params)},
                                    {q.name: [float(lo[i]), float(hi[i])] for i, q in
-                                    zip(idx_of[n], search.cat[n].params)})
+                                    zip(idx_of[n], search.cat[n].params)}, start=start)
         k0 = len(st.theta)
         nulls = np.array([gain(J[:, :k0], J[:, k0:], e) for e in search.null_vecs(blocks)])
         F, p = p_value(c0 - cost, nulls, len(search.cat[rival].params))
@@ -148,8 +177,36 @@ def _alike_joint(search, st: StepState, excluded: set) -> None:
         st.history.append(Addition(rival, st.vals, cand, [best], st.blocks))
         st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
         _backward(search, st, excluded)
-        if best in st.kept and rival in st.kept:  # told apart: no run to recommend for them
-            st.confounded = [c for c in st.confounded if {c.kept, c.rival} != {best, rival}]
+        # told apart: with the rival in, the backward elimination kept both, or dropped one (the pair), or dropped
+        # another kept effect the rival was named alike with (it took that one's place): no run to recommend
+        st.confounded = [c for c in st.confounded if c.kept in st.kept and c.rival not in st.kept]
+
+
+def _joint_fit(search, st: StepState, best, rival, cand: Candidate, names, blocks):
+    """The joint fit of the kept effects with the look-alike *rival* of *best*, from both sides of the valley the
+    two share: the kept fit with the rival at off, and the rival at its own fit (*cand*, the step that named
+    them alike) with *best* at off, the other kept effects as they are; each refitted from fresh columns at its
+    start (the nominal model's misjudge the rival where the kept effect changes what it does: on a figure
+    eight with skid resistance at mu_t 0.19 every step the CoG shift's columns at off asked for raised the
+    cost, and the fit from the kept side alone never left it), the two at once; the one that leaves less is
+    the joint fit.  Returns (theta, cost, evaluations, which start)."""
+    idx = param_index(search, names)
+    a = np.concatenate([st.theta, [q.off for q in search.cat[rival].params]])
+    starts = [("the kept fit, " + rival + " at off", a)]
+    if cand.fit is not None and cand.fit[0] is not None:
+        b = a.copy()
+        b[idx[best]] = [q.off for q in search.cat[best].params]
+        b[idx[rival]] = np.asarray(cand.fit[0], float)[-len(idx[rival]):]
+        if not np.array_equal(a, b):
+            starts.append((f"{rival}'s own fit, {best} at off", b))
+
+    def fit(start):
+        J0, at = search.jacobian_at(names, start[1], blocks)
+        th, _v, _b, cost, n_eval, _J = search.refit(names, start[1], at[1], blocks, J0=J0)
+        return th, cost, n_eval, start[0]
+    with ThreadPoolExecutor(max_workers=len(starts)) as tp:
+        fits = list(tp.map(fit, starts))
+    return min(fits, key=lambda f: f[1])
 
 
 def _nonlinear_order(search) -> list[str]:
@@ -342,7 +399,7 @@ def _forward(search, st: StepState, excluded: set, max_effects: int, enough=None
             for c in more:
                 top += _refit_top(search, st.kept, st.theta, st.blocks, [c], alpha)
             best, ok = _best(top, alpha)
-        fitted = [c for c in top if c.fit[1] is not None]
+        fitted = [c for c in top if c.fit is not None and c.fit[1] is not None]
         st.steps.append({"step": len(st.steps) + 1, "candidates": [_step_record(c, alpha) for c in cands],
                          "chosen": best.effect if ok else None,
                          "columns": "at the model" if st.fresh == tuple(st.kept) else "at off"})

@@ -10,7 +10,7 @@ from .checks import PHASE_WORDS, growth_by_phase
 from .costs import half_cost, union_blocks
 from .forward import _converge
 from .records import Addition, StepState
-from .settings import METRIC_KEYS
+from .settings import LINEARITY, METRIC_KEYS
 from .stepwise import intervals
 
 
@@ -94,9 +94,11 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
     n, ev = h.effect, ""
     t = st.stays.get(n)
     if t is not None:
-        ev += (f"; it stays: with {', '.join(t.others)} refitted without it the model leaves {t.delta:.3g} "
-               f"more of the cost, the copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, "
-               f"level {t.level:.2g})")
+        leaves = (f"would leave at least {t.delta:.3g} more of the cost (to first order from the joint fit's "
+                  f"columns, its share divided by {LINEARITY:g} and the others' linear gain doubled; not simulated)"
+                  if t.first_order else f"leaves {t.delta:.3g} more of the cost")
+        ev += (f"; it stays: with {', '.join(t.others) or 'nothing'} refitted without it the model {leaves}, the "
+               f"copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})")
     alt = next((s for s in st.steps if s.get("stage") == "linear alternative" and n in s.get("without", ())), None)
     if alt is not None:  # a nonlinear effect (the soil's) against the search made again without it
         ev += (f"; without it the linear effects alone ({', '.join(alt['kept_without']) or 'none'}) leave "
@@ -106,7 +108,7 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
     j = st.joint.get(n)
     if h.rivals and j is not None and j.partner in kept:
         ev += (f"; {j.partner} was named alike, but the two together beat each alone against the null: both "
-               "kept, with their joint intervals")
+               "kept, with their joint intervals" + (f" (the joint fit from {j.start})" if j.start else ""))
     elif h.rivals:
         ev += f"; {', '.join(h.rivals)} explains it nearly as well: this data does not tell them apart"
     return ev
@@ -120,8 +122,9 @@ def _alike_ci(st: StepState, n, ci, kept) -> tuple[dict, str | None]:
         return ci, None
     out = {k: [min(v[0], j.ci[k][0]), max(v[1], j.ci[k][1])] for k, v in ci.items()}
     vals = ", ".join(f"{k} {j.params[k]:.3g}" for k in ci)
-    return out, (f"the interval allows for {j.partner}: the marginal interval of the joint fit of both ({vals}), "
-                 "joined with this fit's own, since the data do not tell the two apart")
+    start = f", the better of two starts: {j.start}" if j.start else ""
+    return out, (f"the interval allows for {j.partner}: the marginal interval of the joint fit of both ({vals}"
+                 f"{start}), joined with this fit's own, since the data do not tell the two apart")
 
 
 def _other_entries(search, st: StepState, base_cost_all) -> list:

@@ -96,7 +96,8 @@ class BackwardTest:
     p: float
     level: float
     others: list[str]  #: the kept effects refitted without it
-    fit: ModelFit  #: their refit
+    fit: ModelFit | None  #: their refit (None: decided at first order, no refit made)
+    first_order: bool = False  #: *delta* is the first order's lower bound (forward._first_order_stays)
 
 
 @dataclass
@@ -106,6 +107,7 @@ class JointFit:
     params: dict[str, float]
     ci: dict[str, list[float]]
     test: dict | None = None  #: the look-alike's gain beyond the kept model against the null (on the kept one)
+    start: str = ""  #: where the joint fit that was kept started (forward._joint_fit)
 
 
 @dataclass

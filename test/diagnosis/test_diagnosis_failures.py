@@ -86,11 +86,6 @@ def test_a_grade_plus_a_large_slip_plus_rolling_resistance_keeps_all_three(tmp_p
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 25, open: on the figure eight (seed 63) skid_resistance is kept at mu_t 0.192 [0.172, 0.212] for a truth "
-    "of 0.08 (the interval, joined with the joint fit's with cog_offset, mu_t 0.192, still misses it); cog_offset "
-    "(dx 0.06) is not kept, only named alike; gps_antenna_offset is kept in its place, dx -0.047 [-0.074, -0.020], "
-    "dy -0.011 [-0.031, 0.010] (truth: none); pivot_speeds recommended (0.7 noise sigmas a sample)"))
 def test_a_look_alike_pair_present_together_is_kept_or_covered(tmp_path):
     """Skid resistance (mu_t 0.08) and a forward CoG shift (dx 0.06 m), the look-alike pair of an arc, both
     hidden, on a figure eight.  Either both are kept, each with intervals that hold the truth (and, where they
