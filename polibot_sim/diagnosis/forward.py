@@ -56,14 +56,14 @@ def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
     first-order gain the effect's columns make beyond the others' on each null copy, F(k, k B) at ALPHA over
     the kept effects.  A refit stops once it can no longer bring the effect's gain below significance (so a
     real effect costs one evaluation), and none is made where the first order already says so with room to
-    spare (:func:`_first_order_stays`).  An effect another kept one requires is not tested (it goes with it)."""
+    spare (:func:`_first_order`).  An effect another kept one requires is not tested (it goes with it)."""
     kept, theta = st.kept, np.asarray(st.theta, float)
     blocks = union_blocks(kept, search.cat)
     c_with = half_cost(st.blocks, blocks)
     idx_of, nulls_v = param_index(search, kept), search.null_vecs(blocks)
     alpha = bonferroni(len(kept))
     required = required_by(search, kept)
-    r_with = vec(st.blocks, blocks)
+    first = _first_order(search, st, vec(st.blocks, blocks), J, c_with)
     tests, jobs, stops, meta = [], [], [], []
     for n in kept:
         if n in required:
@@ -74,11 +74,10 @@ def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
         m, B = (float(np.mean(nulls)) if len(nulls) else 0.0), len(nulls)
         need = c_with + m * stats.f.isf(alpha, len(idx), len(idx) * B) if B and m > 0 else float("inf")
         others = [x for x in kept if x != n]
-        low = _first_order_stays(search, st, n, idx, rest, J, r_with, c_with, need)
+        low = first(n, idx, rest, need)
         if low is not None:
             F, p = p_value(low, nulls, len(idx))
-            tests.append(BackwardTest(n, float(low), float(np.mean(nulls)), F, p, alpha, others, None,
-                                      first_order=True))
+            tests.append(BackwardTest(n, float(low), float(np.mean(nulls)), F, p, alpha, others, None))
             continue
         jobs.append((others, theta[rest], None, blocks, BACKWARD_EVALS, J[:, rest]))
         stops.append(lambda lowest, need=need: lowest >= need)
@@ -90,25 +89,29 @@ def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
     return sorted(tests, key=lambda t: kept.index(t.effect))
 
 
-def _first_order_stays(search, st: StepState, n, idx, rest, J, r_with, c_with, need) -> float | None:
-    """The backward test of *n* without a simulation, where the first order decides it with room to spare: the
-    lowest cost the others could leave beyond the joint fit's without *n*, its share predicted from the fresh
-    columns *J* at the joint fit (r + J (off - theta) on its parameters) and trusted to within the factor
-    LINEARITY, less twice the others' bounded linear gain from there (the refit's own stop rule: a margin for
-    their nonlinearity).  Only for a model of near-linear effects whose fit agreed with its prediction when it
-    entered (:func:`.candidates._disagrees`); None where that bound is not above *need* (the refit decides)."""
-    h = next((a for a in st.history if a.effect == n), None)
-    if (h is None or h.cand.obs is None or not h.cand.pred or _disagrees(h.cand)
-            or not all(search.cat[x].linear for x in st.kept)):
-        return None
+def _first_order(search, st: StepState, r_with, J, c_with):
+    """stays(n, idx, rest, need): the backward test of *n* without a simulation, where the first order decides it
+    with room to spare: the lowest cost the others could leave beyond the joint fit's without *n*, its share
+    predicted from the fresh columns *J* at the joint fit (r + J (off - theta) on its parameters) and trusted to
+    within the factor LINEARITY, less twice the others' bounded linear gain from there (the refit's own stop
+    rule: a margin for their nonlinearity).  Only for a model of near-linear effects whose fit agreed with its
+    prediction when it entered (:func:`.candidates._disagrees`); None where that bound is not above *need* (the
+    refit decides)."""
     theta = np.asarray(st.theta, float)
     offs = np.array([q.off for x in st.kept for q in search.cat[x].params])
-    r0 = r_with + J[:, idx] @ (offs[idx] - theta[idx])
-    share = 0.5 * float(r0 @ r0) - c_with
     lo, hi = search._bounds(st.kept)
-    step = optimize.lsq_linear(J[:, rest], -r0, bounds=(lo[rest] - theta[rest], hi[rest] - theta[rest])).x
-    low = share / LINEARITY - 2.0 * predicted_gain(J[:, rest], r0, step)
-    return float(low) if c_with + low > need else None
+    linear = all(search.cat[x].linear for x in st.kept)
+
+    def stays(n, idx, rest, need) -> float | None:
+        h = next((a for a in st.history if a.effect == n), None)
+        if not linear or h is None or h.cand.obs is None or not h.cand.pred or _disagrees(h.cand):
+            return None
+        r0 = r_with + J[:, idx] @ (offs[idx] - theta[idx])
+        share = 0.5 * float(r0 @ r0) - c_with
+        step = optimize.lsq_linear(J[:, rest], -r0, bounds=(lo[rest] - theta[rest], hi[rest] - theta[rest])).x
+        low = share / LINEARITY - 2.0 * predicted_gain(J[:, rest], r0, step)
+        return float(low) if c_with + low > need else None
+    return stays
 
 
 def _backward(search, st: StepState, excluded: set) -> None:

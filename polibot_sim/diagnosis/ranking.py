@@ -97,7 +97,7 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
         leaves = (f"would leave at least {t.delta:.3g} more of the cost (to first order from the joint fit's "
                   f"columns, its share divided by {LINEARITY:g} and the others' linear gain doubled; not simulated)"
                   if t.first_order else f"leaves {t.delta:.3g} more of the cost")
-        ev += (f"; it stays: with {', '.join(t.others) or 'nothing'} refitted without it the model {leaves}, the "
+        ev += (f"; it stays: with {', '.join(t.others)} refitted without it the model {leaves}, the "
                f"copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})")
     alt = next((s for s in st.steps if s.get("stage") == "linear alternative" and n in s.get("without", ())), None)
     if alt is not None:  # a nonlinear effect (the soil's) against the search made again without it

@@ -97,7 +97,11 @@ class BackwardTest:
     level: float
     others: list[str]  #: the kept effects refitted without it
     fit: ModelFit | None  #: their refit (None: decided at first order, no refit made)
-    first_order: bool = False  #: *delta* is the first order's lower bound (forward._first_order_stays)
+
+    @property
+    def first_order(self) -> bool:
+        """Whether *delta* is the first order's lower bound (forward._first_order), no refit made."""
+        return self.fit is None
 
 
 @dataclass
