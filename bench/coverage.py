@@ -18,8 +18,8 @@ noise seeds, three of them integrated at another time step).  Each case's bag is
 Results go to OUT/results.jsonl (default out/coverage), one line a case as it finishes; a case already there is
 not run again, so an interrupted run resumes.  Scores:
 
-* **top-k hit**: the first k entries of the ranking (kept effects first) are the k hidden effects (a nominal case:
-  nothing kept);
+* **top-k hit**: the k hidden effects are all kept and are the first k entries of the ranking (kept effects first;
+  an effect ranked high but not kept is no hit); a nominal case: nothing kept;
 * **spurious**: kept effects that are not hidden (one named alike to a hidden one is counted too, and said);
 * **coverage**: of the 95 % intervals given on a hidden effect's parameters, the share holding the truth.
 """
@@ -154,7 +154,7 @@ def score(case: Case, res: dict, wall: float, duration: float) -> Outcome:
     kept = [e for e in res["ranking"] if e["significant"]]
     names = [e["effect"] for e in res["ranking"]]
     k = len(truth)
-    hit = set(names[:k]) == set(truth) and (k > 0 or not kept)
+    hit = {e["effect"] for e in kept[:k]} == set(truth) and (k > 0 or not kept)
     spurious = [e["effect"] for e in kept if e["effect"] not in truth]
     alike = [e["effect"] for e in kept if e["effect"] not in truth and set(e["confounded_with"]) & set(truth)]
     n_ci = n_cov = 0

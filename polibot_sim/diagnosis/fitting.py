@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from ..effects import catalog
-from ..validation.replay_sim import SimTrace
+from ..effects import catalog, simulated_effects
+from ..validation.replay_sim import SimTrace, terrain_of
 from ..validation.validate import model_effects, validate_data
 from .costs import union_blocks
 from .records import FitResult
@@ -52,9 +52,9 @@ def residual_vector(v, metrics=ALL_METRICS, frame: str = "world") -> np.ndarray:
     return np.concatenate([np.asarray(x, dtype=float).ravel() for x in r])
 
 
-def _with_measurement(trace: SimTrace, eff) -> SimTrace:
+def _with_measurement(trace: SimTrace, effs) -> SimTrace:
     from .search import with_measurement
-    return with_measurement(trace, [eff])
+    return with_measurement(trace, effs)
 
 
 def _search_1d(cost, lo: float, hi: float, off: float, max_eval: int = 10) -> tuple[float, float, list]:
@@ -172,14 +172,13 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
 
     def validations(xv):
         effs = build(xv)
-        phys = [e for e in effs if e.kind == "physical" and not e.is_off]
         all_e = list(base_effects) + effs
         out = []
         for i, c in enumerate(cases):
-            if not phys and baseline_traces is not None:
-                sim = baseline_traces[i]
-                for e in effs:
-                    sim = _with_measurement(sim, e)
+            # the run itself changes with a physical effect, or a heading bias on a grade (simulated_effects)
+            run = simulated_effects(all_e, c.terrain or terrain_of(c.fd, c.name)[0])
+            if not any(e in effs and not e.is_off for e in run) and baseline_traces is not None:
+                sim = _with_measurement(baseline_traces[i], effs)
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain, sim=sim))
             else:
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain))

@@ -10,9 +10,9 @@ import numpy as np
 from scipy import optimize
 
 from ..cache import MISS, SimCache, bag_digest, config_digest, effects_digest, sim_key
-from ..effects import catalog
+from ..effects import catalog, simulated_effects
 from ..limits import pool
-from ..validation.replay_sim import SimTrace, model_readings, simulate_bag
+from ..validation.replay_sim import SimTrace, model_readings, simulate_bag, terrain_of
 from ..validation.validate import validate_data
 from . import stepwise as S
 from .null import STEP_FACTORS, copy_config, null_copy
@@ -27,7 +27,7 @@ def _job(job):
     if kind == "null":
         return null_copy(args)
     fd, cfg, effects, terrain, name = args
-    return simulate_bag(fd, cfg, effects, terrain=terrain, name=name)
+    return simulate_bag(fd, cfg, effects, terrain=terrain, name=name, readings=False)
 
 
 def job_key(job) -> str:
@@ -205,15 +205,17 @@ class Search:
 
     def _sim_jobs(self, effs, base: bool = False):
         """The jobs that simulate *effs* on every case (none when they change only what sensors read, unless
-        *base*: the model's own run).  A job simulates the physical effects only (the model's and *effs*', in
-        their order): what the sensors read under the measurement effects is applied to its trace afterwards
-        (:meth:`_finish`), to the bit as :func:`simulate_bag` applies it, so that evaluations that differ in a
-        measurement effect only (a scan or a finite-difference column of an antenna offset) share one
-        simulation."""
-        if not base and not any(e.kind == "physical" and not e.is_off for e in effs):
+        *base*: the model's own run).  A job simulates the effects that shape the run (the model's and *effs*',
+        :func:`~polibot_sim.effects.catalog.simulated_effects`: the physical ones, and a heading bias on a grade),
+        and returns it as run (``readings=False``): what the sensors read under the measurement effects is
+        applied to its trace afterwards (:meth:`_finish`), to the bit as :func:`simulate_bag` applies it, so that
+        evaluations that differ in a measurement effect only (a scan or a finite-difference column of an antenna
+        offset) share one simulation."""
+        runs = [simulated_effects(self.base + list(effs), c.terrain or terrain_of(c.fd, c.name)[0])
+                for c in self.cases]
+        if not base and not any(e in effs and not e.is_off for run in runs for e in run):
             return []
-        phys = [e for e in self.base + list(effs) if e.kind == "physical"]
-        return [("sim", (c.fd, self.cfg, phys, c.terrain, c.name)) for c in self.cases]
+        return [("sim", (c.fd, self.cfg, run, c.terrain, c.name)) for c, run in zip(self.cases, runs)]
 
     def _finish(self, effs, traces):
         if not traces:

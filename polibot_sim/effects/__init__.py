@@ -9,6 +9,8 @@ or what the sensors read (measurement effects, applied by
 entry-point group ``polibot_sim.effects`` (each entry point is an Effect
 subclass).
 """
-from .catalog import (CATALOG, Effect, Param, apply_measurement, catalog, effect_from_dict, make_effect)
+from .catalog import (CATALOG, Effect, Param, apply_measurement, catalog, effect_from_dict, make_effect,
+                      simulated_effects)
 
-__all__ = ["CATALOG", "Effect", "Param", "apply_measurement", "catalog", "effect_from_dict", "make_effect"]
+__all__ = ["CATALOG", "Effect", "Param", "apply_measurement", "catalog", "effect_from_dict", "make_effect",
+           "simulated_effects"]

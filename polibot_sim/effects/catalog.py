@@ -47,7 +47,8 @@ class Effect:
     # too erratic in the twin to fit on names the steadier signal it also drives
     fit_on: ClassVar[tuple[str, ...]] = ()
     params: ClassVar[tuple[Param, ...]] = ()
-    # what it changes: any of 'config', 'terrain', 'ground', 'soil', 'belt_scale', 'wrench', 'measurement'
+    # what it changes: any of 'config', 'terrain', 'ground', 'soil', 'belt_scale', 'wrench', 'measurement',
+    # 'start' (the heading the simulation starts at, where the ground is not the same in every direction)
     changes: ClassVar[tuple[str, ...]] = ()
     # whether the effect's residuals are near-linear in its parameters from "off": False for an effect whose
     # "off" is another law (the soil's is firm ground): the diagnosis then judges it by a fit from its
@@ -91,6 +92,15 @@ class Effect:
 
     def modify_terrain(self, name: str, params: dict):
         return name, params
+
+    def shapes_run(self, terrain) -> bool:
+        """Whether a simulation on *terrain* (as the physical effects leave it) must run with this effect: every
+        physical effect; a measurement effect only where what the sensors read depends on the run itself."""
+        return self.kind == "physical"
+
+    def start_yaw(self, yaw0: float) -> float:
+        """The heading the robot truly started at, given the one the model takes from its sensors (*yaw0*)."""
+        return yaw0
 
     def modify_ground(self, mods: GroundModifiers) -> GroundModifiers:
         return mods
@@ -361,8 +371,18 @@ class ImuHeadingBias(Effect):
     meaning = ("the IMU's absolute heading is offset by a constant bias (magnetometer, mounting); since the "
                "simulation takes its initial heading from the IMU, the simulated path comes out rotated")
     metric = "E_p"
-    changes = ("measurement",)
+    changes = ("measurement", "start")
     params = (Param("bias_deg", "deg", -15.0, 15.0, 0.0, "heading bias"),)
+
+    def shapes_run(self, terrain) -> bool:
+        """On flat ground (the same in every direction) the run started at the biased heading is the true one
+        rotated by the bias, so the model rotates its path back (:meth:`measure`) and needs no simulation of its
+        own; on any other ground (a grade along x, strips, a 2-D world) the robot meets the ground at another
+        angle, so the simulation must start at the true heading (:meth:`start_yaw`)."""
+        return self.values["bias_deg"] != 0.0 and terrain != "flat"
+
+    def start_yaw(self, yaw0: float) -> float:
+        return yaw0 - math.radians(self.values["bias_deg"])
 
     def measure(self, kind, t, value, extra):
         b = math.radians(self.values["bias_deg"])
@@ -371,7 +391,8 @@ class ImuHeadingBias(Effect):
         if extra.get("role", "model") == "field":  # the sensor reads the true heading plus the bias
             return (t, value + b) if kind == "yaw" else (t, value)
         # the model started at the IMU's (biased) heading: its true path is the simulated one rotated by -b
-        # about the start; its IMU prediction (true + b) is the simulated heading itself
+        # about the start; its IMU prediction (true + b) is the simulated heading itself.  (A run simulated
+        # from the true heading, where the ground needs it, comes rotated by +b into this frame: simulate_bag.)
         if kind == "gps":
             c, s_ = math.cos(-b), math.sin(-b)
             out = value.copy()
@@ -413,9 +434,24 @@ def effect_from_dict(d: dict) -> Effect:
     return make_effect(d["name"], **d.get("params", {}))
 
 
+def simulated_effects(effects, terrain, terrain_params: dict | None = None) -> list[Effect]:
+    """The effects a simulation of *effects* on *terrain* runs with: the physical ones, in their order, then each
+    measurement effect that shapes the run on the terrain as the physical ones leave it (:meth:`Effect.shapes_run`:
+    a heading bias where a grade makes the ground differ by direction)."""
+    phys = [e for e in effects if e.kind == "physical"]
+    t, p = terrain, dict(terrain_params or {})
+    if isinstance(t, str):
+        for e in phys:
+            t, p = e.modify_terrain(t, p)
+    return phys + [e for e in effects if e.kind != "physical" and e.shapes_run(t)]
+
+
 def apply_measurement(effects, kind: str, t: np.ndarray, value: np.ndarray, extra: dict | None = None):
-    """Apply every measurement effect to a measured stream ('gps': (N,2+) ENU, 'yaw': (N,) rad)."""
-    for e in effects:
+    """Apply every measurement effect to a measured stream ('gps': (N,2+) ENU, 'yaw': (N,) rad).  An effect of the
+    whole run's frame (fit_frame 'world': the heading bias's rotation of the model's path about its start) comes
+    last, so that one on the hull (an antenna's lever arm, taken with the simulated heading) is applied in the
+    frame the simulation ran in, whatever the order the effects are listed in."""
+    for e in sorted(effects, key=lambda e: getattr(e, "fit_frame", "segment") == "world"):
         if e.kind == "measurement":
             t, value = e.measure(kind, t, value, extra or {})
     return t, value

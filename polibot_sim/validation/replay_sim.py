@@ -9,11 +9,12 @@ measured timestamps (:mod:`polibot_sim.validation.validate`).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..effects import apply_measurement
+from ..effects import apply_measurement, simulated_effects
 from ..physics.core import Twin
 from ..bags.reader import TERRAIN_KEY, TERRAIN_PARAMS_KEY
 from ..common import G, pitch_roll_from_quat, yaw_from_quat
@@ -159,9 +160,21 @@ def model_readings(effects, t: np.ndarray, gps: np.ndarray, yaw: np.ndarray) -> 
     return g - g[0], y
 
 
+def _rotated(xy: np.ndarray, a: float) -> np.ndarray:
+    c, s_ = math.cos(a), math.sin(a)
+    return np.stack([c * xy[:, 0] - s_ * xy[:, 1], s_ * xy[:, 0] + c * xy[:, 1]], axis=1)
+
+
 def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params: dict | None = None,
-                 name: str = "", suspension: str = "unlocked", t_start: float | None = None) -> SimTrace:
-    """Drive the twin with the bag's measured sprocket speeds from the first valid fix to the end."""
+                 name: str = "", suspension: str = "unlocked", t_start: float | None = None,
+                 readings: bool = True) -> SimTrace:
+    """Drive the twin with the bag's measured sprocket speeds from the first valid fix to the end.
+
+    The run starts at the heading the IMU reads; a measurement effect that shapes the run on this ground
+    (:func:`~polibot_sim.effects.catalog.simulated_effects`: a heading bias on a grade) starts it at the true
+    heading instead, and the run comes back rotated about its start into the frame of one started at the IMU's
+    heading, so that what the sensors read is formed the same way on every ground.  *readings*: apply the
+    measurement effects (False: the run as simulated, in that frame; the diagnosis applies them itself)."""
     import time as _time
 
     if terrain is None:
@@ -169,10 +182,14 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
         terrain_params = {**tp, **(terrain_params or {})}
     t0 = float(fd.gps.t[0]) if t_start is None else float(t_start)
     yaw0, _ = initial_state(fd, t0)
-    phys = [e for e in effects if e.kind == "physical"]
+    run_effects = simulated_effects(effects, terrain, terrain_params)
+    phys = [e for e in run_effects if e.kind == "physical"]
+    yaw_true = yaw0
+    for e in run_effects:
+        yaw_true = e.start_yaw(yaw_true)
     wall0 = _time.perf_counter()
     # the model's ground: firm, or the soil its config names (a top-level 'soil:', issue 22)
-    tw = Twin(cfg, terrain, suspension, start=(None, yaw0, None), terrain_params=terrain_params, effects=phys,
+    tw = Twin(cfg, terrain, suspension, start=(None, yaw_true, None), terrain_params=terrain_params, effects=phys,
               soil=cfg.extra.get("soil"))
     dt = tw.control_period
     # the sprocket speed over each control period comes from the encoder *angles* at its ends, so the
@@ -221,8 +238,11 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     att = pitch_roll_from_quat(rows[:, 9:13])
     om[:] = rows[:, 13:15]
     yaw = np.unwrap(yaw)
+    if yaw_true != yaw0:  # into the frame of the run started at the IMU's heading (about the start)
+        gps, base, yaw = _rotated(gps, yaw0 - yaw_true), _rotated(base, yaw0 - yaw_true), yaw + (yaw0 - yaw_true)
     ok = np.isfinite(tq)
     tq = np.interp(T, T[ok], tq[ok])
     batt = np.stack([np.interp(T, T[ok], batt[ok, i]) for i in range(2)], axis=1)
-    gps, yaw = model_readings(effects, T, gps, yaw)
+    if readings:
+        gps, yaw = model_readings(effects, T, gps, yaw)
     return SimTrace(T, gps, yaw, accz, tq, om, base, batt, _time.perf_counter() - wall0, att)
