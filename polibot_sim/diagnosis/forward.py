@@ -305,28 +305,32 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
     does everywhere), and the backward elimination cannot see it: without the soil, the model the soil entered
     is missing the grade.  So the kept linear effects are refitted without the nonlinear ones, the forward
     search made again from there (columns at the nominal model, *columns_off*; no nonlinear candidate), and the
-    model that leaves less of the cost on the blocks of both is kept.  A soil stays where it is the better
+    model that leaves less of the cost on the blocks of both is kept.  Where that alternative does not beat the
+    model with the soil, it is made once more from the nominal model (the linear effects that entered beside a
+    stand-in soil may be stand-ins themselves: coverage case 24, a CoG shift whose place a soil and a slip
+    took).  A soil stays where it is the better
     explanation (on a soil bag no firm-ground effect takes up the sinkage and the soil's shear)."""
     nonlinear = [n for n in st.kept if not search.cat[n].linear]
     if not nonlinear:
         return
     rest = [n for n in st.kept if search.cat[n].linear]
-    idx = param_index(search, st.kept)
     columns_model, search.columns = search.columns, dict(columns_off)
-    alt = StepState(kept=list(rest), theta=np.zeros(0), vals=search.base_vals, blocks=search.base_blocks)
-    if rest:
-        th0 = np.concatenate([np.asarray(st.theta, float)[idx[n]] for n in rest])
-        alt.theta, alt.vals, alt.blocks, *_ = search.refit(rest, th0, None, union_blocks(rest, search.cat))
     enough = _out_of_reach(search, st)
-    _forward(search, alt, alt.excluded, max_effects, enough=enough)
-    _converge(search, alt)
+    alt, start = _alternative_from(search, st, rest, max_effects, enough), rest
+    if rest and not _leaves_less(search, alt, st):
+        # the linear effects kept beside the soil entered while it was in: stand-ins for what it got wrong can
+        # hold the search from there in their valley, so it is made again from the nominal model too
+        search.columns = dict(columns_off)
+        scratch = _alternative_from(search, st, [], max_effects, enough)
+        if _leaves_less(search, scratch, alt):
+            alt, start = scratch, []
     blocks = union_blocks(st.kept + alt.kept, search.cat)
     c_with, c_alt = half_cost(st.blocks, blocks), half_cost(alt.blocks, blocks)
     swap = c_alt < c_with
     names = ", ".join(alt.kept) or "nothing"
     record = {"step": len(st.steps) + 1, "stage": "linear alternative", "candidates": [],
               "chosen": names if swap else None, "without": nonlinear, "kept_without": list(alt.kept),
-              "cost_with": c_with, "cost_without": c_alt, "out_of_reach": bool(enough(alt))}
+              "from": list(start), "cost_with": c_with, "cost_without": c_alt, "out_of_reach": bool(enough(alt))}
     if not swap:
         search.columns = columns_model
         st.steps.append(record)
@@ -341,11 +345,30 @@ def _linear_alternative(search, st: StepState, columns_off: dict, max_effects: i
             f"leaves {c_alt:.4g} of the cost, less than {c_with:.4g} with it")))
     st.excluded |= set(nonlinear) | alt.excluded
     st.dropped += alt.dropped
-    # the alternative's backward checks may drop a kept linear effect: its addition goes with it
-    st.history = [h for h in st.history if h.effect in alt.kept] + alt.history
+    # the additions of the effects it started from, less those its backward checks dropped, then its own
+    st.history = [h for h in st.history if h.effect in start and h.effect in alt.kept] + alt.history
     st.confounded = alt.confounded
     st.kept, st.theta, st.vals, st.blocks = alt.kept, alt.theta, alt.vals, alt.blocks
     st.fresh, st.relinearised = alt.fresh, st.relinearised + alt.relinearised
+
+
+def _leaves_less(search, a: StepState, b: StepState) -> bool:
+    """Whether the model *a* leaves less of the cost than *b* on the blocks of both."""
+    blocks = union_blocks(a.kept + b.kept, search.cat)
+    return half_cost(a.blocks, blocks) < half_cost(b.blocks, blocks)
+
+
+def _alternative_from(search, st: StepState, start: list[str], max_effects: int, enough) -> StepState:
+    """The linear alternative's search from the model *start* (linear effects of *st*, refitted without the rest;
+    none: the nominal model), on the columns in place."""
+    alt = StepState(kept=list(start), theta=np.zeros(0), vals=search.base_vals, blocks=search.base_blocks)
+    if start:
+        idx = param_index(search, st.kept)
+        th0 = np.concatenate([np.asarray(st.theta, float)[idx[n]] for n in start])
+        alt.theta, alt.vals, alt.blocks, *_ = search.refit(start, th0, None, union_blocks(start, search.cat))
+    _forward(search, alt, alt.excluded, max_effects, enough=enough)
+    _converge(search, alt)
+    return alt
 
 
 def _out_of_reach(search, st: StepState):

@@ -19,6 +19,7 @@ from ..bags import read_field_bag
 from ..tools.fieldgen import RUNS, generate
 from ..validation.validate import validate_data
 from . import stepwise as S
+from .search import with_measurement
 
 # candidate manoeuvres (polibot_sim.tools.fieldgen.RUNS) and the terrain the model is told each is on
 CANDIDATE_RUNS = {"diag_loop": None, "shuttle": None, "slip_ramp": "slope", "pivot_speeds": None}
@@ -41,12 +42,15 @@ def _split(search, names, theta) -> dict:
 def recommend(search, st) -> dict:
     """The run that best separates the last confounded pair of the search's state *st* (a
     :class:`.records.StepState`; see the module doc)."""
-    a_name, b_name, cand_b = st.confounded[-1]
+    pairs = [c for c in st.confounded if c.kept in st.kept and c.rival not in st.kept]
+    if not pairs:  # each pair named has its kept one out of the model now, or both in it: nothing to separate
+        return None
+    a_name, b_name, cand_b = pairs[-1]
     a = _split(search, st.kept[:st.kept.index(a_name) + 1],
                st.theta[:sum(len(search.cat[n].params) for n in st.kept[:st.kept.index(a_name) + 1])])
     a = a[a_name]
-    kept_before = st.kept[:st.kept.index(a_name)]
-    b = _split(search, kept_before + [b_name], cand_b.fit.theta)[b_name]
+    # the rival's values: the last of its refit's parameters (it was fitted after the effects kept then)
+    b = _split(search, [b_name], np.asarray(cand_b.fit.theta)[-len(search.cat[b_name].params):])[b_name]
     # the blocks the diagnosis judges the two on (a physical effect: every signal of the motion)
     judged = {blk for n in (a_name, b_name) for blk in S.effect_blocks(search.cat[n])}
     with tempfile.TemporaryDirectory(prefix="polibot_next_run_") as tmp:
@@ -58,7 +62,8 @@ def recommend(search, st) -> dict:
         rows = []
         for i, (fd, run) in enumerate(zip(fds, CANDIDATE_RUNS)):
             blk = [S.blocks_of(validate_data(fd, search.cfg, search.base + [e], name=run, terrain=CANDIDATE_RUNS[run],
-                                             sim=tr), search.sig) for e, tr in zip((a, b), sims[2 * i:2 * i + 2])]
+                                             sim=with_measurement(tr, search.base + [e])), search.sig)
+                   for e, tr in zip((a, b), sims[2 * i:2 * i + 2])]  # a pool job's run is as simulated
             keys = tuple(k for k in blk[0] if k in judged and k in blk[1] and len(blk[0][k]) == len(blk[1][k]))
             ra, rb = S.vec([blk[0]], keys), S.vec([blk[1]], keys)
             rows.append({"run": run, "separation_sigma": _rms(rb - ra), "floor_sigma": _rms(ra),
