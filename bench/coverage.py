@@ -258,6 +258,8 @@ def report(outs: list[Outcome], markdown: bool = False) -> str:
 def _select(cases: list[Case], spec: str | None) -> list[Case]:
     if not spec:
         return cases
+    if "," in spec:
+        return [c for part in spec.split(",") for c in _select(cases, part)]
     if ":" not in spec:
         return [c for c in cases if c.id == int(spec)]
     a, b = spec.split(":", 1)
@@ -267,7 +269,7 @@ def _select(cases: list[Case], spec: str | None) -> list[Case]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", help="ids A:B (B excluded) or one id; default: all")
+    ap.add_argument("--cases", help="ids A:B (B excluded), one id, or a comma list of either; default: all")
     ap.add_argument("--out", default=str(ROOT / "out" / "coverage"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep-bags", action="store_true")
