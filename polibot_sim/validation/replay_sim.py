@@ -165,6 +165,16 @@ def _rotated(xy: np.ndarray, a: float) -> np.ndarray:
     return np.stack([c * xy[:, 0] - s_ * xy[:, 1], s_ * xy[:, 0] + c * xy[:, 1]], axis=1)
 
 
+def _true_start(effects, terrain, terrain_params, yaw0: float) -> tuple[list, float]:
+    """The physical effects a run simulates with, and the heading it starts at: the IMU's, or the true one where
+    a measurement effect shapes the run on this ground (simulated_effects)."""
+    run_effects = simulated_effects(effects, terrain, terrain_params)
+    yaw_true = yaw0
+    for e in run_effects:
+        yaw_true = e.start_yaw(yaw_true)
+    return [e for e in run_effects if e.kind == "physical"], yaw_true
+
+
 def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params: dict | None = None,
                  name: str = "", suspension: str = "unlocked", t_start: float | None = None,
                  readings: bool = True) -> SimTrace:
@@ -182,11 +192,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
         terrain_params = {**tp, **(terrain_params or {})}
     t0 = float(fd.gps.t[0]) if t_start is None else float(t_start)
     yaw0, _ = initial_state(fd, t0)
-    run_effects = simulated_effects(effects, terrain, terrain_params)
-    phys = [e for e in run_effects if e.kind == "physical"]
-    yaw_true = yaw0
-    for e in run_effects:
-        yaw_true = e.start_yaw(yaw_true)
+    phys, yaw_true = _true_start(effects, terrain, terrain_params, yaw0)
     wall0 = _time.perf_counter()
     # the model's ground: firm, or the soil its config names (a top-level 'soil:', issue 22)
     tw = Twin(cfg, terrain, suspension, start=(None, yaw_true, None), terrain_params=terrain_params, effects=phys,
