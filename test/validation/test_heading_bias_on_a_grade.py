@@ -35,13 +35,14 @@ def bags(tmp_path_factory):
 
 def test_the_true_heading_bias_and_grade_explain_the_run_as_well_as_the_grade_alone_does(bags):
     """A heading bias changes what the IMU reads, not how the robot drives: the model with the true bias and grade
-    must leave the position error the grade alone leaves on the same run without the bias (the replay's own gap
-    on a grade, 0.13 m here), within 10 % and 5 mm.  Started at the biased heading on the grade, it left 3.3 m."""
+    must leave the position error the grade alone leaves on the same run without the bias (E_p, Eq. 13, in % of
+    the distance from the start: the replay's own gap on a grade, 0.128 % here, 3 mm), within 10 % of it and
+    0.005 points.  Started at the biased heading on the grade, it left 3.34 %."""
     cfg = load_config()
     e_ref = validate_data(bags[0.0], cfg, _effects(8.0, 0.0), name="grade").metrics["E_p"]
     e_bias = validate_data(bags[10.0], cfg, _effects(8.0, 10.0), name="grade_bias").metrics["E_p"]
     assert e_bias <= 1.1 * e_ref + 0.005, (e_bias, e_ref)
-    assert e_ref < 0.5  # the grade alone is modelled: a reference that means something
+    assert e_ref < 0.5  # the grade alone is modelled (under 0.5 %): a reference that means something
 
 
 def test_on_flat_ground_the_run_from_the_true_heading_is_the_rotated_run(bags):
