@@ -2,6 +2,7 @@
 quaternion angles, angle wrapping and atomic file writes."""
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -21,6 +22,16 @@ def wrap_angle(a):
     Scalars in, float out."""
     w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
     return float(w) if np.ndim(w) == 0 else w
+
+
+def rotate_xy(xy, a: float) -> np.ndarray:
+    """A copy of the points *xy* ((N, 2+), the first two columns x, y) turned by *a* rad about the origin."""
+    xy = np.asarray(xy, dtype=float)
+    c, s_ = math.cos(a), math.sin(a)
+    out = xy.copy()
+    out[:, 0] = c * xy[:, 0] - s_ * xy[:, 1]
+    out[:, 1] = s_ * xy[:, 0] + c * xy[:, 1]
+    return out
 
 
 def yaw_from_quat(q_wxyz):

@@ -8,11 +8,12 @@ import math
 
 import numpy as np
 
-from ..effects import catalog, simulated_effects
-from ..validation.replay_sim import SimTrace, terrain_of
+from ..effects import catalog, changes_run
+from ..validation.replay_sim import terrain_of
 from ..validation.validate import model_effects, validate_data
 from .costs import union_blocks
 from .records import FitResult
+from .search import with_measurement
 from .settings import ALL_METRICS, NULL_COPIES, PARSIMONY, SIG, SIGMA_A, SIGMA_ATT, SIGMA_P, SIGMA_PSI, SIGMA_T
 from .stepwise import intervals
 
@@ -50,11 +51,6 @@ def residual_vector(v, metrics=ALL_METRICS, frame: str = "world") -> np.ndarray:
     if not r:
         return np.zeros(1)
     return np.concatenate([np.asarray(x, dtype=float).ravel() for x in r])
-
-
-def _with_measurement(trace: SimTrace, effs) -> SimTrace:
-    from .search import with_measurement
-    return with_measurement(trace, effs)
 
 
 def _search_1d(cost, lo: float, hi: float, off: float, max_eval: int = 10) -> tuple[float, float, list]:
@@ -159,6 +155,7 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
     x = np.array([p.off for _, p in layout], dtype=float)
     n_eval = [0]
     last = {}
+    grounds = [c.terrain or terrain_of(c.fd, c.name)[0] for c in cases]  # as the simulations meet them
 
     def build(xv):
         effs, k = [], 0
@@ -175,10 +172,9 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
         all_e = list(base_effects) + effs
         out = []
         for i, c in enumerate(cases):
-            # the run itself changes with a physical effect, or a heading bias on a grade (simulated_effects)
-            run = simulated_effects(all_e, c.terrain or terrain_of(c.fd, c.name)[0])
-            if not any(e in effs and not e.is_off for e in run) and baseline_traces is not None:
-                sim = _with_measurement(baseline_traces[i], effs)
+            # the run itself changes with a physical effect, or a heading bias on a grade (changes_run)
+            if baseline_traces is not None and not changes_run(effs, base_effects, grounds[i]):
+                sim = with_measurement(baseline_traces[i], effs)
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain, sim=sim))
             else:
                 out.append(validate_data(c.fd, cfg, all_e, name=c.name, terrain=c.terrain))

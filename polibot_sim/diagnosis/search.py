@@ -10,7 +10,7 @@ import numpy as np
 from scipy import optimize
 
 from ..cache import MISS, SimCache, bag_digest, config_digest, effects_digest, sim_key
-from ..effects import catalog, simulated_effects
+from ..effects import catalog, changes_run, simulated_effects
 from ..limits import pool
 from ..validation.replay_sim import SimTrace, model_readings, simulate_bag, terrain_of
 from ..validation.validate import validate_data
@@ -102,6 +102,8 @@ class Search:
     def __init__(self, cases, cfg, base_effects, names, sig, workers: int = 2, copies: int = 6, seed: int = 0,
                  cache: SimCache | None = None, starts: bool = False):
         self.cases, self.cfg, self.base, self.sig = cases, cfg, list(base_effects), sig
+        # each case's ground as its simulations meet it (the bag's own where the case names none)
+        self.grounds = [c.terrain or terrain_of(c.fd, c.name)[0] for c in cases]
         self.cache = cache if cache is not None else SimCache(None)
         self.cat = catalog()
         self.names = list(names)
@@ -211,11 +213,10 @@ class Search:
         applied to its trace afterwards (:meth:`_finish`), to the bit as :func:`simulate_bag` applies it, so that
         evaluations that differ in a measurement effect only (a scan or a finite-difference column of an antenna
         offset) share one simulation."""
-        runs = [simulated_effects(self.base + list(effs), c.terrain or terrain_of(c.fd, c.name)[0])
-                for c in self.cases]
-        if not base and not any(e in effs and not e.is_off for run in runs for e in run):
+        if not base and not any(changes_run(effs, self.base, g) for g in self.grounds):
             return []
-        return [("sim", (c.fd, self.cfg, run, c.terrain, c.name)) for c, run in zip(self.cases, runs)]
+        return [("sim", (c.fd, self.cfg, simulated_effects(self.base + list(effs), g), c.terrain, c.name))
+                for c, g in zip(self.cases, self.grounds)]
 
     def _finish(self, effs, traces):
         if not traces:

@@ -10,7 +10,7 @@ entry-point group ``polibot_sim.effects`` (each entry point is an Effect
 subclass).
 """
 from .catalog import (CATALOG, Effect, Param, apply_measurement, catalog, effect_from_dict, make_effect,
-                      simulated_effects)
+                      changes_run, simulated_effects)
 
 __all__ = ["CATALOG", "Effect", "Param", "apply_measurement", "catalog", "effect_from_dict", "make_effect",
-           "simulated_effects"]
+           "changes_run", "simulated_effects"]

@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..common import G
+from ..common import G, rotate_xy
 from ..errors import UserError
 from ..physics.contracts import ControlView, EffectAction, GroundModifiers
 from ..physics.terramechanics import SOIL_LIMITS, uniform_track_pressure
@@ -394,11 +394,7 @@ class ImuHeadingBias(Effect):
         # about the start; its IMU prediction (true + b) is the simulated heading itself.  (A run simulated
         # from the true heading, where the ground needs it, comes rotated by +b into this frame: simulate_bag.)
         if kind == "gps":
-            c, s_ = math.cos(-b), math.sin(-b)
-            out = value.copy()
-            out[:, 0] = c * value[:, 0] - s_ * value[:, 1]
-            out[:, 1] = s_ * value[:, 0] + c * value[:, 1]
-            return t, out
+            return t, rotate_xy(value, -b)
         return t, value
 
 
@@ -444,6 +440,13 @@ def simulated_effects(effects, terrain, terrain_params: dict | None = None) -> l
         for e in phys:
             t, p = e.modify_terrain(t, p)
     return phys + [e for e in effects if e.kind != "physical" and e.shapes_run(t)]
+
+
+def changes_run(effects, base, terrain, terrain_params: dict | None = None) -> bool:
+    """Whether *effects*, added to the model's *base* effects, change the simulated run on *terrain* (a physical
+    effect not at off, or a measurement effect that shapes the run there), so it must be simulated again."""
+    return any(e in effects and not e.is_off
+               for e in simulated_effects(list(base) + list(effects), terrain, terrain_params))
 
 
 def apply_measurement(effects, kind: str, t: np.ndarray, value: np.ndarray, extra: dict | None = None):

@@ -9,7 +9,6 @@ measured timestamps (:mod:`polibot_sim.validation.validate`).
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +16,7 @@ import numpy as np
 from ..effects import apply_measurement, simulated_effects
 from ..physics.core import Twin
 from ..bags.reader import TERRAIN_KEY, TERRAIN_PARAMS_KEY
-from ..common import G, pitch_roll_from_quat, yaw_from_quat
+from ..common import G, pitch_roll_from_quat, rotate_xy, yaw_from_quat
 from ..errors import UserError
 from .live import SprocketSpeedEstimator
 
@@ -160,11 +159,6 @@ def model_readings(effects, t: np.ndarray, gps: np.ndarray, yaw: np.ndarray) -> 
     return g - g[0], y
 
 
-def _rotated(xy: np.ndarray, a: float) -> np.ndarray:
-    c, s_ = math.cos(a), math.sin(a)
-    return np.stack([c * xy[:, 0] - s_ * xy[:, 1], s_ * xy[:, 0] + c * xy[:, 1]], axis=1)
-
-
 def _true_start(effects, terrain, terrain_params, yaw0: float) -> tuple[list, float]:
     """The physical effects a run simulates with, and the heading it starts at: the IMU's, or the true one where
     a measurement effect shapes the run on this ground (simulated_effects)."""
@@ -245,7 +239,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
     om[:] = rows[:, 13:15]
     yaw = np.unwrap(yaw)
     if yaw_true != yaw0:  # into the frame of the run started at the IMU's heading (about the start)
-        gps, base, yaw = _rotated(gps, yaw0 - yaw_true), _rotated(base, yaw0 - yaw_true), yaw + (yaw0 - yaw_true)
+        gps, base, yaw = rotate_xy(gps, yaw0 - yaw_true), rotate_xy(base, yaw0 - yaw_true), yaw + (yaw0 - yaw_true)
     ok = np.isfinite(tq)
     tq = np.interp(T, T[ok], tq[ok])
     batt = np.stack([np.interp(T, T[ok], batt[ok, i]) for i in range(2)], axis=1)
