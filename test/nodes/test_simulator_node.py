@@ -23,7 +23,9 @@ YAW0 = 0.3  # rad: initial heading, not zero so that frame mix-ups show
 X0, Y0 = -0.7, 0.4
 ORIGIN = (44.9, 7.5, 200.0)
 RTF = 2.0
-TIMEOUT = 0.5  # cmd_timeout, s
+# cmd_timeout, s of simulation time: 0.75 s of wall time at RTF 2. At 0.5 s (0.25 s of wall time) a CI run on a
+# loaded machine failed the drive test at 0.40 m/s for 0.5: the client's 50 Hz sender had stalled past the timeout
+TIMEOUT = 1.5
 V0_BATT, R_MOTOR = 25.2, 0.18  # config drive.battery_voltage, drive.motor_resistance
 
 pytest.importorskip("rclpy")
@@ -115,7 +117,8 @@ def test_forward_at_half_a_metre_per_second(sim):
     (ta, a), (tb, b) = gt[0], gt[-1]
     pa, pb = a.pose.pose.position, b.pose.pose.position
     d = math.hypot(pb.x - pa.x, pb.y - pa.y)
-    assert d / (tb - ta) == pytest.approx(0.5, rel=0.10)
+    gap = sim.max_send_gap  # a stalled sender lets the watchdog stop the robot: say so when it did
+    assert d / (tb - ta) == pytest.approx(0.5, rel=0.10), f"the longest gap between commands {gap:.2f} s of wall time"
     assert math.atan2(pb.y - pa.y, pb.x - pa.x) == pytest.approx(YAW0, abs=0.05)  # along the heading
     assert np.mean([m.twist.twist.linear.x for _, m in gt]) == pytest.approx(0.5, rel=0.10)  # body frame x
     bat = [m for _, m in sim.window("/battery", t0, t1)]

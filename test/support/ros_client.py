@@ -169,6 +169,7 @@ class RosClient:
         self._held = None  # (publisher, msg, period s, wrap)
         self._send_cond = threading.Condition()
         self.sends, self.last_sent_wall = 0, None  # held sends so far; time.time_ns() of the last one
+        self.max_send_gap = 0.0  # the longest wall time between two sends of the command held now, s
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._running = True
@@ -268,6 +269,7 @@ class RosClient:
         pub = self.pubs[topic]
         with self._send_cond:
             self._held, n = (pub, msg, 1.0 / rate_hz, wrap), self.sends
+            self.max_send_gap, self.last_sent_wall = 0.0, None
             self._send_cond.notify_all()  # the sender sends it now
             sent = self._send_cond.wait_for(lambda: self.sends > n or not self._running, timeout=10.0)
         assert sent and self._running, f"the held command on {topic} was not sent within 10 s"
@@ -360,7 +362,10 @@ class RosClient:
                 if held is not None:
                     pub, msg, period, wrap = held
                     pub.publish(msg if wrap is None else wrap(msg))
-                    self.last_sent_wall = time.time_ns()
+                    now = time.time_ns()
+                    if self.last_sent_wall is not None:
+                        self.max_send_gap = max(self.max_send_gap, (now - self.last_sent_wall) * 1e-9)
+                    self.last_sent_wall = now
                     self.sends += 1
                     self._send_cond.notify_all()
                 # the held command's period (its rate, not a wait for anything); hold(), release(), close() wake it
