@@ -300,11 +300,11 @@ def test_bad_start_up_parameter_exits_2_with_one_line(tmp_path, name, value):
 def test_twist_stamped_at_full_speed(tmp_path, sim):
     """cmd_vel_stamped:=true takes TwistStamped; at real_time_factor 0 the commands are still served."""
     sim.release()  # the shared node idles (watchdog) meanwhile
-    # cmd_timeout counts simulation time: at real_time_factor 0 the twin runs > 12x real time, so 60 s of it
-    # is a few seconds of wall time: long enough that a sender thread stalled by a loaded machine (CI runs
-    # this beside other work) does not trip it, short beside the run
+    # the watchdog on the wall clock, 5 s: at real_time_factor 0 the twin runs > 12x real time, and a watchdog of
+    # 60 s of simulation time (a few seconds of wall time) was once tripped by the client's sender, stalled on a
+    # machine loaded with a busy loop per core (bench/flaky.py: the window's mean speed 0.44 for 0.5)
     with simulator(tmp_path / "stamped.log", DOMAIN_ID_STAMPED, real_time_factor=0.0, cmd_vel_stamped=True,
-                   noise=False, cmd_timeout=60.0, cmd_timeout_clock="sim",
+                   noise=False, cmd_timeout=5.0, cmd_timeout_clock="wall",
                    **{"rates.imu": 0.0, "rates.gps": 0.0}) as fast:
         msg = Twist()
         msg.linear.x = 0.5
@@ -321,6 +321,8 @@ def test_twist_stamped_at_full_speed(tmp_path, sim):
         fast.wait(1.0)
         fast.wait_message("/ground_truth/odom", after=t0 + 1.0)  # the whole window handled
         gt = fast.window("/ground_truth/odom", t0, t0 + 1.0)
-        assert np.mean([m.twist.twist.linear.x for _, m in gt]) == pytest.approx(0.5, rel=0.10)
+        v = [m.twist.twist.linear.x for _, m in gt]
+        assert np.mean(v) == pytest.approx(0.5, rel=0.10), \
+            f"speeds {min(v):.3f} .. {max(v):.3f}; longest gap between commands {fast.max_send_gap:.2f} s (wall)"
         assert not fast.window("/imu/data", 0.0, 1e9)  # rate 0: off
         fast.release()
