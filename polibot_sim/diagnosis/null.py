@@ -3,7 +3,7 @@
 A copy keeps the bag's own inputs (its encoder readings, its IMU gyro, hence its manoeuvre phases) and
 replaces what the sensors read with the nominal model's own motion, integrated under small numerical
 perturbations (a time step 0.8x or 0.5x the model's, the encoder angles re-quantised by a uniform
-offset of up to one count, the initial heading moved by its estimate's noise), plus freshly
+offset of up to one count, the initial heading moved by the IMU's orientation noise), plus freshly
 drawn sensor noise (config ``sensors``).  Validated against the model's baseline simulation, a copy's
 residuals are what a correct model leaves: sensor noise, quantisation and numerics, correlated in time
 as the real ones are.  The diagnosis projects them on each effect's sensitivities to get the null
@@ -19,22 +19,20 @@ import pymap3d
 from scipy.spatial.transform import Rotation
 
 from ..common import G
-from ..sensors.encoder import count_angle
-from ..validation.replay_sim import SimTrace, initial_state, simulate_bag
+from ..validation.replay_sim import SimTrace, simulate_bag
 
 STEP_FACTORS = (0.8, 0.5)  # the copies' time steps, in turn, as a fraction of the model's
 
 
 def perturbed_inputs(fd, cfg, rng) -> object:
     """The bag with its encoder angles re-quantised (a uniform offset within one count per sprocket) and
-    its orientations turned by a heading offset drawn from the noise of the replay's initial heading (the IMU's
-    orientation noise over the square root of the samples it averages): the inputs a nominal robot could have
-    produced the same readings from."""
+    its orientations turned by a heading offset drawn from the IMU's orientation noise: the inputs a
+    nominal robot could have produced the same readings from."""
     out = copy.copy(fd)
-    out.joints = dataclasses.replace(fd.joints, position=fd.joints.position + rng.uniform(0.0, count_angle(cfg),
-                                                                                         size=2))
-    n = initial_state(fd, cfg, float(fd.gps.t[0])).n
-    d = rng.normal(0.0, float(cfg["sensors.imu_orientation_noise"]) / np.sqrt(n))
+    n_counts = float(cfg["sensors.encoder_counts_per_rev"]) * float(cfg["drive.gear_ratio"])
+    q = 2.0 * np.pi / n_counts
+    out.joints = dataclasses.replace(fd.joints, position=fd.joints.position + rng.uniform(0.0, q, size=2))
+    d = rng.normal(0.0, float(cfg["sensors.imu_orientation_noise"]))
     rot = Rotation.from_euler("z", d)
     quat = fd.imu.quat.copy()
     ok = np.isfinite(quat).all(axis=1)

@@ -3,9 +3,8 @@
 The sprockets turn as a replayed bag's encoders did: the speed over each control period is the increment of the
 encoder *angles* on ``drive_topic`` over that period, interpolated at its ends (velocities when a message has no
 positions), exactly as the offline :mod:`polibot_sim.validation.replay_sim`; /cmd_vel and /motors/pwm are not
-subscribed.  The node waits for the first valid fix (status >= 0) on ``init_fix_topic`` and the IMU heading there
-on ``init_imu_topic``, averaged over the standstill after the fix as the offline validation does (the encoders say
-where it ends, at most 1 s on), then builds the twin at that heading with its primary antenna exactly at that fix
+subscribed.  The node waits for the first valid fix (status >= 0) on ``init_fix_topic`` and the IMU heading at it
+on ``init_imu_topic``, then builds the twin at that heading with its primary antenna exactly at that fix
 (``initial_pose.*`` and ``origin.*`` are not used), so simulated and measured fixes share the ENU origin of the
 first field fix.  Time is the replayed /clock: a period is stepped only when the clock has reached its end and
 the encoder sample at or after its end has arrived, so the twin never runs ahead of the replay (the node
@@ -28,7 +27,6 @@ from sensor_msgs.msg import Imu, JointState, NavSatFix
 
 from ..physics.core import Twin
 from ..sensors import SensorSuite
-from ..sensors.encoder import count_angle
 from ..terrain.vineyard import node_ground
 from ..validation.live import FixInitialiser, SprocketSpeedEstimator, stamp_seconds, world_origin_for
 from . import running
@@ -76,7 +74,7 @@ class ReplayMode:
         n = self.node
         for sub in self._init_subs:
             n.destroy_subscription(sub)
-        self.initialiser = FixInitialiser(count_angle(n.cfg))
+        self.initialiser = FixInitialiser()
         self.t0, self._pending_init, self._rearm = None, None, False
         self._init_subs = [
             n.create_subscription(NavSatFix, n.p["init_fix_topic"], lambda m: n.guard(self._on_init_fix, m),
@@ -105,11 +103,8 @@ class ReplayMode:
             return
         pos = (m.position[il], m.position[ir]) if len(m.position) == len(names) else None
         vel = (m.velocity[il], m.velocity[ir]) if len(m.velocity) == len(names) else None
-        t = _stamp_s(m.header.stamp)
-        if self.estimator.add(t, pos, vel):
+        if self.estimator.add(_stamp_s(m.header.stamp), pos, vel):
             self._js_wall = time.monotonic()
-            if self._pending_init is None and self.t0 is None:  # the standstill that sets the initial heading
-                self._pending_init = self.initialiser.add_joint(t, self.estimator.a[-1])
         else:
             self.counts["joint_states_unusable"] += 1
 
@@ -152,8 +147,7 @@ class ReplayMode:
 
     # ------------------------------------------------------------------ start and steps
     def _start_from(self, st) -> None:
-        """The initial state: the twin at the IMU heading (averaged over the standstill), its antenna at the first
-        valid fix."""
+        """The paper's initial state: the twin at the IMU heading, its antenna at the first valid fix."""
         from ..validation.validate import model_effects  # a fitted model's effects, as the offline validation
 
         n, p = self.node, self.node.p
@@ -176,7 +170,7 @@ class ReplayMode:
         n.publish()  # the sensors at t0 (every schedule is due at k = 0)
         n.get_logger().info(
             f"started at the first valid fix: bag time {st.t0:.3f} s, lat {st.fix[0]:.8f} lon {st.fix[1]:.8f} "
-            f"alt {st.fix[2]:.2f}, IMU heading {math.degrees(st.yaw0):.2f} deg (the mean of {st.n_heading} samples)")
+            f"alt {st.fix[2]:.2f}, IMU heading {math.degrees(st.yaw0):.2f} deg")
 
     def _speeds(self):
         """The sprocket speeds of the next control period, or None when it cannot be stepped yet."""

@@ -7,11 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def count_angle(cfg) -> float:
-    """One encoder count at the sprocket, rad: 2 pi / (encoder_counts_per_rev * gear_ratio)."""
-    return 2.0 * math.pi / (float(cfg["sensors.encoder_counts_per_rev"]) * float(cfg["drive.gear_ratio"]))
-
-
 @dataclass
 class EncoderReading:
     stamp: float  # simulation time, s
@@ -31,7 +26,8 @@ class Encoders:
 
     def __init__(self, twin, cfg):
         self.twin = twin
-        self.step = count_angle(cfg)  # rad per count at the sprocket
+        self.counts_per_rev = float(cfg["sensors.encoder_counts_per_rev"]) * float(cfg["drive.gear_ratio"])
+        self.step = 2.0 * math.pi / self.counts_per_rev  # rad per count at the sprocket
         self.reset()
 
     def reset(self) -> None:

@@ -5,8 +5,8 @@
   increment of the replayed encoder positions (interpolated at the period's ends), as the offline
   :func:`polibot_sim.validation.replay_sim.simulate_bag` does; a message without positions is
   integrated from its velocities instead.
-* :func:`start_heading` and :class:`FixInitialiser`: the initial state: the first valid GNSS fix (status >= 0)
-  and the IMU heading there, averaged over the standstill that follows the fix (the paper takes one sample).
+* :class:`FixInitialiser`: the paper's initial state: the first valid GNSS fix (status >= 0) and the
+  IMU heading at that instant (the first IMU orientation stamped at or after the fix).
 * :func:`world_origin_for`: the geodetic origin to give the twin's world frame so that the simulated
   antenna's initial position is exactly the first field fix (both sides then share the ENU origin).
 * :class:`LiveMetrics`: E, E_p, E_psi from measured and simulated fixes and IMU headings as they arrive,
@@ -174,67 +174,25 @@ def stamp_seconds(sec: int, nanosec: int) -> float:
 
 
 # --------------------------------------------------------------------------- initial state
-STANDSTILL_WINDOW = 1.0  # s after the first fix over which the IMU heading is averaged while the robot stands
-MOVE_COUNTS = 2.5  # encoder counts a sprocket must turn for the robot to have moved (one count is quantisation)
-
-
-@dataclass(frozen=True)
-class StartHeading:
-    """The heading the replay starts at: the circular mean of the *n* usable IMU headings stamped from the first
-    fix to *t_end* (the robot's first move, or STANDSTILL_WINDOW after the fix), at least the first sample at or
-    after the fix.  Its noise is the IMU's orientation noise over sqrt(n)."""
-    yaw: float  # rad, ENU
-    n: int
-    t_end: float  # s
-
-
-def standstill_end(t0: float, joint_t, joint_pos, count: float, window: float = STANDSTILL_WINDOW) -> float | None:
-    """Where the standstill after *t0* ends: the stamp of the first encoder sample at which either sprocket has
-    turned more than MOVE_COUNTS encoder counts (*count*, rad) from the first sample at or after *t0*, or
-    ``t0 + window``; None while the samples seen do not decide it yet."""
-    t, p = np.asarray(joint_t, float), np.asarray(joint_pos, float).reshape(-1, 2)
-    i = int(np.searchsorted(t, t0))
-    if i >= len(t):
-        return None
-    moved = np.flatnonzero(np.abs(p[i:] - p[i]).max(axis=1) > MOVE_COUNTS * count)
-    if moved.size and t[i + moved[0]] <= t0 + window:
-        return float(t[i + moved[0]])
-    return t0 + window if t[-1] >= t0 + window else None
-
-
-def start_heading(t0: float, imu_t, imu_yaw, t_end: float) -> StartHeading | None:
-    """The circular mean of the IMU headings stamped in [t0, t_end), at least the first at or after *t0*;
-    None when there is none."""
-    t, y = np.asarray(imu_t, float), np.asarray(imu_yaw, float)
-    i = int(np.searchsorted(t, t0))
-    if i >= len(t):
-        return None
-    j = max(i + 1, int(np.searchsorted(t, t_end)))
-    yaw = math.atan2(float(np.sum(np.sin(y[i:j]))), float(np.sum(np.cos(y[i:j]))))
-    return StartHeading(yaw, j - i, float(t_end))
-
-
 @dataclass
 class InitialState:
     t0: float  # s, stamp of the first valid fix
-    yaw0: float  # rad, ENU heading from the IMU at t0, averaged over the standstill (start_heading)
+    yaw0: float  # rad, ENU heading from the IMU at t0
     fix: tuple[float, float, float]  # (lat deg, lon deg, alt m) of the first valid fix (alt 0 when unknown)
-    n_heading: int = 1  # IMU samples averaged into yaw0
 
 
 class FixInitialiser:
-    """Waits for the first valid fix (status >= 0, finite latitude/longitude), then for the standstill after it
-    to end (:func:`standstill_end`, from the encoder samples), then for an IMU sample past that end; the heading
-    is :func:`start_heading` over the IMU samples between, as the offline validation forms it.  IMU and encoder
-    samples that arrive before the fix are kept for a while, since topics are not ordered with each other.
-    ``state`` is the :class:`InitialState` once known, else None."""
+    """Waits for the first valid fix (status >= 0, finite latitude/longitude) and the IMU heading at it.
 
-    def __init__(self, count: float, imu_keep: int = 500, joint_keep: int = 500):
-        self.count = float(count)  # rad, one encoder count at the sprocket
+    The heading is the first usable IMU orientation stamped at or after the fix (the offline validation's
+    ``searchsorted``); IMU samples that arrive before the fix are kept for a while, since topics are not
+    ordered with each other.  ``state`` is the :class:`InitialState` once both are known, else None.
+    """
+
+    def __init__(self, imu_keep: int = 500):
         self.fix: tuple[float, float, float, float] | None = None  # (t, lat, lon, alt)
         self._imu: list[tuple[float, float]] = []  # (t, yaw), stamp order
-        self._joints: list[tuple[float, float, float]] = []  # (t, left, right), stamp order
-        self.imu_keep, self.joint_keep = int(imu_keep), int(joint_keep)
+        self.imu_keep = int(imu_keep)
         self.state: InitialState | None = None
         self.no_fix = 0  # fixes seen with status < 0 or non-finite coordinates
 
@@ -245,7 +203,6 @@ class FixInitialiser:
                 return None
             self.fix = (float(t), float(lat), float(lon), float(alt) if math.isfinite(alt) else 0.0)
             self._imu = [s for s in self._imu if s[0] >= t]
-            self._joints = [s for s in self._joints if s[0] >= t]
         return self._try()
 
     def add_imu(self, t: float, q_wxyz, cov0: float = 0.0) -> InitialState | None:
@@ -254,38 +211,16 @@ class FixInitialiser:
         if self.fix is not None and t < self.fix[0]:
             return None
         yaw = float(M.yaw_from_quat(np.asarray(q_wxyz, dtype=float)))
-        _keep(self._imu, (float(t), yaw), self.imu_keep)
-        return self._try()
-
-    def add_joint(self, t: float, position) -> InitialState | None:
-        """An encoder sample: the left and right sprocket track angles, rad (SprocketSpeedEstimator's)."""
-        if self.state is not None or (self.fix is not None and t < self.fix[0]):
-            return self.state
-        left, right = (float(v) for v in position)
-        if math.isfinite(left) and math.isfinite(right):
-            _keep(self._joints, (float(t), left, right), self.joint_keep)
+        bisect.insort(self._imu, (float(t), yaw))
+        if len(self._imu) > self.imu_keep:
+            del self._imu[0]
         return self._try()
 
     def _try(self) -> InitialState | None:
-        if self.state is not None or self.fix is None or not self._imu:
-            return self.state
-        t0, lat, lon, alt = self.fix
-        t_end = None
-        if self._joints:
-            j = np.array(self._joints)
-            t_end = standstill_end(t0, j[:, 0], j[:, 1:], self.count)
-        if t_end is not None and self._imu[-1][0] >= t_end:
-            imu = np.array(self._imu)
-            h = start_heading(t0, imu[:, 0], imu[:, 1], t_end)
-            self.state = InitialState(t0, h.yaw, (lat, lon, alt), h.n)
+        if self.state is None and self.fix is not None and self._imu:
+            t0, lat, lon, alt = self.fix
+            self.state = InitialState(t0, self._imu[0][1], (lat, lon, alt))
         return self.state
-
-
-def _keep(buf: list, sample: tuple, keep: int) -> None:
-    """Insert *sample* in stamp order; keep the newest *keep*."""
-    bisect.insort(buf, sample)
-    if len(buf) > keep:
-        del buf[0]
 
 
 def world_origin_for(fix, antenna_world) -> tuple[float, float, float]:

@@ -18,8 +18,7 @@ from ..physics.core import Twin
 from ..bags.reader import TERRAIN_KEY, TERRAIN_PARAMS_KEY
 from ..common import G, pitch_roll_from_quat, rotate_xy, yaw_from_quat
 from ..errors import UserError
-from ..sensors.encoder import count_angle
-from .live import SprocketSpeedEstimator, StartHeading, standstill_end, start_heading
+from .live import SprocketSpeedEstimator
 
 
 @dataclass
@@ -143,14 +142,12 @@ def check_terrain_params(terrain: str, params: dict, where: str) -> dict:
     return out
 
 
-def initial_state(fd, cfg, t0: float) -> StartHeading:
-    """The heading (rad, ENU) the replay starts at: the IMU's, averaged over the standstill after *t0* (the first
-    valid fix; :func:`~polibot_sim.validation.live.start_heading`, which the live replay shares)."""
+def initial_state(fd, t0: float) -> tuple[float, np.ndarray]:
+    """Heading (rad, ENU) from the IMU at t0 and the first valid fix time."""
     given = np.flatnonzero(np.isfinite(fd.imu.quat).all(axis=1))  # samples with an orientation
-    t, yaw = fd.imu.t[given], yaw_from_quat(fd.imu.quat[given])
-    t0 = min(float(t0), float(t[-1]))  # a bag whose orientations end before the fix: its last one
-    t_end = standstill_end(t0, fd.joints.t, np.unwrap(fd.joints.position, axis=0), count_angle(cfg))
-    return start_heading(t0, t, yaw, t0 if t_end is None else t_end)
+    t, q = fd.imu.t[given], fd.imu.quat[given]
+    i = int(np.clip(np.searchsorted(t, t0), 0, len(t) - 1))
+    return float(yaw_from_quat(q[i])), q[i]
 
 
 def model_readings(effects, t: np.ndarray, gps: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -188,7 +185,7 @@ def simulate_bag(fd, cfg, effects=(), terrain: str | None = None, terrain_params
         terrain, tp, _ = terrain_of(fd, name)
         terrain_params = {**tp, **(terrain_params or {})}
     t0 = float(fd.gps.t[0]) if t_start is None else float(t_start)
-    yaw0 = initial_state(fd, cfg, t0).yaw
+    yaw0, _ = initial_state(fd, t0)
     phys, yaw_true = _true_start(effects, terrain, terrain_params, yaw0)
     wall0 = _time.perf_counter()
     # the model's ground: firm, or the soil its config names (a top-level 'soil:', issue 22)
