@@ -26,7 +26,6 @@ fitters (a :class:`.records.FitResult`), :mod:`.settings` the scales and levels;
 from __future__ import annotations
 
 from ..effects import catalog
-from ..validation.replay_sim import terrain_of
 from ..validation.validate import model_effects, on_obstacles
 from .candidates import _alike, _best, _candidates, _excess, _moot, _never_significant
 from .checks import _drop_stand_ins, _unexplained, growth_by_phase, signature
@@ -49,7 +48,7 @@ __all__ = ["ALL_METRICS", "BACKWARD_EVALS", "FALLBACKS", "LINEARITY", "METRIC_KE
 
 def applicable(effect_cls, cases) -> tuple[bool, str]:
     """Whether the bags can show the effect at all (its driven metric exists in them)."""
-    terrains = [c.terrain or terrain_of(c.fd, c.name)[0] for c in cases]
+    terrains = [c.ground for c in cases]
     if effect_cls.metric == "vertical_acceleration" and not any(t in ("strips", "bump") for t in terrains):
         return False, "no vertical excitation in these bags (flat runs): the shocks cannot be seen"
     if effect_cls.metric == "torque" and not all(getattr(c.fd, "battery", None) is not None for c in cases):

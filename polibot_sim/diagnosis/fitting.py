@@ -9,7 +9,6 @@ import math
 import numpy as np
 
 from ..effects import catalog, changes_run
-from ..validation.replay_sim import terrain_of
 from ..validation.validate import model_effects, validate_data
 from .costs import union_blocks
 from .records import FitResult
@@ -155,7 +154,7 @@ def fit_effects(cases, cfg, names: list[str], base_effects=None, baseline_traces
     x = np.array([p.off for _, p in layout], dtype=float)
     n_eval = [0]
     last = {}
-    grounds = [c.terrain or terrain_of(c.fd, c.name)[0] for c in cases]  # as the simulations meet them
+    grounds = [c.ground for c in cases]  # as the simulations meet them
 
     def build(xv):
         effs, k = [], 0

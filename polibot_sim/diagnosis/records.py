@@ -22,6 +22,13 @@ class BagCase:
     fd: object
     terrain: str | None = None
 
+    @property
+    def ground(self) -> str:
+        """The ground its simulations meet: the terrain given, else the one the bag names (``terrain_of``)."""
+        from ..validation.replay_sim import terrain_of  # the records stay free of the physics at import
+
+        return self.terrain or terrain_of(self.fd, self.name)[0]
+
 
 class ModelFit(NamedTuple):
     """A model's parameters and what it leaves, per bag."""

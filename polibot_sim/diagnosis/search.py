@@ -12,7 +12,7 @@ from scipy import optimize
 from ..cache import MISS, SimCache, bag_digest, config_digest, effects_digest, sim_key
 from ..effects import catalog, changes_run, simulated_effects
 from ..limits import pool
-from ..validation.replay_sim import SimTrace, model_readings, simulate_bag, terrain_of
+from ..validation.replay_sim import SimTrace, model_readings, simulate_bag
 from ..validation.validate import validate_data
 from . import stepwise as S
 from .null import STEP_FACTORS, copy_config, null_copy
@@ -103,7 +103,7 @@ class Search:
                  cache: SimCache | None = None, starts: bool = False):
         self.cases, self.cfg, self.base, self.sig = cases, cfg, list(base_effects), sig
         # each case's ground as its simulations meet it (the bag's own where the case names none)
-        self.grounds = [c.terrain or terrain_of(c.fd, c.name)[0] for c in cases]
+        self.grounds = [c.ground for c in cases]
         self.cache = cache if cache is not None else SimCache(None)
         self.cat = catalog()
         self.names = list(names)
