@@ -258,7 +258,7 @@ def fit_model(cases, cfg, names: list[str], base_effects=None, workers: int = 2,
         th, J, _at = search.converged_fit(names, th, blocks)
         vals, cost = _at[0], search.cost_at(names, th, blocks)
         n_eval += search.n_evaluations - n_seen  # the converged fit's evaluations (its columns included)
-        lo, hi, se = intervals(J, th, search.null_vecs(blocks))
+        lo, hi, se = intervals(J, th, search.null_vecs_at(names, th, blocks))
     finally:
         search.close()
     params, ci, sig, k = {}, {}, {}, 0

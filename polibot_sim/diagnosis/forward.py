@@ -161,7 +161,7 @@ def _alike_joint(search, st: StepState, excluded: set) -> None:
         c0 = half_cost(st.blocks, blocks)
         th, cost, n_eval, start = _joint_fit(search, st, best, rival, _c, names, blocks)
         J, (vals, blk) = search.jacobian_at(names, th, blocks)
-        lo, hi, _se = intervals(J, th, search.null_vecs(blocks))
+        lo, hi, _se = intervals(J, th, search.null_vecs_at(names, th, blocks))
         idx_of = param_index(search, names)
         for n, other in ((best, rival), (rival, best)):
             st.joint[n] = JointFit(other, {q.name: float(th[i]) for i, q in zip(idx_of[n], search.cat[n].params)},

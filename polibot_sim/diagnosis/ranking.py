@@ -57,7 +57,7 @@ def _kept_entries(search, st: StepState, base_cost_all, blocks_all) -> tuple[lis
     vals = st.vals
     if moved:  # the others' predictions on what the converged fit leaves
         st.last_candidates = _candidates(search, kept, st.blocks, kept=kept)
-    lo, hi, se = intervals(J, st.theta, search.null_vecs(blocks))
+    lo, hi, se = intervals(J, st.theta, search.null_vecs_at(kept, st.theta, blocks))
     entries = []
     for h in st.history:
         cls, c = cat[h.effect], h.cand

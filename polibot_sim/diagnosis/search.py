@@ -102,6 +102,7 @@ class Search:
     def __init__(self, cases, cfg, base_effects, names, sig, workers: int = 2, copies: int = 6, seed: int = 0,
                  cache: SimCache | None = None, starts: bool = False):
         self.cases, self.cfg, self.base, self.sig = cases, cfg, list(base_effects), sig
+        self.seed = seed  # the null copies' (at the nominal model and at a fit)
         # each case's ground as its simulations meet it (the bag's own where the case names none)
         self.grounds = [c.ground for c in cases]
         self.cache = cache if cache is not None else SimCache(None)
@@ -297,6 +298,28 @@ class Search:
 
     def null_vecs(self, blocks) -> list[np.ndarray]:
         return [S.vec(nb, blocks) for nb in self.null_blocks]
+
+    def null_vecs_at(self, names, theta, blocks) -> list[np.ndarray]:
+        """The residual copies of the *fitted* model (the effects *names* at *theta*): bags it would record of
+        itself, made as the nominal model's copies are (:mod:`.null`, the same seeds and steps), each validated
+        against its own run.  The parametric bootstrap at the estimate, behind the fitted parameters' intervals:
+        the nominal model's copies spread a fitted parameter differently where the effects change what the
+        noise does (a heading bias: its 95 % interval from the nominal copies held about half the spread of its
+        estimate over noise seeds, from the fitted model's the whole; notes of 2026-12-24)."""
+        effs = self.effects_at(names, theta)
+        if not effs:
+            return self.null_vecs(blocks)
+        model = self.base + effs
+        jobs = [("null", (c.fd, self.cfg, model, c.terrain, c.name, b, self.seed))
+                for b in range(len(self.null_blocks)) for c in self.cases]
+        (vals, _), copies = self.evaluate_many([effs])[0], self._map(jobs)
+        nc, out = len(self.cases), []
+        for b in range(len(self.null_blocks)):
+            blk = [_aligned(S.blocks_of(validate_data(fd, self.cfg, model, name=c.name, terrain=c.terrain,
+                                                      sim=v.sim), self.sig), b0)
+                   for fd, c, v, b0 in zip(copies[b * nc:(b + 1) * nc], self.cases, vals, self.base_blocks)]
+            out.append(S.vec(blk, blocks))
+        return out
 
     def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None, stop=None, race=None,
               leads: bool = True, J0=None):

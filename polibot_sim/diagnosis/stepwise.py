@@ -18,8 +18,9 @@ vertical-acceleration RMS, each divided by its scale.  An effect is judged on th
   and the columns; the best two are refitted jointly with the effects already kept (Gauss-Newton with the
   columns as its Jacobian and Broyden's update), and the better is kept if its *fitted* improvement beats
   the null.  The search stops when none does, or at ``max_effects``.
-* **Intervals.**  The fitted parameters' sampling error is the linearised estimator applied to the null
-  copies, ``(J^T J)^-1 J^T eps_b``; the 95 % interval is the estimate +- t(0.975, B) times its RMS.
+* **Intervals.**  The fitted parameters' sampling error is the linearised estimator applied to residual
+  copies of the *fitted* model (:meth:`.search.Search.null_vecs_at`), ``(J^T J)^-1 J^T eps_b``; the 95 %
+  interval is the estimate +- t(0.975, B) times its RMS.
 """
 from __future__ import annotations
 
