@@ -4,7 +4,11 @@ A copy keeps the bag's own inputs (its encoder readings, its IMU gyro, hence its
 replaces what the sensors read with the nominal model's own motion, integrated under small numerical
 perturbations (a time step 0.8x or 0.5x the model's, the encoder angles re-quantised by a uniform
 offset of up to one count, the initial heading moved by the IMU's orientation noise), plus freshly
-drawn sensor noise (config ``sensors``).  Validated against the model's baseline simulation, a copy's
+drawn sensor noise (config ``sensors``).  The initial heading's move is +-1 sigma of that noise, its sign
+set by the copy's index (:func:`start_offset`), not a draw: the replay starts at one IMU sample, whose
+noise turns the whole path, so with six copies a drawn offset made most of the spread of a fitted heading
+bias hang on six numbers (coverage case 2: the copies' standard error 0.12 deg, its estimate's spread
+over 12 noise seeds 0.30; ``bench/interval_spread.py``).  Validated against the model's baseline simulation, a copy's
 residuals are what a correct model leaves: sensor noise, quantisation and numerics, correlated in time
 as the real ones are.  The diagnosis projects them on each effect's sensitivities to get the null
 distribution of the effect's improvement (:mod:`polibot_sim.diagnosis.stepwise`).
@@ -24,15 +28,25 @@ from ..validation.replay_sim import SimTrace, simulate_bag
 STEP_FACTORS = (0.8, 0.5)  # the copies' time steps, in turn, as a fraction of the model's
 
 
-def perturbed_inputs(fd, cfg, rng) -> object:
+START_SIGNS = (1.0, 1.0, -1.0, -1.0, 1.0, -1.0)  # the copies' initial-heading offsets, in turn (start_offset)
+
+
+def start_offset(index: int) -> float:
+    """The initial-heading offset of copy *index*, in sigmas of the IMU's orientation noise: +1 or -1, so
+    that every set of copies has exactly that noise's variance, and six of them (the default) sum to zero,
+    each time step (STEP_FACTORS, alternating by index) meeting both signs."""
+    return START_SIGNS[index % len(START_SIGNS)]
+
+
+def perturbed_inputs(fd, cfg, rng, index: int = 0) -> object:
     """The bag with its encoder angles re-quantised (a uniform offset within one count per sprocket) and
-    its orientations turned by a heading offset drawn from the IMU's orientation noise: the inputs a
-    nominal robot could have produced the same readings from."""
+    its orientations turned by the heading offset of copy *index* (:func:`start_offset` sigmas of the IMU's
+    orientation noise): the inputs a nominal robot could have produced the same readings from."""
     out = copy.copy(fd)
     n_counts = float(cfg["sensors.encoder_counts_per_rev"]) * float(cfg["drive.gear_ratio"])
     q = 2.0 * np.pi / n_counts
     out.joints = dataclasses.replace(fd.joints, position=fd.joints.position + rng.uniform(0.0, q, size=2))
-    d = rng.normal(0.0, float(cfg["sensors.imu_orientation_noise"]))
+    d = start_offset(index) * float(cfg["sensors.imu_orientation_noise"])
     rot = Rotation.from_euler("z", d)
     quat = fd.imu.quat.copy()
     ok = np.isfinite(quat).all(axis=1)
@@ -94,5 +108,6 @@ def null_copy(args) -> object:
     process pool.  Copy *index* is integrated at ``STEP_FACTORS[index % 2]`` times the model's step."""
     fd, cfg, effects, terrain, name, index, seed = args
     rng = np.random.default_rng([seed, index])
-    trace = simulate_bag(perturbed_inputs(fd, cfg, rng), copy_config(cfg, index), effects, terrain=terrain, name=name)
+    trace = simulate_bag(perturbed_inputs(fd, cfg, rng, index), copy_config(cfg, index), effects, terrain=terrain,
+                         name=name)
     return copy_of(fd, trace, cfg, rng)
