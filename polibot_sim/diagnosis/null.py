@@ -4,11 +4,15 @@ A copy keeps the bag's own inputs (its encoder readings, its IMU gyro, hence its
 replaces what the sensors read with the nominal model's own motion, integrated under small numerical
 perturbations (a time step 0.8x or 0.5x the model's, the encoder angles re-quantised by a uniform
 offset of up to one count, the initial heading moved by the IMU's orientation noise), plus freshly
-drawn sensor noise (config ``sensors``).  The initial heading's move is +-1 sigma of that noise, its sign
-set by the copy's index (:func:`start_offset`), not a draw: the replay starts at one IMU sample, whose
-noise turns the whole path, so with six copies a drawn offset made most of the spread of a fitted heading
-bias hang on six numbers (coverage case 2: the copies' standard error 0.12 deg, its estimate's spread
-over 12 noise seeds 0.30; ``bench/interval_spread.py``).  Validated against the model's baseline simulation, a copy's
+drawn sensor noise (config ``sensors``).  The copies behind the fitted parameters' intervals (*stratified*,
+:meth:`.search.Search.null_vecs_at`) move the initial heading by +-1 sigma of that noise, the sign set by
+the copy's index (:func:`start_offset`), not a draw: the replay starts at one IMU sample, whose noise turns
+the whole path, so with six copies a drawn offset made most of the spread of a fitted heading bias hang on
+six numbers (coverage case 2: the copies' standard error 0.12 deg, its estimate's spread over 12 noise
+seeds 0.30; ``bench/interval_spread.py``).  The nominal model's copies behind the tests keep the draw: made
+stratified, a nominal bag's null for a grade moved from 0.62 to 0.044 (a false discovery,
+``test_no_false_discovery_on_bags_of_the_nominal_model[other_seed]``), which says that six copies pin that
+null poorly; not settled (notes of 2026-12-24, evening).  Validated against the model's baseline simulation, a copy's
 residuals are what a correct model leaves: sensor noise, quantisation and numerics, correlated in time
 as the real ones are.  The diagnosis projects them on each effect's sensitivities to get the null
 distribution of the effect's improvement (:mod:`polibot_sim.diagnosis.stepwise`).
@@ -38,15 +42,18 @@ def start_offset(index: int) -> float:
     return START_SIGNS[index % len(START_SIGNS)]
 
 
-def perturbed_inputs(fd, cfg, rng, index: int = 0) -> object:
+def perturbed_inputs(fd, cfg, rng, index: int = 0, stratified: bool = False) -> object:
     """The bag with its encoder angles re-quantised (a uniform offset within one count per sprocket) and
-    its orientations turned by the heading offset of copy *index* (:func:`start_offset` sigmas of the IMU's
-    orientation noise): the inputs a nominal robot could have produced the same readings from."""
+    its orientations turned by a heading offset drawn from the IMU's orientation noise (*stratified*: the
+    offset of copy *index*, :func:`start_offset` sigmas; the draw is made either way, so that the noise drawn
+    after it is the same): the inputs a nominal robot could have produced the same readings from."""
     out = copy.copy(fd)
     n_counts = float(cfg["sensors.encoder_counts_per_rev"]) * float(cfg["drive.gear_ratio"])
     q = 2.0 * np.pi / n_counts
     out.joints = dataclasses.replace(fd.joints, position=fd.joints.position + rng.uniform(0.0, q, size=2))
-    d = start_offset(index) * float(cfg["sensors.imu_orientation_noise"])
+    d = rng.normal(0.0, float(cfg["sensors.imu_orientation_noise"]))
+    if stratified:
+        d = start_offset(index) * float(cfg["sensors.imu_orientation_noise"])
     rot = Rotation.from_euler("z", d)
     quat = fd.imu.quat.copy()
     ok = np.isfinite(quat).all(axis=1)
@@ -104,10 +111,12 @@ def copy_config(cfg, index: int):
 
 
 def null_copy(args) -> object:
-    """One copy (see the module doc); *args* = (fd, cfg, effects, terrain, name, index, seed), picklable for a
-    process pool.  Copy *index* is integrated at ``STEP_FACTORS[index % 2]`` times the model's step."""
-    fd, cfg, effects, terrain, name, index, seed = args
+    """One copy (see the module doc); *args* = (fd, cfg, effects, terrain, name, index, seed[, stratified]),
+    picklable for a process pool.  Copy *index* is integrated at ``STEP_FACTORS[index % 2]`` times the model's
+    step; *stratified* (default False): its initial-heading offset is :func:`start_offset`'s."""
+    fd, cfg, effects, terrain, name, index, seed = args[:7]
+    stratified = bool(args[7]) if len(args) > 7 else False
     rng = np.random.default_rng([seed, index])
-    trace = simulate_bag(perturbed_inputs(fd, cfg, rng, index), copy_config(cfg, index), effects, terrain=terrain,
-                         name=name)
+    trace = simulate_bag(perturbed_inputs(fd, cfg, rng, index, stratified), copy_config(cfg, index), effects,
+                         terrain=terrain, name=name)
     return copy_of(fd, trace, cfg, rng)

@@ -37,6 +37,8 @@ def job_key(job) -> str:
     kind, args = job
     fd, cfg, effects, terrain, name = args[:5]
     extra = {"index": args[5], "seed": args[6]} if kind == "null" else {}
+    if kind == "null" and len(args) > 7 and args[7]:
+        extra["start"] = "stratified"
     return sim_key(f"diagnosis.{kind}", bag=bag_digest(fd), config=config_digest(cfg),
                    effects=effects_digest(effects), terrain=terrain, name=name, **extra)
 
@@ -301,16 +303,17 @@ class Search:
 
     def null_vecs_at(self, names, theta, blocks) -> list[np.ndarray]:
         """The residual copies of the *fitted* model (the effects *names* at *theta*): bags it would record of
-        itself, made as the nominal model's copies are (:mod:`.null`, the same seeds and steps), each validated
-        against its own run.  The parametric bootstrap at the estimate, behind the fitted parameters' intervals:
-        the nominal model's copies spread a fitted parameter differently where the effects change what the
-        noise does (a heading bias: its 95 % interval from the nominal copies held about half the spread of its
-        estimate over noise seeds, from the fitted model's the whole; notes of 2026-12-24)."""
+        itself, made as the nominal model's copies are (:mod:`.null`, the same seeds and steps, the initial
+        heading's offset stratified), each validated against its own run.  The parametric bootstrap at the
+        estimate, behind the fitted parameters' intervals: the nominal model's copies spread a fitted parameter
+        differently where the effects change the path the noise acts on (coverage case 21, a heading bias and a
+        radius asymmetry: the bias's standard error 0.085 deg from the nominal copies, 0.163 from the fitted
+        model's, the estimate's spread over 12 noise seeds 0.173; ``bench/interval_spread.py``)."""
         effs = self.effects_at(names, theta)
         if not effs:
             return self.null_vecs(blocks)
         model = self.base + effs
-        jobs = [("null", (c.fd, self.cfg, model, c.terrain, c.name, b, self.seed))
+        jobs = [("null", (c.fd, self.cfg, model, c.terrain, c.name, b, self.seed, True))
                 for b in range(len(self.null_blocks)) for c in self.cases]
         (vals, _), copies = self.evaluate_many([effs])[0], self._map(jobs)
         nc, out = len(self.cases), []
