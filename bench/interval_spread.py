@@ -5,7 +5,8 @@ manoeuvre).  On each, the joint estimate of the true effects is linearised at th
 columns on the blocks the diagnosis judges them on, ``-(J^T J)^-1 J^T r``): the RMS of those estimates over the
 seeds is the estimator's real sampling error.  On the first seed's bag it is set beside the standard error the
 diagnosis' intervals take (``stepwise.intervals``: the same estimator applied to the residual copies), from
-copies of the nominal model and from copies of the model at the truth.
+copies of the nominal model (as behind the tests: the initial heading's offset drawn) and from copies of the
+model at the truth (as behind the intervals, ``Search.null_vecs_at``: that offset stratified).
 
     PYTHONPATH=. python bench/interval_spread.py --case 21 --seeds 12
 """
@@ -51,13 +52,14 @@ class Bag:
         tr = with_measurement(self.runs[key], effs)
         return S.blocks_of(validate_data(self.fd, self.cfg, effs, name=self.name, sim=tr), SIG), tr
 
-    def copies(self, vals: dict, ref: dict, names) -> list[np.ndarray]:
-        """The residual copies of the model *vals* (six, as the diagnosis makes them), on the blocks *names*."""
+    def copies(self, vals: dict, ref: dict, names, stratified: bool) -> list[np.ndarray]:
+        """The residual copies of the model *vals* (six, as the diagnosis makes them; *stratified*: the initial
+        heading's offset as behind the intervals), on the blocks *names*."""
         effs = [make_effect(n, **p) for n, p in vals.items()]
         _, tr = self.blocks(vals)
         out = []
         for b in range(6):
-            cp = N.null_copy((self.fd, self.cfg, effs, None, self.name, b, 0))
+            cp = N.null_copy((self.fd, self.cfg, effs, None, self.name, b, 0, stratified))
             bc = _aligned(S.blocks_of(validate_data(cp, self.cfg, effs, name=self.name, sim=tr), SIG), ref)
             out.append(np.concatenate([bc[k] for k in names]))
         return out
@@ -104,13 +106,13 @@ def main(argv=None) -> int:
         print(f"seed {s}: estimate minus truth {dict(zip(labels, np.round(e, 5).tolist()))}", flush=True)
         if s == 0:
             z = np.zeros(J.shape[1])
-            se_nom = S.intervals(J, z, bag.copies({}, nominal, names))[2]
-            se_fit = S.intervals(J, z, bag.copies(case.effects, nominal, names))[2]
+            se_nom = S.intervals(J, z, bag.copies({}, nominal, names, False))[2]
+            se_fit = S.intervals(J, z, bag.copies(case.effects, nominal, names, True))[2]
     spread = np.sqrt(np.mean(np.square(est), axis=0))
     print(f"case {case.id} {case.effects}; blocks {names}")
     for i, lab in enumerate(labels):
-        print(f"{lab}: spread over {a.seeds} seeds {spread[i]:.4g}; SE from the nominal copies {se_nom[i]:.4g}, "
-              f"from the copies at the truth {se_fit[i]:.4g}")
+        print(f"{lab}: spread over {a.seeds} seeds {spread[i]:.4g}; SE from the nominal copies (the tests') "
+              f"{se_nom[i]:.4g}, from the copies at the truth (the intervals') {se_fit[i]:.4g}")
     return 0
 
 
