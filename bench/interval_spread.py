@@ -13,6 +13,7 @@ model at the truth (as behind the intervals, ``Search.null_vecs_at``: that offse
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -22,9 +23,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-from coverage import load_cases  # noqa: E402
+from coverage import _bag, load_cases  # noqa: E402
 
-from polibot_sim.bags import read_field_bag  # noqa: E402
 from polibot_sim.config import load_config  # noqa: E402
 from polibot_sim.diagnosis import null as N  # noqa: E402
 from polibot_sim.diagnosis import stepwise as S  # noqa: E402
@@ -32,7 +32,6 @@ from polibot_sim.diagnosis.costs import union_blocks  # noqa: E402
 from polibot_sim.diagnosis.search import _aligned, with_measurement  # noqa: E402
 from polibot_sim.diagnosis.settings import SIG  # noqa: E402
 from polibot_sim.effects import catalog, make_effect, simulated_effects  # noqa: E402
-from polibot_sim.tools.fieldgen import Run, Segment, generate  # noqa: E402
 from polibot_sim.validation.replay_sim import simulate_bag  # noqa: E402
 from polibot_sim.validation.validate import validate_data  # noqa: E402
 
@@ -89,15 +88,13 @@ def main(argv=None) -> int:
         print(f"case {a.case} hides no effect; expected a case with hidden effects")
         return 2
     cfg, cat = load_config(), catalog()
-    run = Run(f"case_{case.id:02d}", "flat", [Segment(k, v, s, r) for k, v, s, r in case.segments], "asphalt")
+    name = f"case_{case.id:02d}"  # the bag's name, as coverage._bag writes it
     params = [(n, p.name, 0.02 * (p.hi - p.lo)) for n in case.effects for p in cat[n].params]
     labels = [f"{n}.{p}" for n, p, _ in params]
     est, names = [], None
     for s in range(a.seeds):
-        out = Path("/tmp") / f"interval_spread_{case.id}_{s}"
-        fd = read_field_bag(generate(run, out, cfg=cfg, effects=[make_effect(n, **p) for n, p in case.effects.items()],
-                                     seed=case.seed + 100 * s))
-        bag = Bag(fd, cfg, run.name)
+        fd = _bag(dataclasses.replace(case, seed=case.seed + 100 * s), Path("/tmp") / f"interval_spread_{case.id}_{s}")
+        bag = Bag(fd, cfg, name)
         if names is None:
             nominal, _ = bag.blocks({})
             names = [k for k in union_blocks(list(case.effects), cat) if k in nominal]

@@ -282,9 +282,7 @@ class Search:
         at = {b: i for i, b in enumerate(order)}
         for b in range(copies):
             bags = flat[at[b] * nc:(at[b] + 1) * nc]
-            self.null_blocks.append([_aligned(S.blocks_of(validate_data(fd, self.cfg, self.base, name=c.name,
-                                                                        terrain=c.terrain, sim=tr), self.sig), b0)
-                                     for fd, c, tr, b0 in zip(bags, self.cases, self.traces, self.base_blocks)])
+            self.null_blocks.append(self._copy_blocks(bags, self.base, self.traces))
         k = len(null_jobs) + nc
         self.columns = {}
         for (key, (eff, h)), js in zip(zip(self.layout, probes), sim_jobs):
@@ -297,6 +295,13 @@ class Search:
     def X(self, names, blocks) -> np.ndarray:
         cols = [S.vec(self.columns[(n, j)], blocks) for n in names for j in range(len(self.cat[n].params))]
         return np.stack(cols, axis=1) if cols else np.zeros((len(S.vec(self.base_blocks, blocks)), 0))
+
+    def _copy_blocks(self, bags, model, traces) -> list[dict]:
+        """One copy's residual blocks on every case: its bags validated under *model* against *traces* (the
+        model's own runs), aligned on the nominal model's blocks."""
+        return [_aligned(S.blocks_of(validate_data(fd, self.cfg, model, name=c.name, terrain=c.terrain, sim=tr),
+                                     self.sig), b0)
+                for fd, c, tr, b0 in zip(bags, self.cases, traces, self.base_blocks)]
 
     def null_vecs(self, blocks) -> list[np.ndarray]:
         return [S.vec(nb, blocks) for nb in self.null_blocks]
@@ -316,13 +321,9 @@ class Search:
         jobs = [("null", (c.fd, self.cfg, model, c.terrain, c.name, b, self.seed, True))
                 for b in range(len(self.null_blocks)) for c in self.cases]
         (vals, _), copies = self.evaluate_many([effs])[0], self._map(jobs)
-        nc, out = len(self.cases), []
-        for b in range(len(self.null_blocks)):
-            blk = [_aligned(S.blocks_of(validate_data(fd, self.cfg, model, name=c.name, terrain=c.terrain,
-                                                      sim=v.sim), self.sig), b0)
-                   for fd, c, v, b0 in zip(copies[b * nc:(b + 1) * nc], self.cases, vals, self.base_blocks)]
-            out.append(S.vec(blk, blocks))
-        return out
+        nc, runs = len(self.cases), [v.sim for v in vals]
+        return [S.vec(self._copy_blocks(copies[b * nc:(b + 1) * nc], model, runs), blocks)
+                for b in range(len(self.null_blocks))]
 
     def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None, stop=None, race=None,
               leads: bool = True, J0=None):
