@@ -3,14 +3,15 @@
 A copy keeps the bag's own inputs (its encoder readings, its IMU gyro, hence its manoeuvre phases) and
 replaces what the sensors read with the nominal model's own motion, integrated under small numerical
 perturbations (a time step 0.8x or 0.5x the model's, the encoder angles re-quantised by a uniform
-offset of up to one count, the initial heading moved by the IMU's orientation noise), plus freshly
+offset of up to one count, the initial heading moved by the noise of the heading the replay starts at: the
+IMU's orientation noise over the root of the standstill samples it is the mean of), plus freshly
 drawn sensor noise (config ``sensors``).  The copies behind the fitted parameters' intervals (*stratified*,
 :meth:`.search.Search.null_vecs_at`) move the initial heading by +-1 sigma of that noise, the sign set by
-the copy's index (:func:`start_offset`), not a draw: the replay starts at one IMU sample, whose noise turns
-the whole path, so with six copies a drawn offset made most of the spread of a fitted heading bias hang on
-six numbers (coverage case 2: the copies' standard error 0.12 deg, its estimate's spread over 12 noise
-seeds 0.30; ``bench/interval_spread.py``).  The nominal model's copies behind the tests keep the draw: made
-stratified, a nominal bag's null for a grade moved from 0.62 to 0.044 (a false discovery,
+the copy's index (:func:`start_offset`), not a draw: the start heading's noise turns the whole path, so with
+six copies a drawn offset made most of the spread of a fitted heading bias hang on six numbers (coverage case
+2, when the replay started at one IMU sample: the copies' standard error 0.12 deg, its estimate's spread over
+12 noise seeds 0.30; ``bench/interval_spread.py``).  The nominal model's copies behind the tests keep the
+draw: made stratified, a nominal bag's null for a grade moved from 0.62 to 0.044 (a false discovery,
 ``test_no_false_discovery_on_bags_of_the_nominal_model[other_seed]``), which says that six copies pin that
 null poorly; not settled (notes of 2026-12-24, evening).  Validated against the model's baseline simulation, a copy's
 residuals are what a correct model leaves: sensor noise, quantisation and numerics, correlated in time
@@ -27,7 +28,7 @@ import pymap3d
 from scipy.spatial.transform import Rotation
 
 from ..common import G
-from ..validation.replay_sim import SimTrace, simulate_bag
+from ..validation.replay_sim import SimTrace, initial_state, simulate_bag
 
 STEP_FACTORS = (0.8, 0.5)  # the copies' time steps, in turn, as a fraction of the model's
 
@@ -42,6 +43,14 @@ def start_offset(index: int) -> float:
     return START_SIGNS[index % len(START_SIGNS)]
 
 
+def start_heading_sigma(fd, cfg) -> float:
+    """The noise (rad) of the heading a replay of *fd* starts at: the IMU's orientation noise over the square
+    root of the number of standstill samples :func:`~polibot_sim.validation.replay_sim.initial_state` averages
+    (white noise, as the IMU model's)."""
+    _, n = initial_state(fd, float(fd.gps.t[0]))
+    return float(cfg["sensors.imu_orientation_noise"]) / np.sqrt(n)
+
+
 def perturbed_inputs(fd, cfg, rng, index: int = 0, stratified: bool = False) -> object:
     """The bag with its encoder angles re-quantised (a uniform offset within one count per sprocket) and
     its orientations turned by a heading offset drawn from the IMU's orientation noise (*stratified*: the
@@ -51,9 +60,10 @@ def perturbed_inputs(fd, cfg, rng, index: int = 0, stratified: bool = False) -> 
     n_counts = float(cfg["sensors.encoder_counts_per_rev"]) * float(cfg["drive.gear_ratio"])
     q = 2.0 * np.pi / n_counts
     out.joints = dataclasses.replace(fd.joints, position=fd.joints.position + rng.uniform(0.0, q, size=2))
-    d = rng.normal(0.0, float(cfg["sensors.imu_orientation_noise"]))
+    sigma = start_heading_sigma(fd, cfg)
+    d = rng.normal(0.0, sigma)
     if stratified:
-        d = start_offset(index) * float(cfg["sensors.imu_orientation_noise"])
+        d = start_offset(index) * sigma
     rot = Rotation.from_euler("z", d)
     quat = fd.imu.quat.copy()
     ok = np.isfinite(quat).all(axis=1)

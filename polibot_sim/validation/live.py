@@ -184,9 +184,12 @@ class InitialState:
 class FixInitialiser:
     """Waits for the first valid fix (status >= 0, finite latitude/longitude) and the IMU heading at it.
 
-    The heading is the first usable IMU orientation stamped at or after the fix (the offline validation's
-    ``searchsorted``); IMU samples that arrive before the fix are kept for a while, since topics are not
-    ordered with each other.  ``state`` is the :class:`InitialState` once both are known, else None.
+    The heading is the first usable IMU orientation stamped at or after the fix (the paper's start, and the
+    offline replay's where the robot moves at the fix; standing there, the offline replay averages the
+    standstill's samples, :func:`~polibot_sim.validation.replay_sim.initial_state`, which a live chain could
+    only do by waiting for the first motion); IMU samples that arrive before the fix are kept for a while,
+    since topics are not ordered with each other.  ``state`` is the :class:`InitialState` once both are known,
+    else None.
     """
 
     def __init__(self, imu_keep: int = 500):

@@ -142,12 +142,44 @@ def check_terrain_params(terrain: str, params: dict, where: str) -> dict:
     return out
 
 
-def initial_state(fd, t0: float) -> tuple[float, np.ndarray]:
-    """Heading (rad, ENU) from the IMU at t0 and the first valid fix time."""
+STANDSTILL_RAD = 1e-3  # rad of either sprocket's angle: the robot stands while neither turns more
+
+
+def standstill_samples(fd, t0: float) -> np.ndarray:
+    """Indices of the IMU samples with an orientation taken while the robot stands as it did at *t0*: within the
+    stretch of encoder samples about t0 in which neither sprocket's angle is more than :data:`STANDSTILL_RAD`
+    from its angle at t0, from its first sample to its last.  Empty where the robot moves at t0 (fewer than two
+    such samples) or the bag has no encoder angles there."""
+    jt, jp = fd.joints.t, fd.joints.position
+    given = np.isfinite(fd.imu.quat).all(axis=1)
+    if len(jt) < 2 or not (jt[0] <= t0 <= jt[-1]):
+        return np.zeros(0, dtype=int)
+    p0 = np.array([np.interp(t0, jt, jp[:, 0]), np.interp(t0, jt, jp[:, 1])])
+    moved = ~(np.abs(jp - p0) <= STANDSTILL_RAD).all(axis=1)  # a NaN angle counts as moved
+    before, after = moved & (jt <= t0), moved & (jt > t0)
+    lo = jt[np.flatnonzero(before)[-1]] if before.any() else -np.inf
+    hi = jt[np.flatnonzero(after)[0]] if after.any() else np.inf
+    still = jt[(jt > lo) & (jt < hi)]  # the encoder samples of the standstill: two at least, or none stood
+    if len(still) < 2:
+        return np.zeros(0, dtype=int)
+    return np.flatnonzero(given & (fd.imu.t >= still[0]) & (fd.imu.t <= still[-1]))
+
+
+def initial_state(fd, t0: float) -> tuple[float, int]:
+    """The heading (rad, ENU) the replay starts at, from the IMU, and how many samples it is the mean of.
+
+    While the robot stands at *t0* (:func:`standstill_samples`) its heading does not change, so the start heading
+    is the circular mean of every orientation sample of that standstill: one sample's noise would turn the whole
+    replayed path (a 0.005 rad error is 5 cm at 10 m).  A robot that moves at t0 starts at the sample nearest
+    after t0, as in the paper (n = 1)."""
+    still = standstill_samples(fd, t0)
+    if len(still) > 1:
+        yaw = yaw_from_quat(fd.imu.quat[still])
+        return float(np.arctan2(np.mean(np.sin(yaw)), np.mean(np.cos(yaw)))), len(still)
     given = np.flatnonzero(np.isfinite(fd.imu.quat).all(axis=1))  # samples with an orientation
     t, q = fd.imu.t[given], fd.imu.quat[given]
     i = int(np.clip(np.searchsorted(t, t0), 0, len(t) - 1))
-    return float(yaw_from_quat(q[i])), q[i]
+    return float(yaw_from_quat(q[i])), 1
 
 
 def model_readings(effects, t: np.ndarray, gps: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
