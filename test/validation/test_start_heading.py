@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from polibot_sim.bags import read_field_bag
+from polibot_sim.common import yaw_from_quat
 from polibot_sim.config import load_config
 from polibot_sim.diagnosis.null import start_heading_sigma
 from polibot_sim.tools.fieldgen import Run, Segment, generate
@@ -34,7 +35,7 @@ def test_the_start_heading_is_the_standstill_mean_within_its_noise(bags):
     clean, noisy = bags
     cfg = load_config()
     sig = float(cfg["sensors.imu_orientation_noise"])
-    yaw_true, n_clean = initial_state(clean, float(clean.gps.t[0]))
+    yaw_true, _ = initial_state(clean, float(clean.gps.t[0]))
     for fd in noisy:
         t0 = float(fd.gps.t[0])
         yaw, n = initial_state(fd, t0)
@@ -52,9 +53,7 @@ def test_a_robot_moving_at_the_start_starts_at_one_sample(bags):
     t_mid = 2.5  # in the straight (1.5 s stop, then 2 m at 0.5 m/s)
     assert len(standstill_samples(fd, t_mid)) == 0
     yaw, n = initial_state(fd, t_mid)
-    i = int(np.searchsorted(fd.imu.t, t_mid))
-    q = fd.imu.quat[i]
-    assert n == 1 and yaw == pytest.approx(math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)))
+    assert n == 1 and yaw == pytest.approx(yaw_from_quat(fd.imu.quat[int(np.searchsorted(fd.imu.t, t_mid))]))
 
 
 def test_the_replay_starts_at_the_standstill_mean(bags):
@@ -68,5 +67,4 @@ def test_the_replay_starts_at_the_standstill_mean(bags):
     yaw0_clean, _ = initial_state(clean, float(clean.gps.t[0]))
     tr, tc = simulate_bag(fd, cfg, effects=[]), simulate_bag(clean, cfg, effects=[])
     assert tr.yaw[0] == pytest.approx(yaw0, abs=1e-9) and tc.yaw[0] == pytest.approx(yaw0_clean, abs=1e-9)
-    print(tr.yaw[-1] - tc.yaw[-1], yaw0 - yaw0_clean)
     assert abs((tr.yaw[-1] - tc.yaw[-1]) - (yaw0 - yaw0_clean)) < 1e-6
