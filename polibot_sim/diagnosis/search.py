@@ -59,6 +59,13 @@ def _aligned(blocks: dict, base: dict) -> dict:
     return out
 
 
+def _finest_first(copies: int) -> list[int]:
+    """The null copies' indices in the order they go to the pool: those at the finest step (the costliest) first,
+    so that the pool's workers end together (the last one at 0.5x alone left a worker idle 3 s of the asphalt
+    bag's 11 s of interval copies)."""
+    return sorted(range(copies), key=lambda b: STEP_FACTORS[b % len(STEP_FACTORS)])
+
+
 def _done(value) -> Future:
     """A finished future (an evaluation where there is no pool)."""
     f = Future()
@@ -268,8 +275,7 @@ class Search:
                         self._submit(job)
         probes = [self._probe(n, j) for n, j in self.layout]
         nc = len(self.cases)
-        # the copies at the finest step cost the most: they go first, so the pool's two workers end together
-        order = sorted(range(copies), key=lambda b: STEP_FACTORS[b % len(STEP_FACTORS)])
+        order = _finest_first(copies)
         null_jobs = [("null", (c.fd, self.cfg, self.base, c.terrain, c.name, b, seed))
                      for b in order for c in self.cases]
         base_jobs = self._sim_jobs([], base=True)
@@ -318,11 +324,12 @@ class Search:
         if not effs:
             return self.null_vecs(blocks)
         model = self.base + effs
+        order = _finest_first(len(self.null_blocks))
         jobs = [("null", (c.fd, self.cfg, model, c.terrain, c.name, b, self.seed, True))
-                for b in range(len(self.null_blocks)) for c in self.cases]
+                for b in order for c in self.cases]
         (vals, _), copies = self.evaluate_many([effs])[0], self._map(jobs)
-        nc, runs = len(self.cases), [v.sim for v in vals]
-        return [S.vec(self._copy_blocks(copies[b * nc:(b + 1) * nc], model, runs), blocks)
+        nc, runs, at = len(self.cases), [v.sim for v in vals], {b: i for i, b in enumerate(order)}
+        return [S.vec(self._copy_blocks(copies[at[b] * nc:(at[b] + 1) * nc], model, runs), blocks)
                 for b in range(len(self.null_blocks))]
 
     def refit(self, names, theta0, cur_blocks, blocks, max_eval: int | None = None, stop=None, race=None,
