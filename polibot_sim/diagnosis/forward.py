@@ -9,10 +9,11 @@ import numpy as np
 from scipy import optimize, stats
 
 from .candidates import _alike, _best, _candidates, _disagrees, _fit_step, _refit_top, _step_record, _weakest
-from .costs import all_blocks, half_cost, param_index, required_by, residual_ratio, union_blocks
-from .records import Addition, BackwardTest, Candidate, Confounded, Dropped, JointFit, ModelFit, StepState
+from .costs import all_blocks, half_cost, null_costs, param_index, required_by, residual_ratio, union_blocks
+from .records import (Addition, BackwardTest, Candidate, Confounded, Dropped, JointFit, ModelFit, SignatureTest,
+                      StepState)
 from .settings import BACKWARD_EVALS, FALLBACKS, LINEARITY, UNEXPLAINED
-from .stepwise import bonferroni, gain, intervals, p_value, predicted_gain, vec
+from .stepwise import bonferroni, gain, intervals, p_value, predicted_gain, signature_blocks, signature_rows, vec
 
 
 def stepwise(search, max_effects: int) -> StepState:
@@ -117,32 +118,118 @@ def _first_order(search, st: StepState, r_with, J, c_with):
 def _backward(search, st: StepState, excluded: set) -> None:
     """Backward elimination once the forward search ends: every kept effect is tested against the model with
     ALL the others refitted (:func:`_backward_tests`, the same null copies), not only at the step it entered;
-    the least significant one that fails is dropped, the rest refitted, and the test made again.  The tests
-    of the effects that stay are kept for the report (why each stayed)."""
+    the least significant one that fails is dropped, the rest refitted, and the test made again.  Once all pass,
+    each kept effect with a physical signature must show there (:func:`_signature_tests`), or the one that
+    shows least is dropped as a stand-in and the tests made again.  The tests of the effects that stay are kept
+    for the report (why each stayed)."""
     st.stays = {}
-    while len(st.kept) > 1:
+    while len(st.kept) > 1 or (st.kept and signature_blocks(search.cat[st.kept[0]])):
         _moved, J = _converge(search, st)
-        tests = _backward_tests(search, st, J)
+        tests = _backward_tests(search, st, J) if len(st.kept) > 1 else []
         st.stays = {t.effect: t for t in tests}
         out = [t for t in tests if not t.p < t.level]
-        if not out:
+        if out:
+            t = max(out, key=lambda t: t.p)
+            _take_out(st, t.effect, t.others, t.fit, excluded, (
+                f"dropped in the final backward elimination: with {', '.join(t.others)} refitted without it the "
+                f"model leaves {t.delta:.3g} more of the cost, the nominal model's own copies {t.null_mean:.3g} on "
+                f"average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})"), t.F, t.p)
+            continue
+        sigs = _signature_tests(search, st, J)
+        st.signatures.update({t.effect: t for t in sigs})
+        if not any(_drop_unsigned(search, st, t, excluded)
+                   for t in sorted([t for t in sigs if not t.shows], key=lambda t: -t.p)):
             return
-        _drop_backward(st, max(out, key=lambda t: t.p), excluded)
     st.stays = {}
 
 
-def _drop_backward(st: StepState, t: BackwardTest, excluded: set) -> None:
-    n = t.effect
+def _signature_tests(search, st: StepState, J) -> list[SignatureTest]:
+    """Each kept effect with a physical signature (``Effect.must_show_on``: a CoG shift must pitch the hull at
+    rest) against the residual on those blocks alone: what the model without it would leave there, to first
+    order from the joint fit (r + J (off - theta) on its parameters), projected on its columns there beyond
+    the other kept effects' columns, against the same projection of each null copy's blocks; F(k, k B) at
+    ALPHA over the kept effects.  The joint fit's columns *J* are at hand (no simulation: the columns on the
+    signature's blocks are made of the same evaluations).  A bag without those blocks (no orientation) tests
+    nothing."""
+    kept, theta = st.kept, np.asarray(st.theta, float)
+    idx_of, alpha, out = param_index(search, kept), bonferroni(len(kept)), []
+    for n in kept:
+        sb = signature_blocks(search.cat[n])
+        if not sb or not len(vec(search.base_blocks, sb)):
+            continue
+        Js, (vals, blk) = search.jacobian_at(kept, theta, sb)
+        rows = signature_rows(search.cat[n], vals, blk, sb)
+        if rows is None or not rows.any():
+            continue
+        Js = Js[rows]
+        idx = idx_of[n]
+        rest = [i for i in range(len(theta)) if i not in idx]
+        off = np.array([q.off for q in search.cat[n].params])
+        r0 = vec(blk, sb)[rows] + Js[:, idx] @ (off - theta[idx])
+        obs = gain(Js[:, rest], Js[:, idx], r0)
+        nulls = np.array([gain(Js[:, rest], Js[:, idx], e[rows]) for e in search.null_vecs(sb)])
+        F, p = p_value(obs, nulls, len(idx))
+        null_mean = float(np.mean(nulls)) if len(nulls) else float("nan")
+        out.append(SignatureTest(n, tuple(search.cat[n].must_show_on), float(obs), null_mean, F, p, alpha))
+    return out
+
+
+def _drop_unsigned(search, st: StepState, t: SignatureTest, excluded: set) -> bool:
+    """Take out the kept effect whose signature is absent (*t*), the others refitted without it, if they still
+    explain the bags (at most UNEXPLAINED times the copies' largest cost; whether it was taken out).  Where they
+    do not, the effect stands in for something the catalog does not express, and taking it out would only hand
+    the residual to the split tests (a grade of 6.3 deg with a radius asymmetry on arcs, a CoG shift beside
+    them with no pitch of its own: without it the model left more than the copies, and the grade went as a
+    stand-in too); it stays, and the report says so (*t.needed*)."""
+    others = [x for x in st.kept if x != t.effect]
+    if others:
+        idx = param_index(search, st.kept)[t.effect]
+        rest = [i for i in range(len(st.theta)) if i not in idx]
+        fit = ModelFit(*search.refit(others, np.asarray(st.theta, float)[rest], None,
+                                     union_blocks(others, search.cat))[:3])
+    else:
+        fit = ModelFit(np.zeros(0), search.base_vals, search.base_blocks)
+    blocks_all = all_blocks(search)
+    t.without = half_cost(fit.blocks, blocks_all) / max(null_costs(search, blocks_all))
+    if t.without > UNEXPLAINED:
+        return False
+    words = " and ".join(m.replace("_", " ") for m in t.signal)
+    alike = next((c for c in st.confounded if c.kept == t.effect and c.rival not in st.kept
+                  and c.rival not in excluded), None)
+    _take_out(st, t.effect, others, fit, excluded, (
+        f"dropped as a stand-in: its physical signature is absent: it must show in the {words} residual, and "
+        f"there its columns remove {t.gain:.3g} of what the model without it leaves, the nominal model's own "
+        f"copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g}): it improved the "
+        "fit elsewhere only" + (f"; {alike.rival}, named alike with it, takes its place" if alike else "")), t.F, t.p)
+    if alike is not None:
+        _in_place_of(search, st, alike)
+    return True
+
+
+def _in_place_of(search, st: StepState, c: Confounded) -> None:
+    """The look-alike *c.rival* of an effect just dropped for its absent signature into the model, from its own
+    fit at the step the two were named alike, the kept effects refitted with it; the backward elimination then
+    judges it as it judges the rest."""
+    names = st.kept + [c.rival]
+    k = len(search.cat[c.rival].params)
+    th_r = (np.asarray(c.candidate.fit[0], float)[-k:] if c.candidate.fit is not None and c.candidate.fit[0] is not None
+            else search.start_of(c.rival))
+    th, vals, blk, *_ = search.refit(names, np.concatenate([np.asarray(st.theta, float), th_r]), None,
+                                     union_blocks(names, search.cat))
+    st.history.append(Addition(c.rival, st.vals, c.candidate, [], st.blocks))
+    st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
+
+
+def _take_out(st: StepState, n: str, others, fit, excluded: set, reason: str, F: float, p: float) -> None:
+    """The kept effect *n* out of the model, the others at *fit*, and why."""
     excluded.add(n)
-    st.kept, (st.theta, st.vals, st.blocks) = list(t.others), t.fit
+    st.kept, (st.theta, st.vals, st.blocks) = list(others), fit
     st.history = [h for h in st.history if h.effect != n]
+    st.signatures.pop(n, None)
     # a look-alike pair stays named while one of it is kept (the data do not tell them apart)
     st.confounded = [c for c in st.confounded if n not in (c.kept, c.rival) or
                      (c.rival if n == c.kept else c.kept) in st.kept]
-    st.dropped.append(Dropped(n, t.F, t.p, (
-        f"dropped in the final backward elimination: with {', '.join(t.others)} refitted without it the model "
-        f"leaves {t.delta:.3g} more of the cost, the nominal model's own copies {t.null_mean:.3g} on average "
-        f"(F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})")))
+    st.dropped.append(Dropped(n, F, p, reason))
 
 
 def _alike_joint(search, st: StepState, excluded: set) -> None:

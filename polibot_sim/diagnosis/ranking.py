@@ -99,6 +99,15 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
                   if t.first_order else f"leaves {t.delta:.3g} more of the cost")
         ev += (f"; it stays: with {', '.join(t.others)} refitted without it the model {leaves}, the "
                f"copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})")
+    sig = st.signatures.get(n)
+    if sig is not None:
+        signal = " and ".join(m.replace("_", " ") for m in sig.signal)
+        ev += (f"; its physical signature {'shows' if sig.shows else 'is absent'}: in the {signal} residual alone "
+               f"it removes {sig.gain:.3g} of what the model without it leaves, the copies {sig.null_mean:.3g} on "
+               f"average (F = {sig.F:.3g}, p = {sig.p:.2g}, level {sig.level:.2g})")
+        if sig.needed:
+            ev += (f"; kept all the same: without it the model leaves {sig.without:.3g} times the copies' largest "
+                   "cost, so it stands in for something the catalog does not express (a stand-in, not a finding)")
     alt = next((s for s in st.steps if s.get("stage") == "linear alternative" and n in s.get("without", ())), None)
     if alt is not None:  # a nonlinear effect (the soil's) against the search made again without it
         ev += (f"; without it the linear effects alone ({', '.join(alt['kept_without']) or 'none'}) leave "

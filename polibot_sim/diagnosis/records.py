@@ -14,6 +14,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .settings import UNEXPLAINED
+
 
 @dataclass
 class BagCase:
@@ -112,6 +114,30 @@ class BackwardTest:
 
 
 @dataclass
+class SignatureTest:
+    """A kept effect's physical signature (``Effect.must_show_on``): what its columns remove, to first order from
+    the joint fit, of what the model without it leaves on those blocks alone, beyond the other kept effects'
+    columns there, against the same fit on the null copies' blocks."""
+    effect: str
+    signal: tuple[str, ...]  #: the effect's must_show_on ('static_pitch', 'attitude', ...)
+    gain: float
+    null_mean: float
+    F: float
+    p: float
+    level: float
+    without: float | None = None  #: where it does not show: the model without it over the copies' largest cost
+
+    @property
+    def needed(self) -> bool:
+        """Its signature is absent, but the model without it leaves the bags unexplained: it stays."""
+        return not self.shows and self.without is not None and self.without > UNEXPLAINED
+
+    @property
+    def shows(self) -> bool:
+        return self.p < self.level
+
+
+@dataclass
 class JointFit:
     """A kept effect's joint fit with its look-alike: its values and marginal intervals there."""
     partner: str  #: the look-alike it was fitted with
@@ -152,6 +178,7 @@ class StepState:
     last_candidates: list[Candidate] = field(default_factory=list)  #: the candidates on what the model leaves
     stand_ins: list[StandIn] = field(default_factory=list)
     stays: dict[str, BackwardTest] = field(default_factory=dict)  #: why each kept effect stayed
+    signatures: dict[str, SignatureTest] = field(default_factory=dict)  #: the kept effects' signature tests
     joint: dict[str, JointFit] = field(default_factory=dict)  #: look-alikes' joint fits, by effect
     fresh: tuple[str, ...] = ()  #: the kept effects the candidates' columns were last taken at
     relinearised: list[list[str]] = field(default_factory=list)  #: each set of kept effects relinearised at

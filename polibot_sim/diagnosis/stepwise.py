@@ -52,6 +52,39 @@ def blocks_of(v, sig) -> dict[str, np.ndarray]:
 PHYSICAL_BLOCKS = ("seg_pos", "seg_head", "attitude", "torque", "vacc")
 
 
+_BLOCK_OF = {"attitude": "attitude", "torque": "torque", "vertical_acceleration": "vacc"}  # metric -> its block
+
+
+def signature_blocks(cls) -> tuple[str, ...]:
+    """The blocks of an effect's physical signature (``Effect.must_show_on``; position and heading in the
+    segment frame; the static pitch is rows of the attitude block, :func:`signature_rows`)."""
+    names = {"E": "seg_pos", "E_p": "seg_pos", "E_psi": "seg_head", "static_pitch": "attitude", **_BLOCK_OF}
+    return tuple(sorted({names[m] for m in getattr(cls, "must_show_on", ())}))
+
+
+def signature_rows(cls, vals, blocks_per_case, names) -> np.ndarray | None:
+    """A mask over ``vec(blocks_per_case, names)`` of the rows the effect's signature is in: every row, or for
+    the static pitch the pitch rows of the attitude block while the robot does not turn (yaw rate within
+    TURNING: stops and straights; a turn's lateral shear rolls and pitches the hull whatever the CoG); None
+    where a bag's attitude rows have no yaw rate to tell them by."""
+    if "static_pitch" not in getattr(cls, "must_show_on", ()):
+        return np.ones(len(vec(blocks_per_case, names)), bool)
+    parts = []
+    for v, b in zip(vals, blocks_per_case):
+        lab = _row_labels(v)
+        for n in sorted(names):
+            if n not in b:
+                continue
+            if n != "attitude":
+                parts.append(np.zeros(len(b[n]), bool))
+                continue
+            if n not in lab or len(lab[n][1]) != len(b[n]):
+                return None
+            pitch = np.arange(len(b[n])) % 2 == 0  # att_err_deg is (pitch, roll) a sample, raveled
+            parts.append(pitch & (np.abs(lab[n][1]) <= TURNING))
+    return np.concatenate(parts) if parts else np.zeros(0, bool)
+
+
 def effect_blocks(cls) -> tuple[str, ...]:
     """The blocks an effect is judged on.  A physical effect changes the motion, so every signal of the motion:
     position and heading within each segment, attitude, torque and vertical acceleration (an effect that is
@@ -66,8 +99,7 @@ def effect_blocks(cls) -> tuple[str, ...]:
         out.append(f"{frame}_pos")
     if "E_psi" in drives:
         out.append(f"{frame}_head")
-    out += [{"attitude": "attitude", "torque": "torque", "vertical_acceleration": "vacc"}[m]
-            for m in ("attitude", "torque", "vertical_acceleration") if m in drives]
+    out += [_BLOCK_OF[m] for m in ("attitude", "torque", "vertical_acceleration") if m in drives]
     return tuple(out)
 
 

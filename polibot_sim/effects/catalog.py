@@ -56,6 +56,12 @@ class Effect:
     linear: ClassVar[bool] = True
     # effects that must be in the model before this one can enter it
     requires: ClassVar[tuple[str, ...]] = ()
+    # its physical signature: the metrics where the effect must show if it is there at all (a CoG shift pitches
+    # the hull off the turns, 'static_pitch'; a grade pitches and rolls it, 'attitude'), whatever else it
+    # changes.  The diagnosis keeps it only where the residual on these alone asks for it
+    # (polibot_sim.diagnosis.forward._signature_tests); an effect that improves the fit elsewhere but not where
+    # it must show stands in for something else
+    must_show_on: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, **values):
         self.values = {p.name: p.off for p in self.params}
@@ -211,6 +217,7 @@ class CogOffset(Effect):
     metric = "E_p"
     changes = ("config",)
     params = (Param("dx", "m", -0.15, 0.15, 0.0, "forward offset"), Param("dz", "m", -0.08, 0.08, 0.0, "upward offset"))
+    must_show_on = ("static_pitch",)  # the hull's pitch on its suspension, off the turns (issue 25)
 
     def modify_config(self, cfg):
         """Move the hull's mass (payload, battery) so the robot's CoG moves by (dx, 0, dz); the hull keeps
@@ -233,6 +240,7 @@ class TerrainSlope(Effect):
     metric = "attitude"
     changes = ("terrain",)
     params = (Param("grade_deg", "deg", -10.0, 10.0, 0.0, "grade"),)
+    must_show_on = ("attitude",)  # the hull's pitch and roll on the grade
 
     def modify_terrain(self, name, params):
         if self.values["grade_deg"] == 0.0 or name != "flat":
