@@ -102,6 +102,7 @@ def _drop_stand_ins(search, st: StepState, blocks_all, rounds: int = 3, max_effe
         else:
             th, vals, blk = np.zeros(0), search.base_vals, search.base_blocks
         st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
+        st.signatures = {}  # made at the model the stand-ins were in; the next backward elimination makes them again
         st.last_candidates = _candidates(search, st.kept, st.blocks, kept=st.kept)
 
 

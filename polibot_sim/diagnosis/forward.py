@@ -9,7 +9,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from .candidates import _alike, _best, _candidates, _disagrees, _fit_step, _refit_top, _step_record, _weakest
-from .costs import all_blocks, half_cost, null_costs, param_index, required_by, residual_ratio, union_blocks
+from .costs import all_blocks, half_cost, param_index, required_by, residual_ratio, union_blocks
 from .records import (Addition, BackwardTest, Candidate, Confounded, Dropped, JointFit, ModelFit, SignatureTest,
                       StepState)
 from .settings import BACKWARD_EVALS, FALLBACKS, LINEARITY, UNEXPLAINED
@@ -122,10 +122,9 @@ def _backward(search, st: StepState, excluded: set) -> None:
     each kept effect with a physical signature must show there (:func:`_signature_tests`), or the one that
     shows least is dropped as a stand-in and the tests made again.  The tests of the effects that stay are kept
     for the report (why each stayed)."""
-    st.stays = {}
+    st.stays, st.signatures = {}, {}
     while len(st.kept) > 1 or (st.kept and signature_blocks(search.cat[st.kept[0]])):
-        _moved, J = _converge(search, st)
-        tests = _backward_tests(search, st, J) if len(st.kept) > 1 else []
+        tests = _backward_tests(search, st, _converge(search, st)[1]) if len(st.kept) > 1 else []
         st.stays = {t.effect: t for t in tests}
         out = [t for t in tests if not t.p < t.level]
         if out:
@@ -135,22 +134,22 @@ def _backward(search, st: StepState, excluded: set) -> None:
                 f"model leaves {t.delta:.3g} more of the cost, the nominal model's own copies {t.null_mean:.3g} on "
                 f"average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})"), t.F, t.p)
             continue
-        sigs = _signature_tests(search, st, J)
-        st.signatures.update({t.effect: t for t in sigs})
+        sigs = _signature_tests(search, st)
+        st.signatures = {t.effect: t for t in sigs}
         if not any(_drop_unsigned(search, st, t, excluded)
                    for t in sorted([t for t in sigs if not t.shows], key=lambda t: -t.p)):
             return
     st.stays = {}
 
 
-def _signature_tests(search, st: StepState, J) -> list[SignatureTest]:
+def _signature_tests(search, st: StepState) -> list[SignatureTest]:
     """Each kept effect with a physical signature (``Effect.must_show_on``: a CoG shift must pitch the hull at
     rest) against the residual on those blocks alone: what the model without it would leave there, to first
     order from the joint fit (r + J (off - theta) on its parameters), projected on its columns there beyond
     the other kept effects' columns, against the same projection of each null copy's blocks; F(k, k B) at
-    ALPHA over the kept effects.  The joint fit's columns *J* are at hand (no simulation: the columns on the
-    signature's blocks are made of the same evaluations).  A bag without those blocks (no orientation) tests
-    nothing."""
+    ALPHA over the kept effects.  The columns on the signature's blocks are made of the joint fit's own
+    finite-difference evaluations (no simulation once it has converged).  A bag without those blocks (no
+    orientation) tests nothing."""
     kept, theta = st.kept, np.asarray(st.theta, float)
     idx_of, alpha, out = param_index(search, kept), bonferroni(len(kept)), []
     for n in kept:
@@ -189,13 +188,12 @@ def _drop_unsigned(search, st: StepState, t: SignatureTest, excluded: set) -> bo
                                      union_blocks(others, search.cat))[:3])
     else:
         fit = ModelFit(np.zeros(0), search.base_vals, search.base_blocks)
-    blocks_all = all_blocks(search)
-    t.without = half_cost(fit.blocks, blocks_all) / max(null_costs(search, blocks_all))
+    t.without = residual_ratio(search, fit, all_blocks(search))
     if t.without > UNEXPLAINED:
         return False
     words = " and ".join(m.replace("_", " ") for m in t.signal)
     alike = next((c for c in st.confounded if c.kept == t.effect and c.rival not in st.kept
-                  and c.rival not in excluded), None)
+                  and c.rival not in excluded and set(search.cat[c.rival].requires) <= set(others)), None)
     _take_out(st, t.effect, others, fit, excluded, (
         f"dropped as a stand-in: its physical signature is absent: it must show in the {words} residual, and "
         f"there its columns remove {t.gain:.3g} of what the model without it leaves, the nominal model's own "

@@ -40,8 +40,7 @@ def _test_at(search, kept, theta):
     theta = np.asarray(theta, float)
     vals, blocks = search.evaluation(kept, theta)
     st = StepState(kept=list(kept), theta=theta, vals=vals, blocks=blocks)
-    J, _ = search.jacobian_at(kept, theta, union_blocks(kept, search.cat))
-    (t,) = _signature_tests(search, st, J)
+    (t,) = _signature_tests(search, st)
     return t
 
 
