@@ -85,8 +85,18 @@ def _kept_entries(search, st: StepState, base_cost_all, blocks_all) -> tuple[lis
                         "metrics": vals[0].metrics if len(vals) == 1 else [v.metrics for v in vals],
                         "F": c.F_obs, "p_value": c.p_obs, "gain": c.obs, "null_gain_mean": nm,
                         "evaluations": c.n_eval, "confounded_with": h.rivals, "evidence": ev,
-                        **({"ci_alike": how} if how else {})})
+                        **({"ci_alike": how} if how else {}), **_signature_entry(st.signatures.get(h.effect))})
     return entries, vals
+
+
+def _signature_entry(t) -> dict:
+    """The JSON's record of a kept effect's signature test (none without one): ``stand_in`` where it is absent
+    but the model without it leaves the bags unexplained (kept all the same, not a finding)."""
+    if t is None:
+        return {}
+    return {"signature": {"signal": list(t.signal), "gain": t.gain, "null_gain_mean": t.null_mean, "F": t.F,
+                          "p": t.p, "level": t.level, "shows": t.shows, "stand_in": t.needed,
+                          "without_over_copies": t.without}}
 
 
 def _why_kept(st: StepState, h: Addition, kept) -> str:
