@@ -158,7 +158,7 @@ def _signature_tests(search, st: StepState) -> list[SignatureTest]:
             continue
         Js, (vals, blk) = search.jacobian_at(kept, theta, sb)
         rows = signature_rows(search.cat[n], vals, blk, sb)
-        if rows is None or not rows.any():
+        if not rows.any():
             continue
         Js = Js[rows]
         idx = idx_of[n]

@@ -62,11 +62,11 @@ def signature_blocks(cls) -> tuple[str, ...]:
     return tuple(sorted({names[m] for m in getattr(cls, "must_show_on", ())}))
 
 
-def signature_rows(cls, vals, blocks_per_case, names) -> np.ndarray | None:
+def signature_rows(cls, vals, blocks_per_case, names) -> np.ndarray:
     """A mask over ``vec(blocks_per_case, names)`` of the rows the effect's signature is in: every row, or for
     the static pitch the pitch rows of the attitude block while the robot does not turn (yaw rate within
-    TURNING: stops and straights; a turn's lateral shear rolls and pitches the hull whatever the CoG); None
-    where a bag's attitude rows have no yaw rate to tell them by."""
+    TURNING: stops and straights; a turn's lateral shear rolls and pitches the hull whatever the CoG); a bag
+    whose attitude rows have no yaw rate to tell them by has none in it."""
     if "static_pitch" not in getattr(cls, "must_show_on", ()):
         return np.ones(len(vec(blocks_per_case, names)), bool)
     parts = []
@@ -75,13 +75,11 @@ def signature_rows(cls, vals, blocks_per_case, names) -> np.ndarray | None:
         for n in sorted(names):
             if n not in b:
                 continue
-            if n != "attitude":
-                parts.append(np.zeros(len(b[n]), bool))
-                continue
-            if n not in lab or len(lab[n][1]) != len(b[n]):
-                return None
-            pitch = np.arange(len(b[n])) % 2 == 0  # att_err_deg is (pitch, roll) a sample, raveled
-            parts.append(pitch & (np.abs(lab[n][1]) <= TURNING))
+            rows = np.zeros(len(b[n]), bool)
+            if n == "attitude" and n in lab and len(lab[n][1]) == len(b[n]):
+                cols = np.asarray(v.residuals["att_err_deg"]).shape[1]  # (pitch, roll, ...) a sample, raveled
+                rows = (np.arange(len(b[n])) % cols == 0) & (np.abs(lab[n][1]) <= TURNING)
+            parts.append(rows)
     return np.concatenate(parts) if parts else np.zeros(0, bool)
 
 
