@@ -39,16 +39,25 @@ def stepwise(search, max_effects: int) -> StepState:
 
 def _drop(search, st: StepState, weak, blocks):
     """Take *weak* out of the model and refit the rest."""
-    n, p, F, idx = weak
-    keep = [i for i in range(len(st.theta)) if i not in idx]
+    n, p, F, _idx = weak
     names = [x for x in st.kept if x != n]
-    th, vals, blk, _cost, _n, J = search.refit(names, st.theta[keep], None, union_blocks(names, search.cat))
+    (th, vals, blk), J = _refit_without(search, st, n)
     st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
     st.history = [h for h in st.history if h.effect != n]
     st.dropped.append(Dropped(n, F, p, (
         f"dropped: with {', '.join(names)} in the model its parameter is not resolved from off "
         f"(Wald F = {F:.3g} against the null copies, p = {p:.2g})")))
     return J
+
+
+def _refit_without(search, st: StepState, n: str) -> tuple[ModelFit, np.ndarray]:
+    """The kept effects but *n* refitted from their values in the model (and the refit's last Jacobian)."""
+    idx = param_index(search, st.kept)[n]
+    rest = [i for i in range(len(st.theta)) if i not in idx]
+    names = [x for x in st.kept if x != n]
+    th, vals, blk, _cost, _n, J = search.refit(names, np.asarray(st.theta, float)[rest], None,
+                                               union_blocks(names, search.cat))
+    return ModelFit(th, vals, blk), J
 
 
 def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
@@ -181,21 +190,15 @@ def _drop_unsigned(search, st: StepState, t: SignatureTest, excluded: set) -> bo
     them with no pitch of its own: without it the model left more than the copies, and the grade went as a
     stand-in too); it stays, and the report says so (*t.needed*)."""
     others = [x for x in st.kept if x != t.effect]
-    if others:
-        idx = param_index(search, st.kept)[t.effect]
-        rest = [i for i in range(len(st.theta)) if i not in idx]
-        fit = ModelFit(*search.refit(others, np.asarray(st.theta, float)[rest], None,
-                                     union_blocks(others, search.cat))[:3])
-    else:
-        fit = ModelFit(np.zeros(0), search.base_vals, search.base_blocks)
+    fit = _refit_without(search, st, t.effect)[0] if others else ModelFit(np.zeros(0), search.base_vals,
+                                                                           search.base_blocks)
     t.without = residual_ratio(search, fit, all_blocks(search))
     if t.without > UNEXPLAINED:
         return False
-    words = " and ".join(m.replace("_", " ") for m in t.signal)
     alike = next((c for c in st.confounded if c.kept == t.effect and c.rival not in st.kept
                   and c.rival not in excluded and set(search.cat[c.rival].requires) <= set(others)), None)
     _take_out(st, t.effect, others, fit, excluded, (
-        f"dropped as a stand-in: its physical signature is absent: it must show in the {words} residual, and "
+        f"dropped as a stand-in: its physical signature is absent: it must show in the {t.words} residual, and "
         f"there its columns remove {t.gain:.3g} of what the model without it leaves, the nominal model's own "
         f"copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g}): it improved the "
         "fit elsewhere only" + (f"; {alike.rival}, named alike with it, takes its place" if alike else "")), t.F, t.p)
@@ -209,9 +212,8 @@ def _in_place_of(search, st: StepState, c: Confounded) -> None:
     fit at the step the two were named alike, the kept effects refitted with it; the backward elimination then
     judges it as it judges the rest."""
     names = st.kept + [c.rival]
-    k = len(search.cat[c.rival].params)
-    th_r = (np.asarray(c.candidate.fit[0], float)[-k:] if c.candidate.fit is not None and c.candidate.fit[0] is not None
-            else search.start_of(c.rival))
+    th_r = _own_fit(search, c.rival, c.candidate)
+    th_r = search.start_of(c.rival) if th_r is None else th_r
     th, vals, blk, *_ = search.refit(names, np.concatenate([np.asarray(st.theta, float), th_r]), None,
                                      union_blocks(names, search.cat))
     st.history.append(Addition(c.rival, st.vals, c.candidate, [], st.blocks))
@@ -281,10 +283,11 @@ def _joint_fit(search, st: StepState, best, rival, cand: Candidate, names, block
     idx = param_index(search, names)
     a = np.concatenate([st.theta, [q.off for q in search.cat[rival].params]])
     starts = [("the kept fit, " + rival + " at off", a)]
-    if cand.fit is not None and cand.fit[0] is not None:
+    own = _own_fit(search, rival, cand)
+    if own is not None:
         b = a.copy()
         b[idx[best]] = [q.off for q in search.cat[best].params]
-        b[idx[rival]] = np.asarray(cand.fit[0], float)[-len(idx[rival]):]
+        b[idx[rival]] = own
         if not np.array_equal(a, b):
             starts.append((f"{rival}'s own fit, {best} at off", b))
 
@@ -295,6 +298,13 @@ def _joint_fit(search, st: StepState, best, rival, cand: Candidate, names, block
     with ThreadPoolExecutor(max_workers=len(starts)) as tp:
         fits = list(tp.map(fit, starts))
     return min(fits, key=lambda f: f[1])
+
+
+def _own_fit(search, rival: str, cand: Candidate) -> np.ndarray | None:
+    """The look-alike *rival*'s parameters in its own refit (*cand*, the step that named it; None without one)."""
+    if cand.fit is None or cand.fit[0] is None:
+        return None
+    return np.asarray(cand.fit[0], float)[-len(search.cat[rival].params):]
 
 
 def _nonlinear_order(search) -> list[str]:

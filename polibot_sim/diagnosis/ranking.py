@@ -111,8 +111,7 @@ def _why_kept(st: StepState, h: Addition, kept) -> str:
                f"copies {t.null_mean:.3g} on average (F = {t.F:.3g}, p = {t.p:.2g}, level {t.level:.2g})")
     sig = st.signatures.get(n)
     if sig is not None:
-        signal = " and ".join(m.replace("_", " ") for m in sig.signal)
-        ev += (f"; its physical signature {'shows' if sig.shows else 'is absent'}: in the {signal} residual alone "
+        ev += (f"; its physical signature {'shows' if sig.shows else 'is absent'}: in the {sig.words} residual alone "
                f"it removes {sig.gain:.3g} of what the model without it leaves, the copies {sig.null_mean:.3g} on "
                f"average (F = {sig.F:.3g}, p = {sig.p:.2g}, level {sig.level:.2g})")
         if sig.needed:

@@ -128,6 +128,11 @@ class SignatureTest:
     without: float | None = None  #: where it does not show: the model without it over the copies' largest cost
 
     @property
+    def words(self) -> str:
+        """The signal in words ("static pitch")."""
+        return " and ".join(m.replace("_", " ") for m in self.signal)
+
+    @property
     def needed(self) -> bool:
         """Its signature is absent, but the model without it leaves the bags unexplained: it stays."""
         return not self.shows and self.without is not None and self.without > UNEXPLAINED
