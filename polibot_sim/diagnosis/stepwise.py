@@ -49,10 +49,7 @@ def blocks_of(v, sig) -> dict[str, np.ndarray]:
     return b
 
 
-# a physical effect's blocks: what it does to the path accumulates over the run (world frame) and shows within
-# each segment; before 2026-12-25 the world frame was left out, and a skid resistance stood alone at twice its
-# truth for a CoG shift that the segments could not tell from it (coverage cases 3 and 23, docs/design.md)
-PHYSICAL_BLOCKS = ("world_pos", "world_head", "seg_pos", "seg_head", "attitude", "torque", "vacc")
+PHYSICAL_BLOCKS = ("seg_pos", "seg_head", "attitude", "torque", "vacc")
 
 
 _BLOCK_OF = {"attitude": "attitude", "torque": "torque", "vertical_acceleration": "vacc"}  # metric -> its block
@@ -88,8 +85,7 @@ def signature_rows(cls, vals, blocks_per_case, names) -> np.ndarray:
 
 def effect_blocks(cls) -> tuple[str, ...]:
     """The blocks an effect is judged on.  A physical effect changes the motion, so every signal of the motion:
-    position and heading in the world frame (what the effect's error accumulates to over the run, across the
-    segments) and within each segment, attitude, torque and vertical acceleration (an effect that is
+    position and heading within each segment, attitude, torque and vertical acceleration (an effect that is
     really missing explains every signal it touches; the null is computed on the same blocks, so more blocks
     cost no false discoveries).  A measurement effect: the metrics it drives, in its frame."""
     if cls.kind == "physical":
