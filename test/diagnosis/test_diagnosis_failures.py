@@ -94,12 +94,12 @@ def test_a_grade_plus_a_large_slip_plus_rolling_resistance_keeps_all_three(tmp_p
 
 @pytest.mark.slow
 def test_a_grade_plus_rolling_resistance_through_turns_keeps_both(tmp_path):
-    """A 6 deg grade met at every heading (a pivot, an arc) with rolling resistance c_rr 0.09: both kept.  Judged
-    on the world frame too, the grade alone is far from linear (fitted alone it stops part-way); the rolling
-    resistance's refit beside it then gains far more than its prediction, the step takes fresh columns, and the
-    refit from them must not lose what the first one found (coverage case 39, a grade of 6.6 deg with c_rr 0.10:
-    every refit from the fresh columns overshot the grade and stopped where it began, and the bag ended with
-    nothing kept)."""
+    """A 6 deg grade met at every heading (a pivot, an arc) with rolling resistance c_rr 0.09: both kept.  Where
+    the grade fitted alone stops part-way, the rolling resistance's refit beside it gains far more than its
+    prediction, the step takes fresh columns, and the refit from them must not lose what the first one found
+    (coverage case 39, a grade of 6.6 deg with c_rr 0.10, physical effects judged on the world frame too: every
+    refit from the fresh columns overshot the grade and stopped where it began, and the bag ended with nothing
+    kept; forward._with_before)."""
     truth = {"terrain_slope": {"grade_deg": -6.0}, "rolling_resistance": {"c_rr": 0.09}}
     res, got = _diagnose(tmp_path, PIVOT_ARC, truth, seed=65)
     assert set(truth) <= set(got), (res["selected"], {n: (e["params"], e["ci"]) for n, e in got.items()})
