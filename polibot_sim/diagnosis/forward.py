@@ -504,7 +504,6 @@ def _forward(search, st: StepState, excluded: set, max_effects: int, enough=None
     made again; where the prediction still disagrees, more candidates are fitted and the best by its *fitted*
     gain is chosen."""
     blocks_all = all_blocks(search)
-    before = None  # the significant refit a step made before its columns were taken again (the model as it is)
     while len(st.kept) < max_effects and len(st.steps) < 2 * max_effects + 2:
         if enough is not None and enough(st):
             break
@@ -515,17 +514,12 @@ def _forward(search, st: StepState, excluded: set, max_effects: int, enough=None
         top, best, ok = _fit_step(search, st, cands, alpha)
         unreliable = _disagrees(best) if ok else residual_ratio(search, st, blocks_all) > UNEXPLAINED
         if unreliable and _relinearise(search, st):
-            before = best if ok else None
             continue  # the step again, its predictions from columns at this model
         if ok and _disagrees(best):
             more = [c for c in cands if c not in top and c.p < alpha][:FALLBACKS]
             for c in more:
                 top += _refit_top(search, st.kept, st.theta, st.blocks, [c], alpha)
             best, ok = _best(top, alpha)
-        if before is not None:
-            top, cands = _with_before(top, cands, before)
-            best, ok = _best(top, alpha)
-            before = None
         fitted = [c for c in top if c.fit is not None and c.fit[1] is not None]
         st.steps.append({"step": len(st.steps) + 1, "candidates": [_step_record(c, alpha) for c in cands],
                          "chosen": best.effect if ok else None,
@@ -533,21 +527,6 @@ def _forward(search, st: StepState, excluded: set, max_effects: int, enough=None
         if not ok:
             break
         _add(search, st, best, fitted, alpha, excluded)
-
-
-def _with_before(top: list[Candidate], cands: list[Candidate], before: Candidate):
-    """The step's refits and candidates with the refit made before the columns were taken again: the model is the
-    same, so that fit stands, and it is chosen where it beats the step's own (:func:`_best`).  A refit that gains
-    far more than its prediction asks for fresh columns, and the refit from them can miss what the first found:
-    a grade of 6.6 deg and rolling resistance c_rr 0.10 on pivots and an arc (coverage case 39), the rolling
-    resistance's refit beside a grade fitted at 2.8 deg reached the truth (cost 592 from 63,816; predicted
-    17,869), and from the fresh columns every refit's first step overshot the grade and stopped where it began,
-    the step chose nothing, and the bag ended with nothing kept."""
-    same = [c for c in top if c.effect == before.effect]
-    if same and same[0].obs is not None and same[0].obs >= before.obs:
-        return top, cands
-    top = [c for c in top if c.effect != before.effect] + [before]
-    return top, [before if c.effect == before.effect else c for c in cands]
 
 
 def _add(search, st: StepState, best: Candidate, fitted, alpha, excluded: set) -> None:

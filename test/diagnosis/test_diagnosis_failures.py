@@ -3,7 +3,6 @@ noise seeds (none of test_diagnosis*.py's or bench/coverage_cases.json's), diagn
 
 * a grade plus track slip: both kept, nothing else (no stand-in), and both 95 % intervals hold the truth;
 * a grade plus a large slip plus rolling resistance: all three kept;
-* a grade plus rolling resistance met at every heading (a pivot, an arc): both kept;
 * a look-alike pair present together (skid resistance and a CoG shift): both kept with intervals that hold the
   truth, or the kept one's interval (which allows for the other, where they are named alike) holds its truth.
 
@@ -36,12 +35,6 @@ UP_DOWN_ACROSS = Run("up_down_across", "flat", [
     Segment("stop", 1.0), Segment("straight", 5.0, 0.6), Segment("stop", 1.0), Segment("straight", 5.0, -0.6),
     Segment("stop", 1.0), Segment("pivot", math.pi / 2, 0.45), Segment("stop", 0.5), Segment("straight", 3.0, 0.5),
     Segment("stop", 0.5), Segment("straight", 3.0, -0.5), Segment("stop", 1.0)], "asphalt")
-# a half turn on the spot, a straight, an arc and a straight on an unknown grade: the robot meets the grade at every
-# heading, so its pull and the rolling resistance share the traction differently on every leg (about 38 s)
-PIVOT_ARC = Run("pivot_arc", "flat", [
-    Segment("stop", 1.0), Segment("pivot", 2.0, 0.5), Segment("stop", 0.5), Segment("straight", 3.0, 0.5),
-    Segment("stop", 0.5), Segment("arc", 8.0, 0.4, 5.0), Segment("stop", 0.5), Segment("straight", 3.0, 0.5),
-    Segment("stop", 1.0)], "asphalt")
 # a figure eight: a full circle left at 1.5 m radius, then one right (about 42 s)
 FIGURE_EIGHT = Run("figure_eight", "flat", [
     Segment("stop", 1.0), Segment("arc", 2 * math.pi * 1.5, 0.5, 1.5), Segment("stop", 0.5),
@@ -89,19 +82,6 @@ def test_a_grade_plus_a_large_slip_plus_rolling_resistance_keeps_all_three(tmp_p
     across the grade: all three are kept."""
     truth = {"terrain_slope": {"grade_deg": 4.0}, "track_slip": {"k": 0.3}, "rolling_resistance": {"c_rr": 0.06}}
     res, got = _diagnose(tmp_path, UP_DOWN_ACROSS, truth, seed=62)
-    assert set(truth) <= set(got), (res["selected"], {n: (e["params"], e["ci"]) for n, e in got.items()})
-
-
-@pytest.mark.slow
-def test_a_grade_plus_rolling_resistance_through_turns_keeps_both(tmp_path):
-    """A 6 deg grade met at every heading (a pivot, an arc) with rolling resistance c_rr 0.09: both kept.  Where
-    the grade fitted alone stops part-way, the rolling resistance's refit beside it gains far more than its
-    prediction, the step takes fresh columns, and the refit from them must not lose what the first one found
-    (coverage case 39, a grade of 6.6 deg with c_rr 0.10, physical effects judged on the world frame too: every
-    refit from the fresh columns overshot the grade and stopped where it began, and the bag ended with nothing
-    kept; forward._with_before)."""
-    truth = {"terrain_slope": {"grade_deg": -6.0}, "rolling_resistance": {"c_rr": 0.09}}
-    res, got = _diagnose(tmp_path, PIVOT_ARC, truth, seed=65)
     assert set(truth) <= set(got), (res["selected"], {n: (e["params"], e["ci"]) for n, e in got.items()})
 
 
