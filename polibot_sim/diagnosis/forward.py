@@ -37,17 +37,15 @@ def stepwise(search, max_effects: int) -> StepState:
     return st
 
 
-def _drop(search, st: StepState, weak, blocks):
+def _drop(search, st: StepState, weak) -> None:
     """Take *weak* out of the model and refit the rest."""
     n, p, F, _idx = weak
-    names = [x for x in st.kept if x != n]
-    (th, vals, blk), J = _refit_without(search, st, n)
-    st.kept, st.theta, st.vals, st.blocks = names, th, vals, blk
+    st.theta, st.vals, st.blocks = _refit_without(search, st, n)[0]
+    st.kept = [x for x in st.kept if x != n]
     st.history = [h for h in st.history if h.effect != n]
     st.dropped.append(Dropped(n, F, p, (
-        f"dropped: with {', '.join(names)} in the model its parameter is not resolved from off "
+        f"dropped: with {', '.join(st.kept)} in the model its parameter is not resolved from off "
         f"(Wald F = {F:.3g} against the null copies, p = {p:.2g})")))
-    return J
 
 
 def _refit_without(search, st: StepState, n: str) -> tuple[ModelFit, np.ndarray]:
@@ -549,7 +547,7 @@ def _add(search, st: StepState, best: Candidate, fitted, alpha, excluded: set) -
     excluded.add(weak[0])
     st.steps[-1]["dropped"] = weak[0]
     if weak[0] != best.effect:
-        _drop(search, st, weak, blocks)
+        _drop(search, st, weak)
         return
     st.kept, st.theta, st.vals, st.blocks = before
     st.history.pop()
