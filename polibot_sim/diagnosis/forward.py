@@ -40,7 +40,7 @@ def stepwise(search, max_effects: int) -> StepState:
 def _drop(search, st: StepState, weak) -> None:
     """Take *weak* out of the model and refit the rest."""
     n, p, F, _idx = weak
-    st.theta, st.vals, st.blocks = _refit_without(search, st, n)[0]
+    st.theta, st.vals, st.blocks = _refit_without(search, st, n)
     st.kept = [x for x in st.kept if x != n]
     st.history = [h for h in st.history if h.effect != n]
     st.dropped.append(Dropped(n, F, p, (
@@ -48,14 +48,14 @@ def _drop(search, st: StepState, weak) -> None:
         f"(Wald F = {F:.3g} against the null copies, p = {p:.2g})")))
 
 
-def _refit_without(search, st: StepState, n: str) -> tuple[ModelFit, np.ndarray]:
-    """The kept effects but *n* refitted from their values in the model (and the refit's last Jacobian)."""
+def _refit_without(search, st: StepState, n: str) -> ModelFit:
+    """The kept effects but *n* refitted from their values in the model."""
     idx = param_index(search, st.kept)[n]
     rest = [i for i in range(len(st.theta)) if i not in idx]
     names = [x for x in st.kept if x != n]
-    th, vals, blk, _cost, _n, J = search.refit(names, np.asarray(st.theta, float)[rest], None,
-                                               union_blocks(names, search.cat))
-    return ModelFit(th, vals, blk), J
+    th, vals, blk, _cost, _n, _J = search.refit(names, np.asarray(st.theta, float)[rest], None,
+                                                union_blocks(names, search.cat))
+    return ModelFit(th, vals, blk)
 
 
 def _backward_tests(search, st: StepState, J) -> list[BackwardTest]:
@@ -188,7 +188,7 @@ def _drop_unsigned(search, st: StepState, t: SignatureTest, excluded: set) -> bo
     them with no pitch of its own: without it the model left more than the copies, and the grade went as a
     stand-in too); it stays, and the report says so (*t.needed*)."""
     others = [x for x in st.kept if x != t.effect]
-    fit = _refit_without(search, st, t.effect)[0] if others else ModelFit(np.zeros(0), search.base_vals,
+    fit = _refit_without(search, st, t.effect) if others else ModelFit(np.zeros(0), search.base_vals,
                                                                            search.base_blocks)
     t.without = residual_ratio(search, fit, all_blocks(search))
     if t.without > UNEXPLAINED:
